@@ -1,0 +1,90 @@
+# Entry points a person types. Every target creates or refreshes the virtual environment it
+# needs, so each works from a fresh clone. See README.md.
+SHELL := /bin/bash
+.ONESHELL:
+.SHELLFLAGS := -euo pipefail -c
+.DEFAULT_GOAL := help
+
+PYTHON ?= python3.11
+ifeq ($(shell command -v $(PYTHON) 2>/dev/null),)
+PYTHON := python3
+endif
+VENV := .venv
+BIN := $(VENV)/bin
+PACKAGES := hanoi-env nsm-agent vla-agent energy-meter
+PYPROJECTS := pyproject.toml $(foreach p,$(PACKAGES),packages/$(p)/pyproject.toml)
+# A CPU build of torch lies in /opt/wheels on these machines; prefer it where a package
+# needs torch but not lerobot (lerobot pins torch<2.11 and then pulls a CUDA build).
+export PIP_FIND_LINKS ?= $(wildcard /opt/wheels)
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+TORCH_CPU := torch==2.13.0
+PYTEST_ARGS ?=
+
+# Which extras the all-in-one dev environment installs per package.
+EXTRAS_hanoi-env := test,video,plots,ray,datasets
+EXTRAS_nsm-agent := test,fast-downward
+EXTRAS_vla-agent := test
+EXTRAS_energy-meter := test,gym,plot
+# Extras each package is tested with when installed alone (the CI matrix).
+ALONE_hanoi-env := test
+ALONE_nsm-agent := test
+ALONE_vla-agent := test
+ALONE_energy-meter := test
+# Test folder per package.
+TESTS_hanoi-env := tests/hanoi_env
+TESTS_nsm-agent := tests/nsm_agent
+TESTS_vla-agent := tests/vla_agent
+TESTS_energy-meter := tests/energy_meter
+# Packages whose alone-venv needs torch (and may take the CPU build).
+NEEDS_TORCH := hanoi-env
+
+.PHONY: help setup test test-slow lint demo bench reproduce clean $(addprefix test-,$(PACKAGES))
+
+help:
+	@echo "make setup          venv (.venv) with all four packages editable + dev tools"
+	@echo "make demo           the main job: an end-to-end run of the benchmark (see README)"
+	@echo "make test           the whole test suite (slow tests excluded)"
+	@echo "make test-slow      only the slow tests"
+	@echo "make test-<pkg>     one package alone in its own fresh venv: $(PACKAGES)"
+	@echo "make lint           ruff"
+	@echo "make bench          the benchmarks under bench/"
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+
+$(VENV)/.installed: $(BIN)/python $(PYPROJECTS)
+	$(BIN)/pip install --quiet ruff hatchling
+	$(BIN)/pip install --quiet $(foreach p,$(PACKAGES),-e "packages/$(p)[$(EXTRAS_$(p))]")
+	touch $@
+
+setup: $(VENV)/.installed
+
+test: setup
+	$(BIN)/python -m pytest -m "not slow" -p no:cacheprovider $(PYTEST_ARGS)
+
+test-slow: setup
+	$(BIN)/python -m pytest -m slow -p no:cacheprovider $(PYTEST_ARGS)
+
+# One package installed alone (non-editable, as a user would) in a fresh venv of its own.
+test-%:
+	@if [ ! -d "packages/$*" ]; then echo "unknown package '$*'; choose one of: $(PACKAGES)" >&2; exit 2; fi
+	rm -rf .venvs/$*
+	$(PYTHON) -m venv .venvs/$*
+	.venvs/$*/bin/pip install --quiet --upgrade pip
+	$(if $(filter $*,$(NEEDS_TORCH)),.venvs/$*/bin/pip install --quiet $(TORCH_CPU),true)
+	.venvs/$*/bin/pip install --quiet "packages/$*[$(ALONE_$*)]"
+	.venvs/$*/bin/python -m pytest -m "not slow" -p no:cacheprovider $(TESTS_$*) $(PYTEST_ARGS)
+
+lint: setup
+	$(BIN)/ruff check .
+
+demo: setup
+	$(BIN)/python -m hanoi_env.demo
+
+bench: setup
+	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b; done
+
+clean:
+	rm -rf $(VENV) .venvs build dist
