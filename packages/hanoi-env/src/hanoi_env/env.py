@@ -1,0 +1,365 @@
+"""``HanoiRobosuite-v0``: Towers of Hanoi with a Franka Panda in robosuite (MuJoCo).
+
+The Gymnasium environment over :class:`hanoi_env.scene.HanoiTableEnv`.
+
+## Action space
+``Box(-1, 1, (7,), float32)``: robosuite OSC_POSE deltas ``dx, dy, dz, droll, dpitch, dyaw,
+gripper`` (scaled to at most 0.05 m and 0.5 rad per step; gripper -1 open, +1 close).
+Out-of-range values are clipped; a wrong shape or a NaN/inf raises ``ValueError``.
+
+## Observation space
+A flat ``Dict``: ``agentview_image`` and ``wrist_image`` (uint8, ``camera_size`` square,
+upright) and ``state`` (float32 (8,): end-effector position, end-effector orientation as
+axis-angle, the two finger joint positions). ``obs_mode="state"`` adds privileged
+``block_pos`` (float32 (5, 3), world frame, zeros for absent blocks), ``block_quat``
+(float32 (5, 4), wxyz) and ``blocks_present`` (int8 (5,)), indexed by block id - 1.
+Agents are evaluated in ``"rgb"`` mode only; ``"state"`` is for experts and debugging.
+
+## Rewards
++1 for each newly completed sub-task (pick, place) of the evaluation detector.
+
+## Starting state
+``init="tower"``: all blocks on the left area; ``init="random"``: a uniformly random valid
+configuration (not the goal). Block x,y get Gaussian noise (``position_noise_std``, shared
+by the blocks of one stack). ``task="move"``: one pick-and-place of the optimal solution of
+the standard tower (``options["move_index"]`` or a random one). Explicit configurations:
+``reset(options={"initial": {...}, "goal": {...}})`` with mappings area -> block ids
+bottom to top.
+
+## Episode end
+``terminated``: success (goal configuration reached, nothing held), or an illegal move
+(a block settled on a smaller one) when ``illegal_move="fail"``. ``truncated``: no
+sub-task completed for ``no_progress_limit`` consecutive steps (or a ``TimeLimit``).
+
+## Info
+Each step: ``success``, ``is_success``, ``subtasks_completed``, ``subtasks_total``,
+``advancement``, ``current_command``, ``violation``, ``symbolic_state``,
+``steps_since_progress`` (see :mod:`hanoi_env.detector` for the progress rule).
+Reset info: the task specification a user gives an agent (``blocks``, ``initial``,
+``goal``, ``prompt``, ``task``), without detector state.
+
+## Arguments
+``n_blocks`` (1..5, default 3), ``block_ids`` (ids, or ``"random"``: a random subset of
+size ``n_blocks`` of blocks 1-4 at each reset, of 1-5 when ``n_blocks`` is 5), ``task``
+(``"hanoi"`` or ``"move"``), ``init`` (``"tower"`` or ``"random"``),
+``position_noise_std`` (0.01 m), ``camera_size`` (256), ``obs_mode`` (``"rgb"`` or
+``"state"``), ``render_mode`` (``"rgb_array"`` or None), ``no_progress_limit`` (750),
+``illegal_move`` (``"fail"`` or ``"allow"``), ``cameras`` (which image keys to render,
+default both; ``()`` renders nothing), ``visual_mesh_faces`` (face budget of the
+robot's decimated visual meshes, None for the originals; see :mod:`hanoi_env.meshes`).
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from hanoi_env.headless import configure_headless_gl
+
+configure_headless_gl()
+
+from hanoi_env.rendering import CameraRenderer  # noqa: E402
+from hanoi_env.task import (  # noqa: E402
+    AREAS,
+    BLOCKS,
+    END_TO_END_PROMPT,
+    Configuration,
+    InvalidConfigurationError,
+    sample_configuration,
+    solve_tower,
+)
+
+__all__ = ["HanoiRobosuiteEnv"]
+
+MAX_BLOCKS = len(BLOCKS)
+TASKS = ("hanoi", "move")
+INITS = ("tower", "random")
+OBS_MODES = ("rgb", "state")
+RENDER_MODES = ("rgb_array",)
+ILLEGAL_MOVE_MODES = ("fail", "allow")
+CAMERA_KEYS = {"agentview_image": "agentview", "wrist_image": "robot0_eye_in_hand"}
+
+
+def _choice(name: str, value: Any, choices: Sequence[Any]) -> Any:
+    if value not in choices:
+        raise ValueError(f"{name}={value!r} is not valid; choose one of {list(choices)}")
+    return value
+
+
+def _quat2axisangle(q_wxyz: np.ndarray) -> np.ndarray:
+    w = float(np.clip(q_wxyz[0], -1.0, 1.0))
+    if w < 0:  # same rotation, angle in [0, pi]
+        q_wxyz, w = -q_wxyz, -w
+    s = np.sqrt(max(1.0 - w * w, 0.0))
+    if s < 1e-8:
+        return np.zeros(3)
+    return q_wxyz[1:] * (2.0 * np.arccos(w) / s)
+
+
+class HanoiRobosuiteEnv(gym.Env):
+    """Towers of Hanoi with a Franka Panda (see the module docstring)."""
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 20}
+
+    def __init__(
+        self,
+        n_blocks: int = 3,
+        block_ids: Sequence[int] | str | None = None,
+        task: str = "hanoi",
+        init: str = "tower",
+        position_noise_std: float = 0.01,
+        camera_size: int = 256,
+        obs_mode: str = "rgb",
+        render_mode: str | None = None,
+        no_progress_limit: int = 750,
+        illegal_move: str = "fail",
+        visual_mesh_faces: int | None = 1500,
+        cameras: Sequence[str] = tuple(CAMERA_KEYS),
+    ):
+        if not isinstance(n_blocks, int | np.integer) or isinstance(n_blocks, bool) or not 1 <= n_blocks <= MAX_BLOCKS:
+            raise ValueError(f"n_blocks={n_blocks!r} is not valid; choose an integer from 1 to {MAX_BLOCKS}")
+        self.n_blocks = int(n_blocks)
+        if block_ids is None:
+            self.block_ids: tuple[int, ...] | str = tuple(range(1, self.n_blocks + 1))
+        elif isinstance(block_ids, str):
+            _choice("block_ids", block_ids, ["random"])
+            self.block_ids = "random"
+        else:
+            ids = tuple(int(b) for b in block_ids)
+            for b in ids:
+                if b not in BLOCKS:
+                    raise ValueError(f"unknown block id {b}; valid ids are {sorted(BLOCKS)}")
+            if len(set(ids)) != len(ids) or len(ids) != self.n_blocks:
+                raise ValueError(
+                    f"block_ids={list(ids)} must be {self.n_blocks} distinct ids (n_blocks={self.n_blocks})"
+                )
+            self.block_ids = tuple(sorted(ids))
+        self.task = _choice("task", task, TASKS)
+        self.init = _choice("init", init, INITS)
+        if not np.isfinite(position_noise_std) or position_noise_std < 0:
+            raise ValueError(f"position_noise_std={position_noise_std!r} must be a finite number >= 0")
+        self.position_noise_std = float(position_noise_std)
+        if not isinstance(camera_size, int | np.integer) or not 16 <= camera_size <= 2048:
+            raise ValueError(f"camera_size={camera_size!r} must be an integer from 16 to 2048")
+        self.camera_size = int(camera_size)
+        self.obs_mode = _choice("obs_mode", obs_mode, OBS_MODES)
+        self.render_mode = render_mode if render_mode is None else _choice("render_mode", render_mode, RENDER_MODES)
+        if not isinstance(no_progress_limit, int | np.integer) or no_progress_limit < 1:
+            raise ValueError(f"no_progress_limit={no_progress_limit!r} must be a positive integer")
+        self.no_progress_limit = int(no_progress_limit)
+        self.illegal_move = _choice("illegal_move", illegal_move, ILLEGAL_MOVE_MODES)
+        self.visual_mesh_faces = visual_mesh_faces
+        cameras = (cameras,) if isinstance(cameras, str) else tuple(cameras)
+        for key in cameras:
+            _choice("cameras entry", key, list(CAMERA_KEYS))
+        self.cameras = tuple(k for k in CAMERA_KEYS if k in cameras)
+
+        size = self.camera_size
+        obs: dict[str, spaces.Space] = {
+            key: spaces.Box(0, 255, (size, size, 3), np.uint8) for key in self.cameras
+        }
+        obs["state"] = spaces.Box(-np.inf, np.inf, (8,), np.float32)
+        if self.obs_mode == "state":
+            obs["block_pos"] = spaces.Box(-np.inf, np.inf, (MAX_BLOCKS, 3), np.float32)
+            obs["block_quat"] = spaces.Box(-1.0, 1.0, (MAX_BLOCKS, 4), np.float32)
+            obs["blocks_present"] = spaces.MultiBinary(MAX_BLOCKS)
+        self.observation_space = spaces.Dict(obs)
+        self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
+
+        self._scene = None  # built lazily: robosuite model compile and GL stay in the worker
+        self._renderer: CameraRenderer | None = None
+        self._tracker = None
+        self._last_frames: dict[str, np.ndarray] = {}
+        self._active: tuple[int, ...] = ()
+        self._task_spec: dict[str, Any] = {}
+
+    # -- construction --------------------------------------------------------------------------
+    @property
+    def scene(self):
+        """The underlying robosuite environment (built on first use)."""
+        if self._scene is None:
+            from hanoi_env.scene import HanoiTableEnv
+
+            self._scene = HanoiTableEnv(
+                position_noise_std=self.position_noise_std, visual_mesh_faces=self.visual_mesh_faces
+            )
+        return self._scene
+
+    def _renderer_for_scene(self) -> CameraRenderer:
+        if self._renderer is None:
+            sim = self.scene.sim
+            self._renderer = CameraRenderer(sim.model._model, sim.data._data, self.camera_size, self.camera_size)
+        return self._renderer
+
+    # -- episode set-up ------------------------------------------------------------------------
+    def _draw_block_ids(self, rng: random.Random) -> tuple[int, ...]:
+        if self.block_ids == "random":
+            pool = list(range(1, 5)) if self.n_blocks <= 4 else list(range(1, MAX_BLOCKS + 1))
+            return tuple(sorted(rng.sample(pool, self.n_blocks)))
+        return tuple(self.block_ids)
+
+    def _episode_configs(self, options: Mapping[str, Any], rng: random.Random) -> tuple[Configuration, Configuration]:
+        unknown = set(options) - {"initial", "goal", "move_index"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: ['initial', 'goal', 'move_index']")
+        initial = Configuration.coerce(options["initial"]) if options.get("initial") is not None else None
+        goal = Configuration.coerce(options["goal"]) if options.get("goal") is not None else None
+        if initial is not None and goal is not None:
+            if initial.blocks != goal.blocks:
+                raise InvalidConfigurationError(
+                    f"initial and goal hold different blocks: {list(initial.blocks)} vs {list(goal.blocks)}"
+                )
+            return initial, goal
+        ids = (initial or goal).blocks if (initial or goal) is not None else self._draw_block_ids(rng)
+        if not ids:
+            raise InvalidConfigurationError("a configuration needs at least one block")
+        if self.task == "move" and initial is None and goal is None:
+            plan = solve_tower(list(ids))
+            k = options.get("move_index")
+            k = rng.randrange(len(plan)) if k is None else int(k)
+            if not 0 <= k < len(plan):
+                raise ValueError(f"move_index={k} is out of range; the plan has moves 0..{len(plan) - 1}")
+            config = Configuration.tower(ids, "left")
+            for m in plan[:k]:
+                config = config.apply(m)
+            return config, config.apply(plan[k])
+        if goal is None:
+            goal = Configuration.tower(ids, "right")
+        if initial is None:
+            tower = Configuration.tower(ids, "left")
+            if self.init == "tower" and tower != goal:
+                initial = tower
+            else:
+                initial = sample_configuration(ids, rng, exclude=[goal])
+        return initial, goal
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        from hanoi_env.detector import ProgressTracker
+
+        py_rng = random.Random(int(self.np_random.integers(2**63)))
+        initial, goal = self._episode_configs(options or {}, py_rng)
+        self._active = initial.blocks
+        self.scene.reset_to(initial, np.random.default_rng(int(self.np_random.integers(2**63))))
+        self._tracker = ProgressTracker(initial, goal)
+        self._task_spec = {
+            "task": self.task,
+            "prompt": END_TO_END_PROMPT,
+            "blocks": [
+                {"id": b, "name": BLOCKS[b].name, "colour": BLOCKS[b].colour, "half_size": BLOCKS[b].half_size}
+                for b in self._active
+            ],
+            "initial": initial.to_mapping(),
+            "goal": goal.to_mapping(),
+        }
+        return self._observation(), dict(self._task_spec)
+
+    # -- stepping ---------------------------------------------------------------------------
+    def step(self, action):
+        if self._tracker is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (7,):
+            raise ValueError(f"action must have shape (7,), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or inf: {a.tolist()}")
+        self.scene.step(np.clip(a, -1.0, 1.0))
+        gained = self._tracker.update(self._world_view())
+        info = self._tracker.info()
+        violated = info["violation"] is not None and self.illegal_move == "fail"
+        terminated = bool(info["success"] or violated)
+        truncated = bool(not terminated and self._tracker.steps_since_progress >= self.no_progress_limit)
+        info["termination"] = (
+            "success" if info["success"] else "illegal_move" if violated else "no_progress" if truncated else None
+        )
+        return self._observation(), float(gained), terminated, truncated, info
+
+    def _world_view(self):
+        from hanoi_env.detector import WorldView
+        from hanoi_env.scene import area_centre
+
+        sc = self.scene
+        data = sc.sim.data
+        pos = {b: np.array(data.body_xpos[sc.block_body_ids[b]]) for b in self._active}
+        speed = {}
+        for b in self._active:
+            jnt = sc.blocks[b].joints[0]
+            speed[b] = float(np.linalg.norm(data.get_joint_qvel(jnt)[:3]))
+        return WorldView(
+            block_pos=pos,
+            block_speed=speed,
+            area_pos={a: area_centre(a) for a in AREAS},
+            grasped=frozenset(self._grasped_blocks()),
+            finger_gap=float(self._finger_qpos()[0] - self._finger_qpos()[1]),
+        )
+
+    def _grasped_blocks(self) -> set[int]:
+        """Blocks touched by both finger pads (one pass over the contact list)."""
+        sc = self.scene
+        data = sc.sim.data._data
+        left, right = set(sc.finger_pad_geom_ids["left"]), set(sc.finger_pad_geom_ids["right"])
+        geom_to_block = {g: b for b in self._active for g in sc.block_geom_ids[b]}
+        touching: dict[int, set[str]] = {}
+        for i in range(data.ncon):
+            c = data.contact[i]
+            for g, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                b = geom_to_block.get(other)
+                if b is not None and (g in left or g in right):
+                    touching.setdefault(b, set()).add("l" if g in left else "r")
+        return {b for b, sides in touching.items() if sides == {"l", "r"}}
+
+    def _finger_qpos(self) -> np.ndarray:
+        sc = self.scene
+        return np.array(sc.sim.data.qpos[sc.gripper_qpos_idx])
+
+    # -- observations ---------------------------------------------------------------------
+    def _proprio(self) -> np.ndarray:
+        import mujoco
+
+        sc = self.scene
+        data = sc.sim.data
+        pos = np.array(data.site_xpos[sc.eef_site_id])
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, np.array(data.site_xmat[sc.eef_site_id]).reshape(9))
+        return np.concatenate([pos, _quat2axisangle(quat), self._finger_qpos()]).astype(np.float32)
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        renderer = self._renderer_for_scene() if self.cameras else None
+        obs: dict[str, np.ndarray] = {}
+        for key in self.cameras:
+            obs[key] = renderer.render(CAMERA_KEYS[key])  # type: ignore[union-attr]
+        self._last_frames = obs
+        obs = dict(obs)
+        obs["state"] = self._proprio()
+        if self.obs_mode == "state":
+            sc = self.scene
+            data = sc.sim.data
+            bp = np.zeros((MAX_BLOCKS, 3), np.float32)
+            bq = np.zeros((MAX_BLOCKS, 4), np.float32)
+            present = np.zeros(MAX_BLOCKS, np.int8)
+            for b in self._active:
+                bp[b - 1] = data.body_xpos[sc.block_body_ids[b]]
+                bq[b - 1] = data.body_xquat[sc.block_body_ids[b]]
+                present[b - 1] = 1
+            obs.update(block_pos=bp, block_quat=bq, blocks_present=present)
+        return obs
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if "agentview_image" not in self._last_frames:
+            return self._renderer_for_scene().render("agentview")
+        return self._last_frames["agentview_image"]
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._scene is not None:
+            self._scene.close()
+            self._scene = None

@@ -1,0 +1,73 @@
+"""Cheap camera frames for the Gymnasium layer.
+
+One :class:`mujoco.Renderer` per environment, created lazily on the first frame (so an
+environment built in a parent process and shipped to a vector-env worker gets its GL
+context in the worker), reused for every camera and step. Settings that cost time in
+Mesa's software rasteriser but change nothing the agent needs are off: multisampling
+(``offsamples = 0``), shadows, reflections, skybox; collision geoms (group 0) and sites
+are not drawn, only the visual groups. Frames come back upright (``mujoco.Renderer``
+already flips OpenGL's bottom-up rows), uint8 HxWx3.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+__all__ = ["CameraRenderer"]
+
+_OFF_FLAGS = (
+    mujoco.mjtRndFlag.mjRND_SHADOW,
+    mujoco.mjtRndFlag.mjRND_REFLECTION,
+    mujoco.mjtRndFlag.mjRND_SKYBOX,
+)
+VISUAL_GEOM_GROUPS = (1, 2)
+
+
+class CameraRenderer:
+    """Renders named model cameras of one ``MjModel``/``MjData`` pair."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, height: int, width: int):
+        self.model = model
+        self.data = data
+        self.height = height
+        self.width = width
+        self._renderer: mujoco.Renderer | None = None
+        self._option = mujoco.MjvOption()
+        self._option.geomgroup[:] = 0
+        for g in VISUAL_GEOM_GROUPS:
+            self._option.geomgroup[g] = 1
+        self._option.sitegroup[:] = 0
+        self._camera_ids: dict[str, int] = {}
+
+    def _ensure(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            self.model.vis.quality.offsamples = 0
+            self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, self.width)
+            self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, self.height)
+            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+        return self._renderer
+
+    def camera_id(self, name: str) -> int:
+        if name not in self._camera_ids:
+            cid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+            if cid < 0:
+                raise ValueError(f"unknown camera {name!r}")
+            self._camera_ids[name] = cid
+        return self._camera_ids[name]
+
+    def render(self, camera: str) -> np.ndarray:
+        """One upright uint8 (height, width, 3) frame from ``camera``."""
+        renderer = self._ensure()
+        renderer.update_scene(self.data, camera=self.camera_id(camera), scene_option=self._option)
+        for flag in _OFF_FLAGS:
+            renderer.scene.flags[flag] = 0
+        return renderer.render().copy()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self):
+        raise TypeError("CameraRenderer holds a GL context and cannot be pickled")

@@ -1,0 +1,249 @@
+"""The robosuite scene: a Panda at a table with numbered blocks and three visual areas.
+
+:class:`HanoiTableEnv` is a robosuite :class:`ManipulationEnv` laid out with robosuite's
+hooks (``_load_model``, ``_setup_references``, ``_reset_internal``, ...). It knows
+geometry, not rules: the Gymnasium layer (:mod:`hanoi_env.env`) owns the task and the
+evaluation detector.
+
+Geometry (``FACTS.md``): table full size (0.8, 0.8, 0.05), top at z = 0.8; area centres in
+the table frame left (0, -0.18), middle (0, 0.02), right (0, 0.22); block half-sizes from
+:data:`hanoi_env.task.BLOCKS`. All five blocks are always in the model; blocks not in play
+in an episode are parked off the table, out of both cameras' view, so a different block
+subset needs no model rebuild.
+
+Speed: robosuite recomputes every observable at each of the 25 physics substeps of a
+control step; nothing here reads robosuite observables (the Gymnasium layer reads the
+simulator state directly and renders through :mod:`hanoi_env.rendering`), so
+``_update_observables`` and ``_get_observations`` are reduced to no-ops.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Mapping
+
+import numpy as np
+from robosuite.controllers import load_composite_controller_config
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.objects import BoxObject
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.placement_samplers import ObjectPositionSampler
+
+from hanoi_env.meshes import simplify_visual_meshes
+from hanoi_env.task import AREAS, BLOCKS, Configuration
+
+TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
+TABLE_TOP_Z = 0.8
+TABLE_OFFSET = (0.0, 0.0, TABLE_TOP_Z)
+AREA_CENTRES_TABLE: dict[str, tuple[float, float]] = {
+    "left": (0.0, -0.18),
+    "middle": (0.0, 0.02),
+    "right": (0.0, 0.22),
+}
+AREA_HALF_SIZE = (0.045, 0.045, 0.0005)
+AREA_RGBA = (0.35, 0.35, 0.38, 1.0)
+PARKING_Y0 = 3.0  # parked blocks sit on the floor far to the side, out of view
+CAMERAS = ("agentview", "robot0_eye_in_hand")
+CONTROL_FREQ = 20
+
+
+def area_centre(area: str) -> np.ndarray:
+    """World-frame centre of an area's top surface."""
+    x, y = AREA_CENTRES_TABLE[area]
+    return np.array([TABLE_OFFSET[0] + x, TABLE_OFFSET[1] + y, TABLE_TOP_Z + 2 * AREA_HALF_SIZE[2]])
+
+
+def nominal_block_positions(config: Configuration) -> dict[int, np.ndarray]:
+    """Noise-free world positions of the block centres for a configuration."""
+    out: dict[int, np.ndarray] = {}
+    for area in AREAS:
+        base = area_centre(area)
+        z = TABLE_TOP_Z
+        for b in config.stack(area):
+            h = BLOCKS[b].half_size
+            out[b] = np.array([base[0], base[1], z + h])
+            z += 2 * h
+    return out
+
+
+class StackPlacementSampler(ObjectPositionSampler):
+    """Places blocks as stacks on the areas with shared Gaussian x,y noise per stack.
+
+    A robosuite placement sampler with an explicit ``rng``: call :meth:`set_configuration`
+    before :meth:`sample`. Blocks of the model that are not in the configuration are
+    parked off the table.
+    """
+
+    def __init__(self, blocks: Mapping[int, BoxObject], position_noise_std: float, rng: np.random.Generator):
+        super().__init__(
+            name="StackSampler",
+            mujoco_objects=list(blocks.values()),
+            ensure_object_boundary_in_range=False,
+            ensure_valid_placement=False,
+            rng=rng,
+        )
+        self.blocks = dict(blocks)
+        self.position_noise_std = float(position_noise_std)
+        self.configuration: Configuration | None = None
+        self.drop_gap = 0.0005  # small gap between stacked blocks so nothing starts interpenetrating
+
+    def set_configuration(self, config: Configuration) -> None:
+        self.configuration = config
+
+    def sample(self, fixtures=None, reference=None, on_top=True):
+        if self.configuration is None:
+            raise RuntimeError("StackPlacementSampler.sample() before set_configuration()")
+        quat = np.array([1.0, 0.0, 0.0, 0.0])
+        placements = {}
+        for area in AREAS:
+            centre = area_centre(area)
+            noise = self.rng.normal(0.0, self.position_noise_std, size=2) if self.position_noise_std > 0 else np.zeros(2)
+            z = TABLE_TOP_Z + self.drop_gap
+            for b in self.configuration.stack(area):
+                h = BLOCKS[b].half_size
+                pos = np.array([centre[0] + noise[0], centre[1] + noise[1], z + h])
+                z += 2 * h + self.drop_gap
+                obj = self.blocks[b]
+                placements[obj.name] = (tuple(pos), tuple(quat), obj)
+        present = set(self.configuration.blocks)
+        for b, obj in self.blocks.items():
+            if b not in present:
+                pos = (0.0, PARKING_Y0 + 0.2 * b, BLOCKS[b].half_size)
+                placements[obj.name] = (pos, tuple(quat), obj)
+        return placements
+
+
+class HanoiTableEnv(ManipulationEnv):
+    """Panda + table + five blocks + three visual areas, OSC_POSE at 20 Hz.
+
+    Not meant to be used directly: :class:`hanoi_env.env.HanoiRobosuiteEnv` wraps it.
+    """
+
+    def __init__(
+        self,
+        position_noise_std: float = 0.01,
+        visual_mesh_faces: int | None = 1500,
+        controller_substeps: int = 5,
+        seed: int | None = None,
+        **kwargs,
+    ):
+        self.position_noise_std = position_noise_std
+        self.visual_mesh_faces = visual_mesh_faces
+        self.controller_substeps = int(controller_substeps)
+        self._substep = 0
+        self.table_full_size = TABLE_FULL_SIZE
+        self.table_offset = np.array(TABLE_OFFSET)
+        self.blocks: dict[int, BoxObject] = {}
+        self.areas: dict[str, BoxObject] = {}
+        self.placement_initializer: StackPlacementSampler | None = None
+        self._initial_configuration = Configuration.tower([1, 2, 3], "left")
+        controller = load_composite_controller_config(controller="BASIC", robot="Panda")
+        super().__init__(
+            robots="Panda",
+            controller_configs=controller,
+            gripper_types="default",
+            initialization_noise=None,
+            use_camera_obs=False,
+            has_renderer=False,
+            has_offscreen_renderer=False,
+            control_freq=CONTROL_FREQ,
+            horizon=10**9,
+            ignore_done=True,
+            hard_reset=False,
+            seed=seed,
+            **kwargs,
+        )
+
+    # -- robosuite hooks --------------------------------------------------------------------
+    def _load_model(self) -> None:
+        super()._load_model()
+        xpos = self.robots[0].robot_model.base_xpos_offset["table"](self.table_full_size[0])
+        self.robots[0].robot_model.set_base_xpos(xpos)
+        arena = TableArena(table_full_size=self.table_full_size, table_offset=self.table_offset)
+        arena.set_origin([0, 0, 0])
+        for area in AREAS:
+            plate = BoxObject(
+                name=f"area_{area}",
+                size=list(AREA_HALF_SIZE),
+                rgba=list(AREA_RGBA),
+                obj_type="visual",
+                joints=None,
+            )
+            body = plate.get_obj()
+            centre = area_centre(area)
+            body.set("pos", f"{centre[0]} {centre[1]} {centre[2] - AREA_HALF_SIZE[2]}")
+            arena.worldbody.append(body)
+            arena.merge_assets(plate)
+            self.areas[area] = plate
+        for b, spec in BLOCKS.items():
+            self.blocks[b] = BoxObject(
+                name=spec.name,
+                size=[spec.half_size] * 3,
+                rgba=list(spec.rgba),
+                friction=[1.0, 0.005, 0.0001],
+                density=500.0,
+            )
+        self.placement_initializer = StackPlacementSampler(self.blocks, self.position_noise_std, self.rng)
+        self.model = ManipulationTask(
+            mujoco_arena=arena,
+            mujoco_robots=[robot.robot_model for robot in self.robots],
+            mujoco_objects=list(self.blocks.values()),
+        )
+        if self.visual_mesh_faces is not None:
+            simplify_visual_meshes(self.model.asset, self.model.worldbody, self.visual_mesh_faces)
+
+    def _setup_references(self) -> None:
+        super()._setup_references()
+        self.block_body_ids = {b: self.sim.model.body_name2id(o.root_body) for b, o in self.blocks.items()}
+        self.block_geom_ids = {
+            b: [self.sim.model.geom_name2id(g) for g in o.contact_geoms] for b, o in self.blocks.items()
+        }
+        gripper = self.robots[0].gripper["right"]
+        self.finger_pad_geom_ids = {
+            side: [self.sim.model.geom_name2id(g) for g in gripper.important_geoms[f"{side}_fingerpad"]]
+            for side in ("left", "right")
+        }
+        self.eef_site_id = self.robots[0].eef_site_id["right"]
+        self.gripper_qpos_idx = list(self.robots[0]._ref_gripper_joint_pos_indexes["right"])
+
+    def _reset_internal(self) -> None:
+        super()._reset_internal()
+        assert self.placement_initializer is not None
+        self.placement_initializer.rng = self.rng
+        self.placement_initializer.set_configuration(self._initial_configuration)
+        for pos, quat, obj in self.placement_initializer.sample().values():
+            self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([np.array(pos), np.array(quat)]))
+
+    def _pre_action(self, action, policy_step=False):
+        # Recompute the OSC torques every `controller_substeps` physics steps and hold them
+        # in between (zero-order hold, as a real torque loop does); robosuite recomputes
+        # them at every 2 ms substep, which is most of a control step's cost.
+        if policy_step:
+            self._substep = 0
+        if self._substep % self.controller_substeps == 0:
+            super()._pre_action(action, policy_step)
+        self._substep += 1
+
+    def _setup_observables(self):
+        # Nothing reads robosuite observables (see module docstring).
+        return OrderedDict()
+
+    def _update_observables(self, force: bool = False) -> None:
+        return None
+
+    def _get_observations(self, force_update: bool = False):
+        return OrderedDict()
+
+    def reward(self, action=None) -> float:
+        return 0.0
+
+    def _check_success(self) -> bool:
+        return False
+
+    # -- used by the Gymnasium layer --------------------------------------------------------
+    def reset_to(self, config: Configuration, rng: np.random.Generator) -> None:
+        """Reset the simulation with blocks stacked as ``config``, noise drawn from ``rng``."""
+        self.rng = rng
+        self._initial_configuration = config
+        self.reset()
