@@ -1,0 +1,292 @@
+"""EnergyMeter: the one object users hold. Start it, open windows, read results."""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from types import ModuleType, TracebackType
+from typing import Any, ParamSpec, TypeVar
+
+from energy_meter.errors import ConfigError, WindowError
+from energy_meter.idle import IdleBaseline
+from energy_meter.result import WindowResult
+from energy_meter.sampler import DEFAULT_RATE_HZ, Sampler, validate_rate
+from energy_meter.sources import Discovery, Source, discover
+from energy_meter.sources.base import Quantity
+from energy_meter.sources.rapl import DEFAULT_ROOT
+from energy_meter.windows import OpenWindow, WindowRegistry, summarise_window
+
+P = ParamSpec("P")
+R = TypeVar("R")
+_TOTAL_KEY = "\x00total"  # the implicit whole-run window; no user name can collide with it
+
+
+class WindowHandle:
+    """What ``with meter.window(name) as w`` yields; ``w.result`` is set when the block ends."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.result: WindowResult | None = None
+
+
+class EnergyMeter:
+    """Measures energy of every source found here over named, possibly overlapping windows.
+
+    >>> with EnergyMeter() as meter:           # doctest: +SKIP
+    ...     meter.begin("episode-1"); run(); res = meter.end("episode-1")
+    >>> meter.result.total.energy_j.value      # doctest: +SKIP
+
+    ``gpus``: ``"auto"``, ``"none"`` or CUDA indices; ``cpu``: ``"auto"``, ``"rapl"``,
+    ``"estimate"`` or ``"none"``; ``tdp_w``/``cpu_idle_w`` tune the CPU estimate;
+    ``sources`` adds custom :class:`~energy_meter.sources.Source` objects (with
+    ``discover=False``, only those are used).
+    """
+
+    def __init__(
+        self,
+        *,
+        rate_hz: float = DEFAULT_RATE_HZ,
+        gpus: str | Sequence[int] = "auto",
+        cpu: str = "auto",
+        tdp_w: float | None = None,
+        cpu_idle_w: float | None = None,
+        idle: IdleBaseline | None = None,
+        sources: Sequence[Source] = (),
+        discover_devices: bool = True,
+        rapl_root: Path | str = DEFAULT_ROOT,
+        nvml: ModuleType | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        rate_hz = validate_rate(rate_hz)
+        self.clock = clock
+        if discover_devices:
+            self.discovery = discover(
+                gpus, cpu, tdp_w=tdp_w, cpu_idle_w=cpu_idle_w, rapl_root=rapl_root,
+                nvml=nvml, clock=clock,
+            )
+        else:
+            self.discovery = Discovery()
+        self.discovery.sources.extend(sources)
+        ids = [s.info.id for s in self.discovery.sources]
+        duplicates = sorted({i for i in ids if ids.count(i) > 1})
+        if duplicates:
+            raise ConfigError(f"two sources have the same id: {', '.join(duplicates)}")
+        self.sampler = Sampler(self.discovery.sources, rate_hz, clock)
+        self.idle = idle
+        self.results: list[WindowResult] = []
+        self.result: WindowResult | None = None
+        self._windows = WindowRegistry()
+        self._lock = threading.Lock()
+        self._origin: float | None = None
+        self._stopped = False
+        self._keys = itertools.count()
+
+    # lifecycle ---------------------------------------------------------------------------
+    @property
+    def running(self) -> bool:
+        """Whether the meter has been started and not stopped."""
+        return self._origin is not None and not self._stopped
+
+    def start(self) -> EnergyMeter:
+        """Start sampling and the implicit whole-run window. A meter starts once."""
+        if self._origin is not None:
+            raise WindowError("meter already started (a meter is started once)")
+        self.sampler.start()
+        with self._lock:
+            self._origin = self.clock()
+            self._windows.begin(_TOTAL_KEY, self._origin, name="total")
+        return self
+
+    def stop(self) -> WindowResult:
+        """End every open window, stop sampling, release devices; returns the whole-run result."""
+        self._require_running()
+        t1 = self._boundary()
+        with self._lock:
+            for key in self._windows.names:
+                if key != _TOTAL_KEY:
+                    self.results.append(self._close(key, t1))
+            self.result = self._close(_TOTAL_KEY, t1)
+        self._stopped = True
+        self.sampler.stop()
+        self.discovery.close()
+        return self.result
+
+    def __enter__(self) -> EnergyMeter:
+        return self.start()
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if self.running:
+            self.stop()
+
+    def _require_running(self) -> None:
+        if self._origin is None:
+            raise WindowError("the meter is not running: call start() or use `with EnergyMeter() as m`")
+        if self._stopped:
+            raise WindowError("the meter has been stopped; create a new EnergyMeter to measure again")
+
+    def _boundary(self) -> float:
+        """A window boundary: the time now, then a fresh reading of every source."""
+        t = self.clock()
+        self.sampler.sample()
+        return t
+
+    def _close(self, key: str, t1: float) -> WindowResult:
+        window = self._windows.end(key)
+        return self._summarise(window, t1)
+
+    def _summarise(self, window: OpenWindow, t1: float) -> WindowResult:
+        assert self._origin is not None
+        with self.sampler.lock:
+            return summarise_window(
+                window, t1, origin=self._origin, traces=self.sampler.traces,
+                unavailable=self.discovery.unavailable, idle=self.idle,
+                rate_hz=self.sampler.rate_hz, period_s=self.sampler.period_s,
+                notes=self.discovery.notes + self.sampler.notes,
+            )
+
+    # windows -----------------------------------------------------------------------------
+    def begin(self, name: str) -> None:
+        """Open the window ``name`` now. Windows may overlap; names must be unique while open."""
+        self._check_name(name)
+        self._begin(name, name)
+
+    def _begin(self, key: str, name: str) -> None:
+        self._require_running()
+        t0 = self._boundary()
+        with self._lock:
+            self._windows.begin(key, t0, name)
+
+    def end(self, name: str) -> WindowResult:
+        """Close the window ``name`` and return its result (also appended to ``results``)."""
+        self._check_name(name)
+        return self._end(name)
+
+    def _end(self, key: str) -> WindowResult:
+        self._require_running()
+        with self._lock:
+            if key not in self._windows:
+                self._windows.end(key)  # raises the WindowError naming the open windows
+        t1 = self._boundary()
+        with self._lock:
+            result = self._close(key, t1)
+            self.results.append(result)
+        return result
+
+    def snapshot(self) -> WindowResult:
+        """The whole-run result so far, without ending anything."""
+        self._require_running()
+        t1 = self._boundary()
+        with self._lock:
+            return self._summarise(self._windows.get(_TOTAL_KEY), t1)
+
+    @staticmethod
+    def _check_name(name: str) -> None:
+        if not isinstance(name, str) or not name or name.startswith("\x00"):
+            raise WindowError(f"a window name must be a non-empty string, got {name!r}")
+
+    @property
+    def open_windows(self) -> list[str]:
+        """Names of the windows begun and not yet ended (user windows only)."""
+        with self._lock:
+            return [k for k in self._windows.names if not k.startswith("\x00")]
+
+    @contextmanager
+    def window(self, name: str) -> Iterator[WindowHandle]:
+        """``with meter.window("train") as w: ...`` then ``w.result``; ends even on error."""
+        self._check_name(name)
+        handle = WindowHandle(name)
+        self._begin(name, name)
+        try:
+            yield handle
+        finally:
+            handle.result = self._end(name)
+
+    def measure(self, name: str | None = None) -> Callable[[Callable[P, R]], Callable[P, R]]:
+        """Decorator: each call of the function is a window (default name: its qualified name).
+
+        Calls may overlap (threads, recursion); each result is appended to ``results``.
+        """
+
+        def decorate(fn: Callable[P, R]) -> Callable[P, R]:
+            label = name or fn.__qualname__
+
+            @functools.wraps(fn)
+            def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+                key = f"\x00call:{label}#{next(self._keys)}"
+                self._begin(key, label)
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    self._end(key)
+
+            return wrapper
+
+        return decorate
+
+    # idle --------------------------------------------------------------------------------
+    def measure_idle(self, seconds: float = 10.0) -> IdleBaseline:
+        """Sleep ``seconds`` and keep the mean power per device as the idle baseline.
+
+        Run nothing else meanwhile. Windows ended afterwards report idle and net energy.
+        """
+        if isinstance(seconds, bool) or not isinstance(seconds, int | float) or not (
+            math.isfinite(seconds) and seconds > 0
+        ):
+            raise ConfigError(f"idle measurement needs a positive number of seconds, got {seconds!r}")
+        key = f"\x00idle#{next(self._keys)}"
+        self._begin(key, "idle")
+        time.sleep(seconds)
+        t1 = self._boundary()
+        with self._lock:
+            result = self._close(key, t1)
+        self.idle = IdleBaseline.from_window(result)
+        return self.idle
+
+    # description -------------------------------------------------------------------------
+    def devices(self) -> dict[str, Any]:
+        """What is measured here, how, and what is not (with reasons and fixes)."""
+        return {
+            "sources": [s.info.to_dict() for s in self.discovery.sources],
+            "unavailable": [u.to_dict() for u in self.discovery.unavailable],
+            "notes": self.discovery.notes + self.sampler.notes,
+        }
+
+    def power_trace(self, max_points: int = 2000) -> dict[str, dict[str, list[float]]]:
+        """Power of each energy source over time, binned to at most ``max_points`` points.
+
+        Keys are device ids; ``t`` is seconds since start (bin centres), ``power_w`` the mean
+        power in each bin (counter differences, or gauge integrals, over the bin).
+        """
+        if self._origin is None:
+            return {}
+        out: dict[str, dict[str, list[float]]] = {}
+        with self.sampler.lock:
+            for trace in self.sampler.traces.values():
+                if trace.info.quantity is not Quantity.ENERGY or len(trace) < 2:
+                    continue
+                t_first, t_last = trace.times[0], trace.times[-1]
+                if trace.dropped is not None:
+                    t_last = min(t_last, trace.dropped[0])
+                n_bins = max(1, min(max_points, len(trace) - 1))
+                width = (t_last - t_first) / n_bins
+                if width <= 0:
+                    continue
+                times, powers = [], []
+                edge = t_first
+                cum_edge = trace.cumulative_at(edge)
+                for k in range(1, n_bins + 1):
+                    nxt = t_first + k * width
+                    cum_next = trace.cumulative_at(nxt)
+                    times.append(round((edge + nxt) / 2.0 - self._origin, 6))
+                    powers.append((cum_next - cum_edge) / width)
+                    edge, cum_edge = nxt, cum_next
+                out[trace.info.device] = {"t": times, "power_w": powers}
+        return out
