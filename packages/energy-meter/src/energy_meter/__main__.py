@@ -1,0 +1,7 @@
+"""``python -m energy_meter`` is the ``energy-meter`` command."""
+
+import sys
+
+from energy_meter.cli import main
+
+sys.exit(main())
