@@ -173,7 +173,11 @@ class EnergyMeter:
         self._require_running()
         with self._lock:
             if key not in self._windows:
-                self._windows.end(key)  # raises the WindowError naming the open windows
+                open_names = ", ".join(repr(n) for n in self._open_names()) or "none"
+                raise WindowError(
+                    f"cannot end window {key!r}: it was never begun or has already ended "
+                    f"(open windows: {open_names})"
+                )
         t1 = self._boundary()
         with self._lock:
             result = self._close(key, t1)
@@ -196,7 +200,13 @@ class EnergyMeter:
     def open_windows(self) -> list[str]:
         """Names of the windows begun and not yet ended (user windows only)."""
         with self._lock:
-            return [k for k in self._windows.names if not k.startswith("\x00")]
+            return self._open_names()
+
+    def _open_names(self) -> list[str]:
+        return [
+            self._windows.get(k).name for k in self._windows.names
+            if k != _TOTAL_KEY and not k.startswith("\x00idle")
+        ]
 
     @contextmanager
     def window(self, name: str) -> Iterator[WindowHandle]:
