@@ -24,7 +24,7 @@ def test_user_idle_floor_is_used():
 
 @pytest.mark.parametrize(("tdp", "idle"), [(0, None), (-5, None), (float("nan"), None), (10, 11), (10, -1)])
 def test_bad_power_model_values_are_rejected(tdp, idle):
-    with pytest.raises(ConfigError, match="CPU (TDP|idle power)"):
+    with pytest.raises(ConfigError, match=r"CPU (TDP|idle power)"):
         CpuPowerModel(tdp, 1.0 if idle is None else idle, "test")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import pytest
@@ -30,7 +31,7 @@ def test_thread_samples_at_the_configured_rate_with_monotonic_times():
     time.sleep(0.5)
     sampler.stop()
     times = list(sampler.traces[source.info.id].times)
-    assert all(b >= a for a, b in zip(times, times[1:], strict=False))
+    assert all(b >= a for a, b in itertools.pairwise(times))
     # 100 Hz for 0.5 s: about 50 ticks; generous bounds for a loaded 2-core machine
     assert 20 <= sampler.ticks <= 55
     assert len(times) == sampler.ticks + 2  # + first and last reads

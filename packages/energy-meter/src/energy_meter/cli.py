@@ -6,10 +6,11 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from energy_meter import __version__
-from energy_meter.errors import EnergyMeterError
+from energy_meter.errors import EnergyMeterError, ResultFormatError
 from energy_meter.idle import IdleBaseline
 from energy_meter.meter import EnergyMeter
 from energy_meter.provenance import Provenance
@@ -185,14 +186,22 @@ def _cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 def load_results(path: str) -> list[WindowResult]:
     """Window results from a run document, a window document, or a JSONL of window documents."""
     try:
-        doc = read_json(path)
-    except EnergyMeterError:
-        with open(path) as handle:
-            lines = [line for line in handle if line.strip()]
-        return [WindowResult.from_dict(json.loads(line)) for line in lines]
-    if isinstance(doc, dict) and doc.get("format") == RUN_FORMAT:
-        return [WindowResult.from_dict(doc["result"])]
-    return [WindowResult.from_dict(doc)]
+        text = Path(path).read_text()
+    except OSError as err:
+        raise ResultFormatError(f"cannot read {path}: {err.strerror or err}") from err
+    try:
+        docs = [json.loads(text)]
+    except json.JSONDecodeError:
+        try:
+            docs = [json.loads(line) for line in text.splitlines() if line.strip()]
+        except json.JSONDecodeError as err:
+            raise ResultFormatError(f"{path} is neither JSON nor JSONL: {err}") from err
+    results = []
+    for doc in docs:
+        if not isinstance(doc, dict):
+            raise ResultFormatError(f"{path} holds no energy-meter result")
+        results.append(WindowResult.from_dict(doc["result"] if doc.get("format") == RUN_FORMAT else doc))
+    return results
 
 
 def _cmd_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:

@@ -1,0 +1,193 @@
+"""The energy-meter command line, on short commands."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from energy_meter.cli import main
+
+PY = sys.executable
+
+
+def _nvml_works() -> bool:
+    try:
+        import pynvml
+
+        pynvml.nvmlInit()
+        pynvml.nvmlShutdown()
+        return True
+    except Exception:
+        return False
+
+
+def _rapl_present() -> bool:
+    root = Path("/sys/class/powercap")
+    return root.is_dir() and any(p.name.startswith("intel-rapl") for p in root.iterdir())
+
+
+@pytest.mark.skipif(_nvml_works() or _rapl_present(), reason="this machine has a GPU or RAPL")
+def test_devices_says_honestly_there_is_no_gpu_no_rapl_and_cpu_is_estimated(capsys):
+    assert main(["devices"]) == 0
+    out = capsys.readouterr().out
+    assert "gpu      NVIDIA GPU: NVML could not start" in out
+    assert "no RAPL zones under /sys/class/powercap" in out
+    assert "cpu:all  energy      estimated" in out
+    assert out.strip().endswith(
+        "Summary: no GPU measured; no RAPL; CPU figures are estimates, not measurements."
+    )
+
+
+def test_devices_lists_a_fake_rapl_tree_and_json(rapl_tree, capsys):
+    rapl_tree.two_sockets()
+    assert main(["devices", "--gpus", "none", "--rapl-root", str(rapl_tree.root)]) == 0
+    out = capsys.readouterr().out
+    assert "RAPL: 4 zone(s)" in out and "estimate" not in out.split("Summary:")[1]
+    assert main(["devices", "--json", "--gpus", "none", "--rapl-root", str(rapl_tree.root)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert sorted(s["device"] for s in info["sources"] if s["quantity"] == "energy") == [
+        "cpu:0", "cpu:1", "dram:0", "dram:1"
+    ]
+
+
+def test_run_measures_a_short_command(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    code = main(["run", "--rate", "50", "-o", str(out), "--csv", str(tmp_path / "r.csv"), "--",
+                 PY, "-c", "import time; time.sleep(0.3)"])
+    assert code == 0
+    doc = json.loads(out.read_text())
+    assert doc["format"] == "energy-meter-run" and doc["version"] == 1
+    assert doc["status"] == "completed" and doc["exit_code"] == 0
+    assert doc["command"][-1] == "import time; time.sleep(0.3)"
+    assert doc["result"]["format"] == "energy-meter-window"
+    assert doc["result"]["duration_s"] >= 0.3
+    assert doc["power_trace"] and all(len(s["t"]) == len(s["power_w"]) for s in doc["power_trace"].values())
+    err = capsys.readouterr().err
+    assert "total all" in err and "command completed (exit 0)" in err
+    assert (tmp_path / "r.csv").read_text().startswith("window,started_at")
+
+
+def test_crashing_command_still_writes_the_partial_result(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["run", "-o", str(out), "--", PY, "-c", "import sys; sys.exit(3)"]) == 3
+    doc = json.loads(out.read_text())
+    assert doc["status"] == "failed" and doc["exit_code"] == 3
+    assert doc["result"]["totals"]["all"]["energy_j"]["value"] is not None
+    code = main(["run", "-o", str(out), "--", PY, "-c", "import os; os.kill(os.getpid(), 9)"])
+    assert code == 128 + 9
+    assert json.loads(out.read_text())["status"] == "killed by SIGKILL"
+
+
+def test_command_that_cannot_start(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["run", "-o", str(out), "--", str(tmp_path / "no-such-program")]) == 127
+    doc = json.loads(out.read_text())
+    assert doc["status"] == "not started" and "No such file" in doc["error"]
+
+
+def test_unwritable_output_fails_before_the_command_runs(tmp_path, capsys):
+    marker = tmp_path / "ran"
+    code = main(["run", "-o", str(tmp_path / "missing" / "r.json"), "--",
+                 PY, "-c", f"open({str(marker)!r}, 'w')"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "cannot write" in err and "does not exist" in err
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--rate", "0", "--", PY, "-c", "0"], "sampling rate must be a positive"),
+        (["run", "--rate", "-5", "--", PY, "-c", "0"], "sampling rate must be a positive"),
+        (["idle", "--seconds", "0"], "positive number of seconds"),
+        (["devices", "--gpus", "3"], "unknown GPU index 3"),
+        (["devices", "--cpu", "rapl", "--rapl-root", "/nonexistent"], "RAPL was asked for"),
+        (["show", "/nonexistent.json"], "cannot read /nonexistent.json"),
+        (["show", "/proc/version"], "neither JSON nor JSONL"),
+        (["run", "--idle", "/proc/version", "--", PY, "-c", "0"], "idle baseline /proc/version is not JSON"),
+    ],
+)
+def test_bad_input_is_a_clear_error(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("energy-meter: error: ") and message in err
+
+
+def test_run_without_a_command_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["run", "--"])
+    assert exit_info.value.code == 2
+    assert "run needs a command" in capsys.readouterr().err
+
+
+def test_idle_then_run_gives_net_energy(tmp_path, capsys):
+    idle = tmp_path / "idle.json"
+    assert main(["idle", "--seconds", "0.3", "--rate", "50", "-o", str(idle)]) == 0
+    assert "idle power over 0.3 s" in capsys.readouterr().out
+    out = tmp_path / "r.json"
+    assert main(["run", "--idle", str(idle), "-o", str(out), "--", PY, "-c", "0"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["idle"]["format"] == "energy-meter-idle"
+    for device in doc["result"]["devices"]:
+        assert device["idle_power_w"]["value"] is not None
+        assert device["net_energy_j"]["value"] == pytest.approx(
+            device["energy_j"]["value"] - device["idle_energy_j"]["value"]
+        )
+    assert main(["show", str(out)]) == 0
+    assert "total all" in capsys.readouterr().out
+
+
+def test_plot_draws_the_power_trace(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "r.json"
+    assert main(["run", "--rate", "50", "-o", str(out), "--", PY, "-c", "import time; time.sleep(0.2)"]) == 0
+    assert main(["plot", str(out)]) == 0
+    png = tmp_path / "r.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    window = tmp_path / "w.json"
+    window.write_text(json.dumps(json.loads(out.read_text())["result"]))
+    assert main(["plot", str(window)]) == 2
+    assert "no power trace" in capsys.readouterr().err
+
+
+def _start_run(tmp_path: Path, child_code: str) -> tuple[subprocess.Popen, Path]:
+    out = tmp_path / "r.json"
+    proc = subprocess.Popen(
+        [PY, "-m", "energy_meter", "run", "-o", str(out), "--checkpoint", "0.2", "--", PY, "-c", child_code],
+        stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 20
+    while not out.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert out.exists(), "no checkpoint was written"
+    return proc, out
+
+
+def test_checkpoint_survives_energy_meter_being_killed(tmp_path):
+    pid_file = tmp_path / "child.pid"
+    child = f"import os, time; open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(30)"
+    proc, out = _start_run(tmp_path, child)
+    proc.kill()
+    proc.wait()
+    os.kill(int(pid_file.read_text()), signal.SIGKILL)  # the orphaned child
+    doc = json.loads(out.read_text())
+    assert doc["status"] == "running" and doc["exit_code"] is None
+    assert doc["result"]["duration_s"] > 0
+
+
+def test_sigterm_is_passed_on_and_the_result_written(tmp_path):
+    proc, out = _start_run(tmp_path, "import time; time.sleep(30)")
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=20) == 128 + signal.SIGTERM
+    doc = json.loads(out.read_text())
+    assert doc["status"] == "killed by SIGTERM" and doc["exit_code"] == 143
+    assert "command killed by SIGTERM" in proc.stderr.read()
