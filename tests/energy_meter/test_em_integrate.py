@@ -105,15 +105,22 @@ def test_window_shorter_than_the_counter_update_period_is_flagged(clock):
         meter.begin("short")
         clock.advance(0.03)
         short = meter.end("short")
+        meter.begin("medium")
+        clock.advance(0.3)
+        medium = meter.end("medium")
         meter.begin("long")
-        clock.advance(1.0)
+        clock.advance(2.0)
         long = meter.end("long")
     energy = short.device("cpu:9").energy_j
     assert energy.approximate and energy.provenance is Provenance.COUNTER
     assert "shorter than the counter's observed update period (0.1 s)" in energy.note
     assert energy.value == pytest.approx(40.0 * 0.03, rel=0.15)  # not 0 J, not a whole step
+    medium_energy = medium.device("cpu:9").energy_j
+    assert medium_energy.approximate
+    assert "spans only 3.0 updates of the counter (observed period 0.1 s)" in medium_energy.note
+    assert medium_energy.value == pytest.approx(40.0 * 0.3, rel=0.34)  # the stated bound
     assert not long.device("cpu:9").energy_j.approximate
-    assert long.device("cpu:9").energy_j.value == pytest.approx(40.0, rel=0.1)
+    assert long.device("cpu:9").energy_j.value == pytest.approx(80.0, rel=0.05)
 
 
 def test_power_window_shorter_than_the_averaging_period_is_flagged(clock):

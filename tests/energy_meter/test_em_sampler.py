@@ -6,7 +6,7 @@ import itertools
 import time
 
 import pytest
-from em_fakes import SyntheticPower
+from em_fakes import SyntheticCounter, SyntheticPower
 
 from energy_meter import ConfigError, EnergyMeter
 from energy_meter.errors import CounterDiscontinuity, SourceReadError
@@ -87,9 +87,34 @@ def test_update_period_is_only_observed_when_the_counter_stands_still():
     for k in range(20):
         moving.append(k * 0.1, float(k))
     assert moving.observed_update_period() is None
-    assert moving.resolution().period_s == 0.5 and not moving.resolution().observed
+    assert moving.resolution().period_s == 0.5 and moving.resolution().how == "nominal"
     stepping = Trace(info)
     for k in range(40):
         stepping.append(k * 0.05, float(k // 4))  # changes every 0.2 s
     assert stepping.observed_update_period() == pytest.approx(0.2)
-    assert stepping.resolution().observed
+    assert stepping.resolution().how == "observed"
+
+
+def test_probe_measures_the_update_period_of_an_unknown_counter(clock):
+    """A counter stepping every 20 ms; the probe's sleeps move the test clock."""
+    counter = SyntheticCounter(lambda t: 40.0 * t, clock, step_s=0.02)
+    sampler = Sampler([counter], rate_hz=10, clock=clock)
+    found = sampler.probe_update_periods(0.5, sleep=clock.advance)
+    assert found == {"cpu:9/energy": pytest.approx(0.02)}
+    trace = sampler.traces["cpu:9/energy"]
+    assert trace.resolution().how == "probed" and clock.t - 1000.0 < 0.2  # stopped early
+    assert len(trace) >= 6
+
+
+def test_probe_on_the_real_clock_and_with_a_frozen_clock(clock):
+    counter = SyntheticCounter(lambda t: 40.0 * t, time.monotonic, step_s=0.01)
+    meter = EnergyMeter(discover_devices=False, sources=[counter], rate_hz=10)
+    started = time.monotonic()
+    with meter:
+        pass
+    assert time.monotonic() - started < 0.6
+    assert meter.sampler.traces["cpu:9/energy"].probed_period == pytest.approx(0.01, abs=0.006)
+    frozen = Sampler([SyntheticCounter(lambda t: t, clock)], rate_hz=10, clock=clock)
+    started = time.monotonic()
+    assert frozen.probe_update_periods(0.5) == {}
+    assert time.monotonic() - started < 0.1  # gave up at once: the clock does not move

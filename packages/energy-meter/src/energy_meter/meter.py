@@ -16,7 +16,7 @@ from typing import Any, ParamSpec, TypeVar
 from energy_meter.errors import ConfigError, WindowError
 from energy_meter.idle import IdleBaseline
 from energy_meter.result import WindowResult
-from energy_meter.sampler import DEFAULT_RATE_HZ, Sampler, validate_rate
+from energy_meter.sampler import DEFAULT_PROBE_S, DEFAULT_RATE_HZ, Sampler, validate_rate
 from energy_meter.sources import Discovery, Source, discover
 from energy_meter.sources.base import Quantity
 from energy_meter.sources.rapl import DEFAULT_ROOT
@@ -42,7 +42,8 @@ class EnergyMeter:
     ...     meter.begin("episode-1"); run(); res = meter.end("episode-1")
     >>> meter.result.total.energy_j.value      # doctest: +SKIP
 
-    ``gpus``: ``"auto"``, ``"none"`` or CUDA indices; ``cpu``: ``"auto"``, ``"rapl"``,
+    ``probe_s``: at most this long, ``start()`` reads counters of unknown update period
+    (NVML) quickly to learn it; ``gpus``: ``"auto"``, ``"none"`` or CUDA indices; ``cpu``: ``"auto"``, ``"rapl"``,
     ``"estimate"`` or ``"none"``; ``tdp_w``/``cpu_idle_w`` tune the CPU estimate;
     ``sources`` adds custom :class:`~energy_meter.sources.Source` objects (with
     ``discover=False``, only those are used).
@@ -52,6 +53,7 @@ class EnergyMeter:
         self,
         *,
         rate_hz: float = DEFAULT_RATE_HZ,
+        probe_s: float = DEFAULT_PROBE_S,
         gpus: str | Sequence[int] = "auto",
         cpu: str = "auto",
         tdp_w: float | None = None,
@@ -77,7 +79,7 @@ class EnergyMeter:
         duplicates = sorted({i for i in ids if ids.count(i) > 1})
         if duplicates:
             raise ConfigError(f"two sources have the same id: {', '.join(duplicates)}")
-        self.sampler = Sampler(self.discovery.sources, rate_hz, clock)
+        self.sampler = Sampler(self.discovery.sources, rate_hz, clock, probe_s)
         self.idle = idle
         self.results: list[WindowResult] = []
         self.result: WindowResult | None = None

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import math
+import statistics
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -12,6 +14,10 @@ from energy_meter.sources.base import Source
 from energy_meter.trace import Trace
 
 DEFAULT_RATE_HZ = 10.0
+#: Longest time start() spends reading counters of unknown update period (NVML) quickly.
+DEFAULT_PROBE_S = 0.5
+PROBE_INTERVAL_S = 0.002
+PROBE_CHANGES = 6
 #: A source is dropped after this many failed reads in a row.
 MAX_CONSECUTIVE_ERRORS = 3
 
@@ -40,8 +46,10 @@ class Sampler:
         sources: Sequence[Source],
         rate_hz: float = DEFAULT_RATE_HZ,
         clock: Callable[[], float] = time.monotonic,
+        probe_s: float = DEFAULT_PROBE_S,
     ) -> None:
         self.rate_hz = validate_rate(rate_hz)
+        self.probe_s = probe_s
         self.sources = list(sources)
         self.clock = clock
         self.notes: list[str] = []
@@ -105,11 +113,53 @@ class Sampler:
         trace.append(t, float(value))
         self._failures[source.info.id] = 0
 
+    def probe_update_periods(
+        self, max_s: float, sleep: Callable[[float], None] = time.sleep
+    ) -> dict[str, float]:
+        """Read counters of unknown update period every 2 ms for up to ``max_s`` seconds.
+
+        The median time between value changes becomes the trace's ``probed`` period, used
+        to flag windows too short for the counter. Stops early if the clock does not move.
+        Returns the periods found, by source id.
+        """
+        pending = {
+            s.info.id: s for s in self.sources
+            if self.traces[s.info.id].tracks_updates and s.info.update_period_s is None
+            and self.traces[s.info.id].probed_period is None
+        }
+        changes: dict[str, list[float]] = {key: [] for key in pending}
+        start = self.clock()
+        while pending and self.clock() - start < max_s:
+            before = self.clock()
+            sleep(PROBE_INTERVAL_S)
+            if self.clock() == before:
+                break  # a frozen (test) clock: nothing can be learnt
+            with self.lock:
+                for key, source in list(pending.items()):
+                    trace = self.traces[key]
+                    n = len(trace)
+                    self._read_one(source, trace)
+                    if trace.dropped is not None:
+                        del pending[key]
+                    elif len(trace) > n and n and trace.values[-1] != trace.values[-2]:
+                        changes[key].append(trace.times[-1])
+                        if len(changes[key]) >= PROBE_CHANGES:
+                            del pending[key]
+        found = {}
+        for key, times in changes.items():
+            if len(times) >= 3:
+                intervals = [b - a for a, b in itertools.pairwise(times)]
+                self.traces[key].probed_period = statistics.median(intervals)
+                found[key] = self.traces[key].probed_period
+        return found
+
     def start(self) -> None:
-        """Take a first reading and start the background thread."""
+        """Take a first reading, probe unknown counter update periods, start the thread."""
         if self._thread is not None:
             raise RuntimeError("sampler already started")
         self.sample()
+        if self.probe_s > 0:
+            self.probe_update_periods(self.probe_s)
         self._thread = threading.Thread(target=self._run, name="energy-meter-sampler", daemon=True)
         self._thread.start()
 

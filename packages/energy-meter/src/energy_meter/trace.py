@@ -18,10 +18,14 @@ UPDATE_HISTORY = 256
 
 @dataclass(frozen=True)
 class Resolution:
-    """How often a source's value really changes, and whether that was observed or assumed."""
+    """How often a source's value really changes, and how that is known.
+
+    ``how`` is ``probed`` (fast reads at start), ``observed`` (reads that found the counter
+    standing still) or ``nominal`` (the source's documented period).
+    """
 
     period_s: float
-    observed: bool
+    how: str
 
 
 class Trace:
@@ -40,6 +44,7 @@ class Trace:
         self.error_times = array("d")
         self.error_messages: Counter[str] = Counter()
         self.dropped: tuple[float, str] | None = None
+        self.probed_period: float | None = None
         self._update_intervals: deque[float] = deque(maxlen=UPDATE_HISTORY)
         self._last_change: float | None = None
         self._stale_since_change = False
@@ -134,11 +139,18 @@ class Trace:
             return None
         return statistics.median(self._update_intervals)
 
+    @property
+    def tracks_updates(self) -> bool:
+        """Whether this is a hardware energy counter whose update period is worth knowing."""
+        return self._tracks_updates
+
     def resolution(self) -> Resolution | None:
-        """The observed update period, else the source's nominal one, else None."""
+        """The probed update period, else the observed one, else the nominal one, else None."""
+        if self.probed_period is not None:
+            return Resolution(self.probed_period, "probed")
         observed = self.observed_update_period()
         if observed is not None:
-            return Resolution(observed, True)
+            return Resolution(observed, "observed")
         if self.info.update_period_s:
-            return Resolution(self.info.update_period_s, False)
+            return Resolution(self.info.update_period_s, "nominal")
         return None

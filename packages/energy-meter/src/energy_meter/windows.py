@@ -14,6 +14,9 @@ from energy_meter.result import DeviceResult, Figure, WindowResult, build_totals
 from energy_meter.sources.base import Quantity, Reading, Unavailable
 from energy_meter.trace import Trace
 
+#: A counter difference over fewer updates than this is flagged approximate.
+EXACT_UPDATES = 10
+
 
 @dataclass(frozen=True)
 class OpenWindow:
@@ -98,19 +101,27 @@ def analyse(trace: Trace, t0: float, t1: float) -> ChannelValue:
     notes: list[str] = []
     approximate = False
     resolution = trace.resolution()
-    if resolution is not None and duration < resolution.period_s:
-        approximate = True
-        how = "observed" if resolution.observed else "nominal"
-        if info.reading is Reading.COUNTER:
-            amount, note = _short_counter_window(trace, t0, t1, resolution.period_s)
+    if resolution is not None:
+        period, how = resolution.period_s, resolution.how
+        if info.reading is Reading.COUNTER and duration < period:
+            approximate = True
+            amount, note = _short_counter_window(trace, t0, t1, period)
             notes.append(
                 f"window ({duration:.3g} s) is shorter than the counter's {how} update period "
-                f"({resolution.period_s:.3g} s): {note}"
+                f"({period:.3g} s): {note}"
             )
-        else:
+        elif info.reading is Reading.COUNTER and duration < EXACT_UPDATES * period:
+            approximate = True
+            notes.append(
+                f"window spans only {duration / period:.1f} updates of the counter ({how} "
+                f"period {period:.3g} s): each end may miss up to one update's energy "
+                f"(about +-{100 * period / duration:.0f} % at steady power)"
+            )
+        elif info.reading is Reading.GAUGE and duration < period:
+            approximate = True
             notes.append(
                 f"window ({duration:.3g} s) is shorter than the {how} averaging period of the "
-                f"readings ({resolution.period_s:.3g} s): readings lag the true value"
+                f"readings ({period:.3g} s): readings lag the true value"
             )
     errors = trace.errors_between(t0, t1)
     if errors:
@@ -127,9 +138,9 @@ def _samples_between(trace: Trace, t0: float, t1: float) -> int:
 
 
 def _short_counter_window(trace: Trace, t0: float, t1: float, period: float) -> tuple[float, str]:
-    """Energy of a window shorter than the update period: mean rate over a longer span x duration."""
+    """A window shorter than the update period: mean rate over the preceding updates x duration."""
     duration = t1 - t0
-    start = max(t1 - 2.0 * period, trace.times[0])
+    start = max(t1 - EXACT_UPDATES * period, trace.times[0])
     last_break = trace.last_break_before(t1)
     if last_break is not None:
         start = max(start, last_break)
