@@ -159,7 +159,7 @@ def test_nvml_error_mid_run_drops_the_gpu_and_says_why(clock):
     with meter:
         meter.begin("before")
         clock.advance(1.0)
-        before = meter.end("before")  # reads 1-3 (discovery probe, start, begin, end)
+        before = meter.end("before")  # reads 1-4: discovery probe, start, begin, end
         meter.begin("during")
         for _ in range(5):
             clock.advance(0.5)
@@ -169,6 +169,8 @@ def test_nvml_error_mid_run_drops_the_gpu_and_says_why(clock):
     lost = during.device("gpu:0").energy_j
     assert lost.provenance is Provenance.UNAVAILABLE
     assert "dropped after 3 failed reads in a row" in lost.note and "GPU is lost" in lost.note
+    # what was measured before the failure is kept: one good read 0.5 s in, at 100 W
+    assert "(until then, 0.5 s into the window: 50 J)" in lost.note
     assert during.device("cpu:all").energy_j.provenance is Provenance.ESTIMATED
     assert not during.total.complete and during.total.excluded[0].startswith("gpu:0:")
     assert meter.result.device("gpu:0").energy_j.provenance is Provenance.UNAVAILABLE

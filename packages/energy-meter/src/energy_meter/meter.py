@@ -42,11 +42,13 @@ class EnergyMeter:
     ...     meter.begin("episode-1"); run(); res = meter.end("episode-1")
     >>> meter.result.total.energy_j.value      # doctest: +SKIP
 
-    ``probe_s``: at most this long, ``start()`` reads counters of unknown update period
-    (NVML) quickly to learn it; ``gpus``: ``"auto"``, ``"none"`` or CUDA indices; ``cpu``: ``"auto"``, ``"rapl"``,
-    ``"estimate"`` or ``"none"``; ``tdp_w``/``cpu_idle_w`` tune the CPU estimate;
+    ``rate_hz``: sampling rate; ``probe_s``: at most this long, ``start()`` reads counters
+    of unknown update period (NVML) quickly to learn it; ``gpus``: ``"auto"``, ``"none"``
+    or CUDA indices; ``cpu``: ``"auto"``, ``"rapl"``, ``"estimate"`` or ``"none"``;
+    ``tdp_w``/``cpu_idle_w`` tune the CPU estimate; ``idle``: a saved baseline;
     ``sources`` adds custom :class:`~energy_meter.sources.Source` objects (with
-    ``discover=False``, only those are used).
+    ``discover_devices=False``, only those are used); ``rapl_root``, ``nvml`` and
+    ``clock`` replace the sysfs root, the pynvml module and the monotonic clock.
     """
 
     def __init__(
@@ -66,6 +68,10 @@ class EnergyMeter:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         rate_hz = validate_rate(rate_hz)
+        if isinstance(probe_s, bool) or not isinstance(probe_s, int | float) or not (
+            math.isfinite(probe_s) and probe_s >= 0
+        ):
+            raise ConfigError(f"probe_s must be a number of seconds >= 0, got {probe_s!r}")
         self.clock = clock
         if discover_devices:
             self.discovery = discover(

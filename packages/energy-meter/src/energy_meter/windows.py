@@ -89,7 +89,15 @@ def analyse(trace: Trace, t0: float, t1: float) -> ChannelValue:
     duration = t1 - t0
     samples = _samples_between(trace, t0, t1)
     if trace.dropped is not None and trace.dropped[0] <= t1:
-        return _unavailable(trace.dropped[1], samples)
+        reason = trace.dropped[1]
+        last = trace.times[-1] if trace.times else None
+        if (
+            info.quantity is Quantity.ENERGY and last is not None and trace.covers(t0, t0)
+            and last > t0 and trace.break_between(t0, last) is None
+        ):
+            partial = trace.cumulative_at(last) - trace.cumulative_at(t0)
+            reason += f" (until then, {last - t0:.3g} s into the window: {partial:.6g} J)"
+        return _unavailable(reason, samples)
     if not trace.covers(t0, t1):
         return _unavailable("no reading of this source covers the window", samples)
     broken = trace.break_between(t0, t1)
