@@ -1,7 +1,7 @@
 """Result objects: a figure with its provenance, per-device and total figures, one window.
 
 Every object has ``to_dict()`` (stable keys, JSON-ready, no NaN) and ``from_dict()``;
-the schema is documented in FORMAT.md next to this package.
+the schema is documented in FORMAT.md (shipped inside the package).
 """
 
 from __future__ import annotations
