@@ -183,7 +183,12 @@ def test_bad_reset_options_and_actions():
         env.step(np.zeros(6))
     with pytest.raises(ValueError, match="NaN"):
         env.step(np.array([np.nan] * 7))
-    env.step(np.full(7, 5.0))  # out of range: clipped, not an error
+    env.close()
+    # Out of range is clipped, not an error (a fresh env: Gymnasium's passive checker loses
+    # its state after the exceptions above).
+    env = make(cameras=())
+    env.reset(seed=0)
+    env.step(np.full(7, 5.0))
     env.close()
 
 
