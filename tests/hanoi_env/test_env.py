@@ -193,7 +193,8 @@ def test_bad_reset_options_and_actions():
 
 
 def test_async_vector_env():
-    vec = gym.vector.AsyncVectorEnv([lambda: make(camera_size=32) for _ in range(2)])
+    # "spawn": this test process already holds EGL contexts, which do not survive fork().
+    vec = gym.vector.AsyncVectorEnv([lambda: make(camera_size=32) for _ in range(2)], context="spawn")
     obs, _ = vec.reset(seed=[0, 1])
     assert obs["agentview_image"].shape == (2, 32, 32, 3)
     obs, *_ = vec.step(np.zeros((2, 7), np.float32))

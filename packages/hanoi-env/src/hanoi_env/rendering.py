@@ -11,6 +11,9 @@ already flips OpenGL's bottom-up rows), uint8 HxWx3.
 
 from __future__ import annotations
 
+import atexit
+import weakref
+
 import mujoco
 import numpy as np
 
@@ -24,8 +27,23 @@ _OFF_FLAGS = (
 VISUAL_GEOM_GROUPS = (1, 2)
 
 
+_LIVE: weakref.WeakSet[CameraRenderer] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all() -> None:
+    # Free GL contexts before interpreter teardown, when EGL may already be unloaded.
+    for r in list(_LIVE):
+        r.close()
+
+
 class CameraRenderer:
-    """Renders named model cameras of one ``MjModel``/``MjData`` pair."""
+    """Renders named model cameras of one ``MjModel``/``MjData`` pair.
+
+    Under ``AsyncVectorEnv``, a parent process that has already rendered must start its
+    workers with ``context="spawn"`` (or ``"forkserver"``): EGL contexts do not survive
+    ``fork()``.
+    """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, height: int, width: int):
         self.model = model
@@ -39,6 +57,7 @@ class CameraRenderer:
             self._option.geomgroup[g] = 1
         self._option.sitegroup[:] = 0
         self._camera_ids: dict[str, int] = {}
+        _LIVE.add(self)
 
     def _ensure(self) -> mujoco.Renderer:
         if self._renderer is None:
@@ -62,7 +81,7 @@ class CameraRenderer:
         renderer.update_scene(self.data, camera=self.camera_id(camera), scene_option=self._option)
         for flag in _OFF_FLAGS:
             renderer.scene.flags[flag] = 0
-        return renderer.render().copy()
+        return renderer.render()  # a fresh array each call
 
     def close(self) -> None:
         if self._renderer is not None:

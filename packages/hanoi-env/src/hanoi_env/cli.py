@@ -1,0 +1,97 @@
+"""``hanoi-env``: collect demonstrations, view and summarise datasets.
+
+    hanoi-env collect --preset nsm-50 --out data/nsm-50
+    hanoi-env collect --preset vla-300 --prompt "Play Towers of Hanoi" --out data/vla-300-e2e
+    hanoi-env show data/nsm-50 --episode 3          # MP4 of both cameras with the command
+    hanoi-env stats data/nsm-50
+
+Bad arguments print one line and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from hanoi_env.headless import configure_headless_gl
+
+configure_headless_gl()
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit code 2
+        self.exit(2, f"hanoi-env: error: {message}\n")
+
+
+def _positive(name: str):
+    def parse(v: str) -> int:
+        try:
+            n = int(v)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {v!r}") from None
+        if n < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {n}")
+        return n
+
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from hanoi_env.collect.presets import PRESETS
+
+    p = _Parser(prog="hanoi-env", description="Hanoi demonstrations in LeRobot format.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    c = sub.add_parser("collect", help="collect expert demonstrations into a LeRobot dataset")
+    c.add_argument("--preset", required=True, choices=sorted(PRESETS))
+    c.add_argument("--out", required=True, type=Path)
+    c.add_argument("--episodes", type=_positive("--episodes"), default=None, help="override the preset's size")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--n-blocks", type=_positive("--n-blocks"), default=3)
+    c.add_argument("--prompt", default=None, help='one prompt for every frame, e.g. "Play Towers of Hanoi"')
+    c.add_argument("--video", action=argparse.BooleanOptionalAction, default=True,
+                   help="encode camera streams as video (default) or store PNG frames in parquet")
+    g = c.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true", help="continue an interrupted collection")
+    g.add_argument("--overwrite", action="store_true", help="delete an existing output directory first")
+    s = sub.add_parser("show", help="write an MP4 of one episode's two camera streams with the command text")
+    s.add_argument("dataset", type=Path)
+    s.add_argument("--episode", type=int, default=0)
+    s.add_argument("--out", type=Path, default=None)
+    t = sub.add_parser("stats", help="episodes, frames, tasks and success counts of a dataset")
+    t.add_argument("dataset", type=Path)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "collect":
+            from hanoi_env.collect.runner import CollectionError, as_jsonable, collect
+
+            if args.n_blocks > 5:
+                raise CollectionError(f"--n-blocks must be from 1 to 5, got {args.n_blocks}")
+            try:
+                summary = collect(args.out, args.preset, args.episodes, args.seed, args.n_blocks, args.prompt,
+                                  args.video, args.resume, args.overwrite)
+            except KeyboardInterrupt:
+                print("interrupted: every completed episode is saved; continue with --resume", file=sys.stderr)
+                return 130
+            print(json.dumps(as_jsonable(summary)))
+            return 0
+        from hanoi_env.collect import viewer
+
+        if args.command == "show":
+            path = viewer.show(args.dataset, args.episode, args.out)
+            print(f"wrote {path}")
+            return 0
+        print(viewer.format_stats(viewer.stats(args.dataset)))
+        return 0
+    except ValueError as e:  # CollectionError and bad dataset paths
+        print(f"hanoi-env: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Dataset collection: presets, the LeRobot writer, the node-transition file."""

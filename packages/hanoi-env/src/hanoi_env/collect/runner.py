@@ -1,0 +1,229 @@
+"""Collect expert demonstrations into a LeRobot dataset (resumable, failures discarded).
+
+Layout of an output directory::
+
+    DIR/                       the LeRobot dataset root (data/, meta/, videos/)
+    DIR/hanoi_collection.json  what is being collected (preset, seed, sizes); checked on --resume
+    DIR/hanoi_episodes.jsonl   one line per saved episode: its spec, result and move records
+    DIR/node_transitions.json  (nsm presets) the node-transition file, rewritten after each episode
+
+Each episode's spec is fixed by the preset and seed, so ``--resume`` continues with the
+next spec not yet saved. A failed demonstration is discarded (never written) and counted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hanoi_env.collect.node_transitions import NodeTransitionBuilder
+from hanoi_env.collect.presets import PRESETS, EpisodeSpec, episode_specs
+
+__all__ = ["CollectionError", "CollectionSummary", "collect"]
+
+MANIFEST = "hanoi_collection.json"
+EPISODES = "hanoi_episodes.jsonl"
+NODE_FILE = "node_transitions.json"
+MAX_ATTEMPT_STEPS_PER_MOVE = 600
+
+
+class CollectionError(ValueError):
+    """Bad collection arguments or an output directory that does not match."""
+
+
+@dataclass
+class CollectionSummary:
+    saved: int = 0
+    failed: int = 0
+    frames: int = 0
+    seconds: float = 0.0
+    skipped_existing: int = 0
+    failures: list[dict] = field(default_factory=list)
+
+
+def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str | None, video: bool) -> dict:
+    from hanoi_env import __version__
+
+    return {"format": "hanoi-collection", "version": 1, "generator": f"hanoi-env {__version__}", "preset": preset,
+            "episodes": episodes, "seed": seed, "n_blocks": n_blocks, "prompt": prompt, "video": video}
+
+
+def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> list[dict]:
+    """Check or create the output directory; returns the records already saved."""
+    if out.exists() and any(out.iterdir()):
+        if overwrite:
+            shutil.rmtree(out)
+        elif not resume:
+            raise CollectionError(f"output directory {out} exists and is not empty; pass --resume or --overwrite")
+    if resume and (out / MANIFEST).exists():
+        old = json.loads((out / MANIFEST).read_text())
+        keys = ("preset", "seed", "n_blocks", "prompt", "video")
+        diff = {k: (old.get(k), manifest[k]) for k in keys if old.get(k) != manifest[k]}
+        if diff:
+            raise CollectionError(f"--resume with different settings than {out / MANIFEST}: {diff}")
+        records = []
+        if (out / EPISODES).exists():
+            for line in (out / EPISODES).read_text().splitlines():
+                if line.strip():
+                    records.append(json.loads(line))
+        return records
+    if resume and out.exists() and any(out.iterdir()):
+        raise CollectionError(f"{out} has no {MANIFEST}: it is not a collection this tool can resume")
+    return []
+
+
+def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None) -> tuple[bool, dict]:
+    """One demonstration, frames streamed into the writer's episode buffer."""
+    from hanoi_env.expert import ScriptedExpert
+    from hanoi_env.task import Configuration
+
+    obs, info = env.reset(seed=spec.reset_seed, options={"initial": spec.initial, "goal": spec.goal})
+    expert = ScriptedExpert.from_reset_info(info)
+    block_order = list(range(1, 6))
+    config = Configuration.from_mapping(spec.initial)
+    poses_first = {b: obs["block_pos"][b - 1].tolist() for b in config.blocks}
+    limit = MAX_ATTEMPT_STEPS_PER_MOVE * max(1, len(expert.plan))
+    steps, step_info = 0, {}
+    first_frame: dict[int, int] = {}  # sub-task index -> first frame in this episode
+    terminated = truncated = False
+    while not expert.done and steps < limit:
+        action = expert.act(obs)
+        ann = expert.annotation
+        if ann is None:  # the plan ended inside act(): nothing more to record
+            break
+        symbolic = Configuration.from_mapping(step_info["symbolic_state"]) if step_info else config
+        first_frame.setdefault(ann.subtask_index, steps)
+        writer.add_frame(obs, action, prompt or ann.command, ann.subtask_index, ann.move_index,
+                         symbolic.state_vector(block_order))
+        obs, _, terminated, truncated, step_info = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            break
+    success = bool(step_info.get("success")) and not step_info.get("violation")
+    record = {
+        "steps": steps,
+        "success": success,
+        "termination": step_info.get("termination"),
+        "subtasks_completed": step_info.get("subtasks_completed"),
+        "subtasks_total": step_info.get("subtasks_total"),
+        "poses_before": {str(b): p for b, p in poses_first.items()},
+        "poses_after": {str(b): obs["block_pos"][b - 1].tolist() for b in config.blocks},
+        "moves": [
+            {"move_index": i, "block": m.block, "commands": [m.pick_command(), m.place_command()],
+             "subtask_first_frame": [first_frame.get(2 * i), first_frame.get(2 * i + 1)]}
+            for i, m in enumerate(expert.plan)
+        ],
+    }
+    return success, record
+
+
+def collect(
+    out: Path,
+    preset: str,
+    episodes: int | None = None,
+    seed: int = 0,
+    n_blocks: int = 3,
+    prompt: str | None = None,
+    video: bool = True,
+    resume: bool = False,
+    overwrite: bool = False,
+    max_attempts: int = 3,
+    progress: bool = True,
+) -> CollectionSummary:
+    """Collect a preset into ``out`` (see the module docstring)."""
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import hanoi_env  # noqa: F401
+    from hanoi_env.collect.writer import DatasetWriter
+
+    if preset not in PRESETS:
+        raise CollectionError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    if max_attempts < 1:
+        raise CollectionError("max_attempts must be at least 1")
+    specs = episode_specs(preset, episodes, seed, n_blocks)
+    out = Path(out)
+    manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video)
+    records = _prepare_dir(out, manifest, resume, overwrite)
+    repo_id = f"hanoi-env/{preset}"
+    writer_exists = (out / "meta" / "info.json").exists()
+    writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists)
+    # Records written after the last episode the dataset really holds are dropped (a kill
+    # between the record and the dataset's own files).
+    records = records[: writer.num_episodes]
+    if len(records) < writer.num_episodes:
+        raise CollectionError(
+            f"{out} holds {writer.num_episodes} episodes but {EPISODES} describes only {len(records)}; "
+            "collect again with --overwrite"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, out / MANIFEST)
+    with open(out / EPISODES, "w") as f:  # rewrite: drops a dangling last line, if any
+        for r in records:
+            f.write(json.dumps(r) + "\n")
+
+    nodes = None
+    if PRESETS[preset]["node_transitions"]:
+        source = {"generator": manifest["generator"], "preset": preset, "seed": seed, "dataset": repo_id}
+        nodes = NodeTransitionBuilder.replay(
+            source, ({"episode": r["dataset_episode"], **r["spec"], "before": r["spec"]["initial"],
+                      "after": r["spec"]["goal"], "poses_before": r["poses_before"], "poses_after": r["poses_after"],
+                      "commands": r["moves"][0]["commands"]} for r in records))
+
+    summary = CollectionSummary(skipped_existing=len(records))
+    done_specs = {r["spec"]["index"] for r in records}
+    env = gym.make("HanoiRobosuite-v0", n_blocks=n_blocks, obs_mode="state", no_progress_limit=750)
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(specs), initial=len(done_specs), desc=f"collect {preset}", unit="ep", disable=not progress)
+    try:
+        for spec in specs:
+            if spec.index in done_specs:
+                continue
+            for attempt in range(max_attempts):
+                attempt_spec = spec if attempt == 0 else EpisodeSpec(
+                    spec.index, spec.kind, spec.block_ids, spec.initial, spec.goal, spec.reset_seed + 7919 * attempt)
+                ok, rec = _run_expert_episode(env, attempt_spec, writer, prompt)
+                if ok:
+                    break
+                writer.discard_episode()
+                summary.failed += 1
+                summary.failures.append({"spec": spec.index, "attempt": attempt, "termination": rec["termination"]})
+            if not ok:
+                continue  # every attempt failed: this spec is left out, and counted
+            rec = {"dataset_episode": writer.num_episodes, "spec": attempt_spec.to_dict(), **rec}
+            writer.save_episode()
+            with open(out / EPISODES, "a") as f:
+                f.write(json.dumps(rec) + "\n")
+            summary.saved += 1
+            summary.frames += rec["steps"]
+            if nodes is not None:
+                from hanoi_env.task import Configuration
+
+                nodes.add_demonstration(
+                    rec["dataset_episode"], Configuration.from_mapping(spec.initial),
+                    Configuration.from_mapping(spec.goal),
+                    {int(k): v for k, v in rec["poses_before"].items()},
+                    {int(k): v for k, v in rec["poses_after"].items()},
+                    rec["moves"][0]["commands"] if rec["moves"] else [],
+                )
+                nodes.write(out / NODE_FILE)
+            bar.update(1)
+            bar.set_postfix(frames=summary.frames, failed=summary.failed)
+    finally:
+        bar.close()
+        writer.close()
+        env.close()
+        summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def as_jsonable(summary: CollectionSummary) -> dict:
+    d = dict(summary.__dict__)
+    d["seconds"] = round(d["seconds"], 2)
+    return d

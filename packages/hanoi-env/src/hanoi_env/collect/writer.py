@@ -1,0 +1,105 @@
+"""LeRobotDataset v3.0 writing through lerobot's own API, crash-safe per episode.
+
+Features (one row per control step, fps = the control frequency, 20):
+
+| key | dtype | shape | meaning |
+|---|---|---|---|
+| ``observation.images.image`` | video or image | (256, 256, 3) | agentview camera, upright |
+| ``observation.images.wrist_image`` | video or image | (256, 256, 3) | wrist camera, upright |
+| ``observation.state`` | float32 | (8,) | eef position, eef axis-angle, 2 finger joints |
+| ``action`` | float32 | (7,) | OSC_POSE delta + gripper, as sent to the env |
+| ``subtask_index`` | int64 | (1,) | 0-based sub-task (pick, place, ...) of the expert's plan |
+| ``move_index`` | int64 | (1,) | 0-based move of the plan |
+| ``observation.symbolic_state`` | int64 | (5,) | per block id 1..5: ``area * 8 + height`` or -1 (see ``Configuration.state_vector``) |
+| ``task`` | string | | the current sub-task command, or the single end-to-end prompt |
+
+Crash safety: after every episode the writers are closed (``finalize``) and the dataset
+is reopened for appending, the way ``lerobot-record --resume`` does it. A kill therefore
+loses at most the episode in progress, and what is on disk always loads with
+``LeRobotDataset(repo_id, root=...)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from hanoi_env.scene import CONTROL_FREQ
+
+__all__ = ["DatasetWriter", "dataset_features"]
+
+MAX_BLOCKS = 5
+ROBOT_TYPE = "panda"
+
+
+def dataset_features(image_size: int = 256, video: bool = True) -> dict:
+    img = {"dtype": "video" if video else "image", "shape": (image_size, image_size, 3),
+           "names": ["height", "width", "channels"]}
+    return {
+        "observation.images.image": dict(img),
+        "observation.images.wrist_image": dict(img),
+        "observation.state": {"dtype": "float32", "shape": (8,),
+                              "names": ["eef_x", "eef_y", "eef_z", "eef_ax", "eef_ay", "eef_az", "finger_l", "finger_r"]},
+        "action": {"dtype": "float32", "shape": (7,), "names": ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]},
+        "subtask_index": {"dtype": "int64", "shape": (1,), "names": None},
+        "move_index": {"dtype": "int64", "shape": (1,), "names": None},
+        "observation.symbolic_state": {"dtype": "int64", "shape": (MAX_BLOCKS,),
+                                       "names": [f"block{i}" for i in range(1, MAX_BLOCKS + 1)]},
+    }
+
+
+class DatasetWriter:
+    """Creates or reopens a LeRobot dataset and appends whole episodes."""
+
+    def __init__(self, root: Path, repo_id: str, image_size: int = 256, video: bool = True, resume: bool = False):
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        self._cls = LeRobotDataset
+        self.root = Path(root)
+        self.repo_id = repo_id
+        if resume:
+            self.dataset = LeRobotDataset(repo_id, root=self.root)
+        else:
+            self.dataset = LeRobotDataset.create(
+                repo_id=repo_id,
+                fps=CONTROL_FREQ,
+                features=dataset_features(image_size, video),
+                root=self.root,
+                robot_type=ROBOT_TYPE,
+                use_videos=video,
+                image_writer_threads=0,
+            )
+
+    @property
+    def num_episodes(self) -> int:
+        return int(self.dataset.meta.total_episodes)
+
+    def add_frame(self, obs: Mapping[str, np.ndarray], action: np.ndarray, task: str,
+                  subtask_index: int, move_index: int, symbolic_state: list[int]) -> None:
+        self.dataset.add_frame({
+            "observation.images.image": obs["agentview_image"],
+            "observation.images.wrist_image": obs["wrist_image"],
+            "observation.state": np.asarray(obs["state"], dtype=np.float32),
+            "action": np.asarray(action, dtype=np.float32),
+            "subtask_index": np.array([subtask_index], dtype=np.int64),
+            "move_index": np.array([move_index], dtype=np.int64),
+            "observation.symbolic_state": np.asarray(symbolic_state, dtype=np.int64),
+            "task": task,
+        })
+
+    def discard_episode(self) -> None:
+        """Drop the frames of the episode in progress (a failed demonstration)."""
+        if self.dataset.episode_buffer is not None and self.dataset.episode_buffer["size"] > 0:
+            self.dataset.clear_episode_buffer()
+
+    def save_episode(self) -> None:
+        """Write the buffered episode, close the files, reopen for the next one."""
+        self.dataset.save_episode()
+        self.dataset.finalize()
+        self.dataset = self._cls(self.repo_id, root=self.root)
+
+    def close(self) -> None:
+        self.discard_episode()
+        self.dataset.finalize()
