@@ -22,7 +22,7 @@ TORCH_CPU := torch==2.13.0
 PYTEST_ARGS ?=
 
 # Which extras the all-in-one dev environment installs per package.
-EXTRAS_hanoi-env := test,plots,datasets
+EXTRAS_hanoi-env := test,plots,datasets,ray
 EXTRAS_nsm-agent := test,fast-downward
 EXTRAS_vla-agent := test
 EXTRAS_energy-meter := test,gym,plot
