@@ -85,7 +85,8 @@ def test_node_transition_file_matches_the_recorded_states(nsm_dataset):
 
 def test_vla_preset_with_single_prompt_and_png_frames(tmp_path):
     out = tmp_path / "vla"
-    summary = collect(out, "vla-300", episodes=2, seed=1, prompt="Play Towers of Hanoi", video=False, progress=False)
+    summary = collect(out, "vla-300", episodes=2, seed=1, n_blocks=2, prompt="Play Towers of Hanoi", video=False,
+                      progress=False)
     assert summary.saved == 2 and summary.failed == 0
     ds = load(out, "hanoi-env/vla-300")
     assert ds.meta.total_episodes == 2
@@ -93,7 +94,7 @@ def test_vla_preset_with_single_prompt_and_png_frames(tmp_path):
     assert set(ds.meta.tasks.index) == {"Play Towers of Hanoi"}
     e = ds.meta.episodes[0]
     moves = {int(ds[i]["move_index"]) for i in range(int(e["dataset_from_index"]), int(e["dataset_to_index"]), 25)}
-    assert max(moves) >= 5  # a full 3-block game: 7 moves
+    assert max(moves) == 2  # a full 2-block game: 3 moves
     img = ds[0]["observation.images.image"].numpy()
     assert img.shape == (3, 256, 256) and 0.0 <= img.min() and img.max() <= 1.0
 
