@@ -68,8 +68,7 @@ test-slow: setup
 	$(BIN)/python -m pytest -m slow -p no:cacheprovider $(PYTEST_ARGS)
 
 # One package installed alone (non-editable, as a user would) in a fresh venv of its own.
-test-%:
-	@if [ ! -d "packages/$*" ]; then echo "unknown package '$*'; choose one of: $(PACKAGES)" >&2; exit 2; fi
+$(addprefix test-,$(PACKAGES)): test-%:
 	rm -rf .venvs/$*
 	$(PYTHON) -m venv .venvs/$*
 	.venvs/$*/bin/pip install --quiet --upgrade pip
