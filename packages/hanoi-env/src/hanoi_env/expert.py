@@ -237,15 +237,21 @@ class ScriptedExpert:
                 return np.array([top[0] + offset[0], top[1] + offset[1], top[2] + h + c.place_clearance + offset[2]])
 
             yield from self._reach(rest_target, c.xy_tolerance, c.z_tolerance, max_step=0.4)
+            # The block rests on its target: the move is logged now, because an env may
+            # end the episode (success) as soon as the gripper lets go; the release and
+            # retract steps below still extend its step span.
+            record.place_steps = (start, self.steps + 1)
+            self.move_log.append(record)
+            state = record.after
             self._annotate(i, move, "place", "release")
             self._gripper = -1.0
             for _ in range(c.release_steps):
                 yield self._toward(rest_target())
+                record.place_steps = (start, self.steps)
             self._annotate(i, move, "place", "retract")
-            yield from self._reach(lambda: np.array([*self._eef[:2], safe_z]), 1.0, 0.02)
-            record.place_steps = (start, self.steps)
-            self.move_log.append(record)
-            state = record.after
+            for a in self._reach(lambda: np.array([*self._eef[:2], safe_z]), 1.0, 0.02):
+                yield a
+                record.place_steps = (start, self.steps)
         self.annotation = None
 
 
