@@ -1,0 +1,1 @@
+"""hanoi-bench: the paper's evaluation protocol for any installed agent."""

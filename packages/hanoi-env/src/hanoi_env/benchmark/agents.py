@@ -1,0 +1,343 @@
+"""The agent protocol, agent discovery, and the two agents hanoi-env ships.
+
+## Protocol (structural: no base class to inherit)
+
+An agent is any object with::
+
+    reset(observation, info) -> None     # once per episode, after env.reset
+    act(observation) -> action           # every control step; action: 7 floats in [-1, 1]
+
+A *planner-guided* agent (``planner_guided = True``) instead has
+``act(observation, command) -> action``: ``command`` is the current sub-task command
+(``"Pick the blue block."``, ``"Place the blue block on the red block."``, ...) of an
+optimal plan. The harness gives the first command at the start and the next one only
+once the evaluation detector has seen the current one done, as in the paper's PG-VLA.
+
+``info`` is the environment's *reset* info (the task: ``blocks``, ``initial``, ``goal``,
+``prompt``, ``task``) plus ``episode_seed``. Agents never see the step info (the
+detector): the harness keeps it.
+
+Optional class (or instance) attributes declare what an agent needs:
+
+- ``privileged`` (default False): reads true block poses (``block_pos``, ``block_quat``,
+  ``blocks_present``). Only then is the env made with ``obs_mode="state"``; every report
+  row of such an agent says "(privileged)". Real agents are evaluated with
+  ``obs_mode="rgb"``.
+- ``cameras`` (default both ``("agentview_image", "wrist_image")``): the image keys it
+  reads; ``()`` for none (the env then renders nothing, which is much faster). The
+  observation passed to the agent holds exactly these keys, ``state``, and the
+  privileged keys when privileged.
+- ``planner_guided`` (default False): see above.
+- ``label``: display name in reports (default: the registered name).
+- ``availability()`` (a classmethod or staticmethod): ``None`` when the agent can run
+  here, else the reason it cannot (e.g. "no trained artifacts; run `nsm-agent train`").
+
+## Discovery
+
+Agent packages register a class or factory in the ``hanoi_env.agents`` entry-point group::
+
+    [project.entry-points."hanoi_env.agents"]
+    nsm = "nsm_agent.agent:NSMAgent"
+
+``hanoi-bench run --agent nsm`` then builds it with the ``--agent-opt KEY=VALUE``
+options as keyword arguments. ``--agent package.module:Class`` runs an unregistered one.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata as metadata
+import inspect
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from hanoi_env.benchmark.errors import (
+    AgentLoadError,
+    AgentProtocolError,
+    AgentUnavailableError,
+    UnknownAgentError,
+)
+
+__all__ = [
+    "ALL_CAMERAS",
+    "ENTRY_POINT_GROUP",
+    "PRIVILEGED_KEYS",
+    "Agent",
+    "AgentRef",
+    "AgentRequirements",
+    "InstalledAgent",
+    "PlannerGuidedAgent",
+    "RandomAgent",
+    "ScriptedAgent",
+    "installed_agents",
+    "resolve_agent",
+]
+
+ENTRY_POINT_GROUP = "hanoi_env.agents"
+ALL_CAMERAS: tuple[str, ...] = ("agentview_image", "wrist_image")
+PRIVILEGED_KEYS: tuple[str, ...] = ("block_pos", "block_quat", "blocks_present")
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """An agent acting from observations only."""
+
+    def reset(self, observation: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> None: ...
+
+    def act(self, observation: Mapping[str, np.ndarray]) -> np.ndarray: ...
+
+
+@runtime_checkable
+class PlannerGuidedAgent(Protocol):
+    """An agent that also receives the current sub-task command (``planner_guided = True``)."""
+
+    planner_guided: bool
+
+    def reset(self, observation: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> None: ...
+
+    def act(self, observation: Mapping[str, np.ndarray], command: str | None) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class AgentRequirements:
+    """What an agent declares it needs (see the module docstring)."""
+
+    privileged: bool = False
+    cameras: tuple[str, ...] = ALL_CAMERAS
+    planner_guided: bool = False
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.cameras if c not in ALL_CAMERAS]
+        if unknown:
+            raise AgentProtocolError(
+                f"agent declares unknown camera(s) {unknown}; valid camera keys are {list(ALL_CAMERAS)}"
+            )
+
+    @classmethod
+    def of(cls, agent: Any) -> AgentRequirements:
+        """Read the declarations of an agent class, factory or instance."""
+        cameras = getattr(agent, "cameras", ALL_CAMERAS)
+        if isinstance(cameras, str):
+            cameras = (cameras,)
+        try:
+            cams = tuple(c for c in ALL_CAMERAS if c in tuple(cameras))
+            extra = [c for c in tuple(cameras) if c not in ALL_CAMERAS]
+        except TypeError as err:
+            raise AgentProtocolError(f"agent attribute `cameras` must be a tuple of camera keys, got {cameras!r}") from err
+        if extra:
+            raise AgentProtocolError(
+                f"agent declares unknown camera(s) {extra}; valid camera keys are {list(ALL_CAMERAS)}"
+            )
+        return cls(
+            privileged=bool(getattr(agent, "privileged", False)),
+            cameras=cams,
+            planner_guided=bool(getattr(agent, "planner_guided", False)),
+        )
+
+    @property
+    def obs_mode(self) -> str:
+        """``"state"`` for privileged agents, ``"rgb"`` (the evaluation mode) otherwise."""
+        return "state" if self.privileged else "rgb"
+
+    def observation_keys(self) -> tuple[str, ...]:
+        """The observation keys the agent is given."""
+        return (*self.cameras, "state", *(PRIVILEGED_KEYS if self.privileged else ()))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"privileged": self.privileged, "cameras": list(self.cameras), "planner_guided": self.planner_guided}
+
+
+def _availability(factory: Any) -> str | None:
+    check = getattr(factory, "availability", None)
+    if check is None:
+        return None
+    try:
+        reason = check()
+    except Exception as err:  # an availability check that crashes means "cannot run"
+        return f"availability check failed: {type(err).__name__}: {err}"
+    return None if reason is None else str(reason)
+
+
+@dataclass(frozen=True)
+class AgentRef:
+    """A picklable reference to an agent: a name, its ``module:attribute`` target and options.
+
+    Worker processes and Ray actors rebuild the agent from this.
+    """
+
+    name: str
+    target: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+    distribution: str | None = None  # "nsm-agent 0.1.0" for entry points
+
+    def load_factory(self) -> Callable[..., Any]:
+        module_name, _, attr = self.target.partition(":")
+        if not module_name or not attr:
+            raise AgentLoadError(f"agent target {self.target!r} is not of the form 'package.module:Attribute'")
+        try:
+            obj: Any = importlib.import_module(module_name)
+            for part in attr.split("."):
+                obj = getattr(obj, part)
+        except Exception as err:
+            raise AgentLoadError(f"cannot load agent {self.name!r} from {self.target!r}: {type(err).__name__}: {err}") from err
+        if not callable(obj):
+            raise AgentLoadError(f"agent {self.name!r} ({self.target}) is not a class or factory")
+        return obj
+
+    def requirements(self) -> AgentRequirements:
+        return AgentRequirements.of(self.load_factory())
+
+    def label(self) -> str:
+        """Display name for reports: ``label`` attribute or the name, "(privileged)" when it is."""
+        factory = self.load_factory()
+        base = str(getattr(factory, "label", None) or self.name)
+        return f"{base} (privileged)" if AgentRequirements.of(factory).privileged else base
+
+    def availability(self) -> str | None:
+        return _availability(self.load_factory())
+
+    def build(self) -> Any:
+        """Build the agent and check it follows the protocol."""
+        factory = self.load_factory()
+        reason = _availability(factory)
+        if reason is not None:
+            raise AgentUnavailableError(f"agent {self.name!r} cannot run here: {reason}")
+        try:
+            agent = factory(**dict(self.options))
+        except TypeError as err:
+            raise AgentLoadError(
+                f"cannot build agent {self.name!r} with options {dict(self.options)}: {err}"
+            ) from err
+        check_agent(agent, self.name)
+        declared = AgentRequirements.of(factory)
+        if AgentRequirements.of(agent) != declared:
+            raise AgentProtocolError(
+                f"agent {self.name!r}: the instance declares {AgentRequirements.of(agent)} but its "
+                f"class/factory declares {declared}; declare requirements as class attributes"
+            )
+        return agent
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "target": self.target, "options": dict(self.options), "distribution": self.distribution}
+
+
+def check_agent(agent: Any, name: str) -> None:
+    """Raise :class:`AgentProtocolError` unless ``agent`` has callable ``reset`` and ``act``."""
+    for method in ("reset", "act"):
+        if not callable(getattr(agent, method, None)):
+            raise AgentProtocolError(
+                f"agent {name!r} ({type(agent).__name__}) has no {method}() method; an agent needs "
+                "reset(observation, info) and act(observation) (planner-guided: act(observation, command))"
+            )
+    try:
+        params = inspect.signature(agent.act).parameters
+    except (TypeError, ValueError):
+        return
+    positional = [p for p in params.values() if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    varargs = any(p.kind is p.VAR_POSITIONAL for p in params.values())
+    needed = 2 if AgentRequirements.of(agent).planner_guided else 1
+    if not varargs and len(positional) < needed:
+        what = "act(observation, command)" if needed == 2 else "act(observation)"
+        raise AgentProtocolError(f"agent {name!r}: act() must accept {what}")
+
+
+@dataclass(frozen=True)
+class InstalledAgent:
+    """One entry of the ``hanoi_env.agents`` group."""
+
+    name: str
+    target: str
+    distribution: str | None
+
+    def ref(self, options: Mapping[str, Any] | None = None) -> AgentRef:
+        return AgentRef(self.name, self.target, dict(options or {}), self.distribution)
+
+
+def installed_agents() -> dict[str, InstalledAgent]:
+    """Agents registered in the ``hanoi_env.agents`` entry-point group, by name."""
+    found: dict[str, InstalledAgent] = {}
+    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        dist = getattr(ep, "dist", None)
+        label = f"{dist.name} {dist.version}" if dist is not None else None
+        found.setdefault(ep.name, InstalledAgent(ep.name, ep.value, label))
+    return dict(sorted(found.items()))
+
+
+def resolve_agent(spec: str, options: Mapping[str, Any] | None = None) -> AgentRef:
+    """An :class:`AgentRef` for an installed agent name or a ``module:Attribute`` target."""
+    agents = installed_agents()
+    if spec in agents:
+        return agents[spec].ref(options)
+    if ":" in spec:
+        ref = AgentRef(spec, spec, dict(options or {}), None)
+        ref.load_factory()  # fail now, with the import error
+        return ref
+    listing = ", ".join(agents) or "none"
+    raise UnknownAgentError(
+        f"unknown agent {spec!r}; installed agents ({ENTRY_POINT_GROUP} entry points): {listing}. "
+        "Pass an installed name, or package.module:Class for an unregistered agent."
+    )
+
+
+# -- the agents hanoi-env ships ---------------------------------------------------------------
+
+
+class ScriptedAgent:
+    """The scripted expert (:class:`hanoi_env.expert.ScriptedExpert`) as an agent.
+
+    PRIVILEGED: it reads the true block poses, so it is a reference (an upper bound on
+    what the controller can do), not an agent comparable to image-based ones. Reports
+    label it "scripted (privileged)". Keyword options are :class:`ExpertConfig` fields.
+    """
+
+    privileged = True
+    cameras: tuple[str, ...] = ()
+    planner_guided = False
+    label = "scripted"
+
+    def __init__(self, **expert_config: Any) -> None:
+        from hanoi_env.expert import ExpertConfig
+
+        try:
+            self._config = ExpertConfig(**expert_config)
+        except TypeError as err:
+            raise AgentLoadError(f"scripted agent: {err}") from err
+        self._expert = None
+
+    def reset(self, observation: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> None:
+        from hanoi_env.expert import ScriptedExpert
+
+        self._expert = ScriptedExpert.from_reset_info(info, self._config)
+
+    def act(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
+        if self._expert is None:
+            raise RuntimeError("ScriptedAgent.act() before reset()")
+        return self._expert.act(observation)
+
+
+class RandomAgent:
+    """Uniformly random actions in ``[-1, 1]^7`` (a floor for every metric).
+
+    Seeded from the episode seed (or ``seed=`` plus the episode seed), so runs repeat.
+    Reads no camera, so its env renders nothing.
+    """
+
+    privileged = False
+    cameras: tuple[str, ...] = ()
+    planner_guided = False
+    label = "random"
+
+    def __init__(self, seed: int = 0) -> None:
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise AgentLoadError(f"random agent: seed must be an integer, got {seed!r}")
+        self._seed = seed
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self, observation: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> None:
+        self._rng = np.random.default_rng([self._seed, int(info.get("episode_seed", 0))])
+
+    def act(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
+        return self._rng.uniform(-1.0, 1.0, 7).astype(np.float32)

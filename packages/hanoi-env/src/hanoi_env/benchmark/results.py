@@ -1,0 +1,319 @@
+"""Results files: JSON Lines, one file per agent and setting, streamed and resumable.
+
+Format ``hanoi-bench-results``, version 1. Each line is one JSON object with a ``type``.
+Line 1 is the header; then one ``episode`` line per finished episode, written (and
+fsync'ed) as the episode ends, in completion order; then one ``segment`` line per
+invocation that ran episodes (a resumed file has several). A reader sorts episodes by
+``episode``. A last line without its newline (the writer was killed mid-line) is
+dropped by readers and removed by ``--resume``. No value is NaN or infinite.
+
+## header
+
+| key | meaning |
+|---|---|
+| ``type``, ``format``, ``version`` | ``"header"``, ``"hanoi-bench-results"``, ``1`` |
+| ``hanoi_env_version`` | version of hanoi-env that wrote the file |
+| ``created_at`` | UTC, ISO 8601 |
+| ``agent`` | ``name``, ``target`` (``module:attr``), ``options`` (keyword arguments), ``distribution`` (``"pkg version"`` or null), ``label`` (report name, "(privileged)" included), ``privileged``, ``cameras``, ``planner_guided`` |
+| ``setting`` | ``name`` (``move``/``hanoi3``/``hanoi4``/``hanoi5``), ``n_blocks``, ``task``, ``title``, ``start`` (``tower``/``random``) |
+| ``key`` | ``name`` for tower starts, ``name-random`` otherwise |
+| ``env`` | the env's arguments: ``n_blocks``, ``task``, ``obs_mode``, ``cameras``, ``camera_size``, ``no_progress_limit``, ``illegal_move`` |
+| ``limits`` | ``max_steps``, ``max_seconds`` (null: none) |
+| ``base_seed``, ``episodes``, ``seeds`` | N and the reset seed of each episode index |
+| ``specs_sha256`` | digest of every episode's seed, initial and goal configuration |
+| ``host``, ``python`` | where the file was created |
+
+``--resume`` requires every key except ``created_at``, ``host``, ``python``,
+``agent.distribution`` and ``agent.label`` to match.
+
+## episode
+
+| key | meaning |
+|---|---|
+| ``episode``, ``seed`` | index (0..N-1) and reset seed |
+| ``initial``, ``goal`` | configurations, area -> block ids bottom to top |
+| ``start`` | ``sha256`` (16 hex digits of the rounded physics state after reset) and ``block_pos`` (block id -> x, y, z): equal for every agent on the same spec |
+| ``optimal_moves`` | optimal plan length; ``subtasks_total`` = 2 x that |
+| ``success`` | goal reached (detector) |
+| ``subtasks_completed``, ``subtasks_total``, ``advancement`` | detector's high-water mark, total, their ratio |
+| ``termination`` | ``success``, ``illegal_move``, ``no_progress`` (750 steps without a sub-task), ``time_limit`` (``--max-steps``/``--max-seconds``), ``agent_error`` |
+| ``violation`` | the detector's illegal-move message, or null |
+| ``error`` | ``{"message", "traceback"}`` for ``agent_error``, else null |
+| ``steps``, ``sim_time_s`` | control steps and steps / 20 Hz |
+| ``wall_time_s`` | wall-clock duration: agent reset + all steps (env reset excluded) |
+| ``agent_time_s`` | time spent inside the agent's ``act`` |
+| ``final_state`` | the detector's last settled configuration |
+| ``commands`` | planner-guided agents only: the commands given, in order |
+| ``energy`` | see :mod:`hanoi_env.benchmark.energy`; ``{"available": false, "reason"}`` when not measured per episode (energy-meter missing, or episodes ran concurrently) |
+| ``video`` | path of the MP4, or null |
+| ``worker`` | ``host:pid`` that ran it; ``finished_at``: UTC time |
+
+## segment
+
+``started_at``, ``ended_at``, ``status`` (``completed``, ``interrupted``, ``failed``),
+``mode`` (``serial``, ``processes``, ``ray``), ``workers``, ``episodes`` (indices run in
+this invocation), ``wall_time_s``, ``idle`` (energy-meter idle baseline or null),
+``energy`` (the energy object of the whole segment, all concurrent episodes together;
+reports share it over the segment's episodes when per-episode energy is unavailable) and
+``power_trace`` (device -> ``{"t", "power_w"}``, seconds from the segment start).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import socket
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TextIO
+
+from hanoi_env.benchmark.errors import (
+    ResultsExistError,
+    ResultsFormatError,
+    ResultsVersionError,
+    ResumeMismatchError,
+)
+from hanoi_env.benchmark.settings import EpisodeSpec
+
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "ResultsFile",
+    "ResultsWriter",
+    "make_header",
+    "read_results",
+    "specs_digest",
+]
+
+FORMAT = "hanoi-bench-results"
+VERSION = 1
+EPISODE_KEYS = ("episode", "seed", "success", "subtasks_completed", "subtasks_total", "advancement",
+                "termination", "steps", "wall_time_s")
+_IGNORED_ON_RESUME = {"created_at", "host", "python", "type"}
+_AGENT_IGNORED = {"distribution", "label"}
+
+
+def now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def specs_digest(specs: Sequence[EpisodeSpec]) -> str:
+    text = json.dumps([s.to_dict() for s in specs], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def make_header(*, agent: Mapping[str, Any], setting: Mapping[str, Any], key: str, env: Mapping[str, Any],
+                limits: Mapping[str, Any], base_seed: int, specs: Sequence[EpisodeSpec]) -> dict[str, Any]:
+    """The header line of a new results file (see the module docstring)."""
+    from hanoi_env import __version__
+
+    return {
+        "type": "header", "format": FORMAT, "version": VERSION, "hanoi_env_version": __version__,
+        "created_at": now(), "agent": dict(agent), "setting": dict(setting), "key": key, "env": dict(env),
+        "limits": dict(limits), "base_seed": base_seed, "episodes": len(specs),
+        "seeds": [s.seed for s in specs], "specs_sha256": specs_digest(specs),
+        "host": socket.gethostname(), "python": platform.python_version(),
+    }
+
+
+def _dumps(record: Mapping[str, Any]) -> str:
+    try:
+        return json.dumps(record, allow_nan=False, separators=(",", ":"))
+    except ValueError as err:
+        raise ValueError(f"results record has a NaN or infinite value: {err}") from err
+
+
+@dataclass
+class ResultsFile:
+    """A parsed results file: its header, episodes sorted by index, and segments."""
+
+    path: Path
+    header: dict[str, Any]
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    segments: list[dict[str, Any]] = field(default_factory=list)
+    dropped_partial_line: bool = False
+    unterminated: bool = False  # the file does not end with a newline (appending needs a rewrite)
+
+    @property
+    def done(self) -> set[int]:
+        return {r["episode"] for r in self.episodes}
+
+    @property
+    def complete(self) -> bool:
+        return len(self.episodes) == self.header["episodes"]
+
+
+def check_header(header: Any, where: str) -> dict[str, Any]:
+    if not isinstance(header, dict) or header.get("type") != "header" or header.get("format") != FORMAT:
+        found = header.get("format", header.get("type")) if isinstance(header, dict) else type(header).__name__
+        raise ResultsFormatError(f"{where}: not a {FORMAT} file (first line has format {found!r})")
+    if header.get("version") != VERSION:
+        raise ResultsVersionError(
+            f"{where}: written in {FORMAT} version {header.get('version')!r} (by hanoi-env "
+            f"{header.get('hanoi_env_version', '?')}); this hanoi-env reads version {VERSION} only. "
+            "Re-run the episodes with this version, or report it with the version that wrote it."
+        )
+    for key in ("agent", "setting", "key", "episodes", "seeds"):
+        if key not in header:
+            raise ResultsFormatError(f"{where}: header lacks {key!r}")
+    return header
+
+
+def read_results(path: Path | str) -> ResultsFile:
+    """Parse a results file; raises :class:`ResultsFormatError` (or ``ResultsVersionError``)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ResultsFormatError(f"cannot read results file {path}: {err.strerror or err}") from err
+    lines = text.split("\n")
+    unterminated = bool(lines[-1].strip())  # the last line has no newline: the writer was killed
+    partial = False
+    records: list[tuple[int, Any]] = []
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            records.append((n, json.loads(line)))
+        except json.JSONDecodeError as err:
+            if n == len(lines) and unterminated:
+                partial = True  # killed mid-line: dropped
+                continue
+            raise ResultsFormatError(f"{path}:{n}: not valid JSON ({err.msg})") from err
+    if not records:
+        raise ResultsFormatError(f"{path}: empty file, not a {FORMAT} file")
+    header = check_header(records[0][1], str(path))
+    rf = ResultsFile(path, header, dropped_partial_line=partial, unterminated=unterminated)
+    seen: dict[int, int] = {}
+    for n, rec in records[1:]:
+        kind = rec.get("type") if isinstance(rec, dict) else None
+        if kind == "episode":
+            missing = [k for k in EPISODE_KEYS if k not in rec]
+            if missing:
+                raise ResultsFormatError(f"{path}:{n}: episode record lacks {missing}")
+            i = rec["episode"]
+            if not isinstance(i, int) or not 0 <= i < header["episodes"]:
+                raise ResultsFormatError(f"{path}:{n}: episode index {i!r} outside 0..{header['episodes'] - 1}")
+            if i in seen:
+                raise ResultsFormatError(f"{path}:{n}: episode {i} recorded twice (first on line {seen[i]})")
+            if rec["seed"] != header["seeds"][i]:
+                raise ResultsFormatError(
+                    f"{path}:{n}: episode {i} has seed {rec['seed']}, the header says {header['seeds'][i]}"
+                )
+            seen[i] = n
+            rf.episodes.append(rec)
+        elif kind == "segment":
+            rf.segments.append(rec)
+        else:
+            raise ResultsFormatError(f"{path}:{n}: unknown record type {kind!r}")
+    rf.episodes.sort(key=lambda r: r["episode"])
+    return rf
+
+
+def header_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
+    """What differs between two headers in the keys that ``--resume`` requires to match."""
+    diffs = []
+    for key in sorted((set(old) | set(new)) - _IGNORED_ON_RESUME):
+        a, b = old.get(key), new.get(key)
+        if key == "agent" and isinstance(a, dict) and isinstance(b, dict):
+            a = {k: v for k, v in a.items() if k not in _AGENT_IGNORED}
+            b = {k: v for k, v in b.items() if k not in _AGENT_IGNORED}
+        if a != b:
+            if key == "seeds":
+                diffs.append(f"seeds: file has {len(a or [])} seeds from {(a or [None])[0]}, "
+                             f"this run {len(b or [])} from {(b or [None])[0]}")
+            else:
+                diffs.append(f"{key}: file {json.dumps(a)} vs this run {json.dumps(b)}")
+    return diffs
+
+
+class ResultsWriter:
+    """Appends records to a results file, one fsync'ed line each.
+
+    Opening: a missing or empty file gets ``header``. An existing one needs ``resume``
+    (its header must match, see :func:`header_differences`; a partial last line is
+    removed; :attr:`done` lists the finished episodes) or ``overwrite``.
+    """
+
+    def __init__(self, path: Path | str, header: Mapping[str, Any], *, resume: bool = False,
+                 overwrite: bool = False) -> None:
+        self.path = Path(path)
+        self.header = dict(header)
+        self.existing: ResultsFile | None = None
+        self.created = False  # True when this writer created the file
+        self._f: TextIO | None = None
+        exists = self.path.exists() and self.path.stat().st_size > 0
+        if exists and not overwrite:
+            if not resume:
+                raise ResultsExistError(
+                    f"results file {self.path} exists; pass --resume to continue it or --overwrite to start over"
+                )
+            try:
+                existing = read_results(self.path)
+            except ResultsVersionError as err:
+                raise ResultsVersionError(f"cannot resume: {err}") from err
+            diffs = header_differences(existing.header, self.header)
+            if diffs:
+                raise ResumeMismatchError(
+                    f"cannot resume {self.path}: it was recorded with different settings:\n  - "
+                    + "\n  - ".join(diffs)
+                    + "\nUse the same arguments as that run, another --out, or --overwrite."
+                )
+            self.existing = existing
+            self.header = existing.header
+            if existing.unterminated:
+                self._rewrite(existing)
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.created = True
+            with open(self.path, "w") as f:
+                f.write(_dumps(self.header) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+        self._f = open(self.path, "a")  # noqa: SIM115  (kept open; closed in close())
+
+    def _rewrite(self, existing: ResultsFile) -> None:
+        tmp = self.path.with_suffix(self.path.suffix + ".tmp")
+        with open(tmp, "w") as f:
+            for rec in [existing.header, *existing.episodes, *existing.segments]:
+                f.write(_dumps(rec) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
+
+    @property
+    def done(self) -> set[int]:
+        return self.existing.done if self.existing is not None else set()
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        if self._f is None:
+            raise ValueError(f"results writer for {self.path} is closed")
+        self._f.write(_dumps(record) + "\n")
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+    def __enter__(self) -> ResultsWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def iter_result_paths(paths: Iterable[Path | str]) -> list[Path]:
+    """Files named, plus ``*.jsonl`` inside folders named (sorted)."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out.extend(sorted(p.rglob("*.jsonl")))
+        else:
+            out.append(p)
+    return out

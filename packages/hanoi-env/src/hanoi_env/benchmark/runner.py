@@ -1,0 +1,258 @@
+"""The episode loop: one agent, one env, one :class:`EpisodeSpec` -> one results row.
+
+The harness, not the agent, reads the step info (the evaluation detector). Per step it
+calls the agent (with the observation keys the agent declared, and the current command
+for planner-guided agents), checks the action, steps the env, and stops on the first of:
+success or illegal move (env ``terminated``), no progress for ``no_progress_limit`` steps
+(env ``truncated``), the optional step or wall-time limit (``time_limit``), or an
+exception raised by the agent or an invalid action (``agent_error``, with the message).
+
+The row's fields are documented in :mod:`hanoi_env.benchmark.results`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import socket
+import time
+import traceback
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hanoi_env.benchmark.agents import AgentRef, AgentRequirements
+from hanoi_env.benchmark.errors import UsageError
+from hanoi_env.benchmark.settings import EpisodeSpec, Setting
+from hanoi_env.benchmark.video import VIDEO_CAMERAS, EpisodeVideo
+from hanoi_env.task import Configuration
+
+__all__ = ["TERMINATIONS", "EnvConfig", "EpisodeLimits", "EpisodeRunner", "WorkerConfig", "run_episode"]
+
+TERMINATIONS = ("success", "illegal_move", "no_progress", "time_limit", "agent_error")
+CONTROL_HZ = 20
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """How the harness makes ``HanoiRobosuite-v0`` for one agent and setting."""
+
+    n_blocks: int
+    task: str
+    obs_mode: str
+    cameras: tuple[str, ...]
+    camera_size: int = 256
+    no_progress_limit: int = 750
+    illegal_move: str = "fail"
+
+    @classmethod
+    def for_agent(cls, setting: Setting, req: AgentRequirements, camera_size: int = 256,
+                  no_progress_limit: int = 750) -> EnvConfig:
+        if isinstance(camera_size, bool) or not isinstance(camera_size, int) or not 16 <= camera_size <= 2048:
+            raise UsageError(f"camera size must be an integer from 16 to 2048, got {camera_size!r}")
+        if isinstance(no_progress_limit, bool) or not isinstance(no_progress_limit, int) or no_progress_limit < 1:
+            raise UsageError(f"no-progress limit must be a positive integer, got {no_progress_limit!r}")
+        return cls(setting.n_blocks, setting.task, req.obs_mode, req.cameras, camera_size, no_progress_limit)
+
+    def make(self, cameras: tuple[str, ...] | None = None):
+        import gymnasium as gym
+
+        import hanoi_env  # noqa: F401  (registers the env)
+
+        return gym.make(
+            "HanoiRobosuite-v0", n_blocks=self.n_blocks, task=self.task, obs_mode=self.obs_mode,
+            cameras=self.cameras if cameras is None else cameras, camera_size=self.camera_size,
+            no_progress_limit=self.no_progress_limit, illegal_move=self.illegal_move,
+            disable_env_checker=True,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"n_blocks": self.n_blocks, "task": self.task, "obs_mode": self.obs_mode,
+                "cameras": list(self.cameras), "camera_size": self.camera_size,
+                "no_progress_limit": self.no_progress_limit, "illegal_move": self.illegal_move}
+
+
+@dataclass(frozen=True)
+class EpisodeLimits:
+    """Optional limits on top of the env's no-progress rule (``None``: no limit)."""
+
+    max_steps: int | None = None
+    max_seconds: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_steps is not None and (isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or self.max_steps < 1):
+            raise UsageError(f"max steps must be a positive integer, got {self.max_steps!r}")
+        if self.max_seconds is not None and not (isinstance(self.max_seconds, int | float) and math.isfinite(self.max_seconds) and self.max_seconds > 0):
+            raise UsageError(f"max seconds must be a positive number, got {self.max_seconds!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"max_steps": self.max_steps, "max_seconds": self.max_seconds}
+
+
+def physics_fingerprint(env, block_ids) -> dict[str, Any]:
+    """What the episode starts from: a digest of the full physics state and the block positions."""
+    scene = env.unwrapped.scene
+    data = scene.sim.data
+    qpos = np.round(np.asarray(data.qpos, dtype=np.float64), 9) + 0.0  # + 0.0: no negative zeros
+    blocks = {str(b): [round(float(v), 5) for v in data.body_xpos[scene.block_body_ids[b]]] for b in block_ids}
+    return {"sha256": hashlib.sha256(qpos.tobytes()).hexdigest()[:16], "block_pos": blocks}
+
+
+def _check_action(action: Any) -> np.ndarray:
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (7,):
+        raise ValueError(f"the agent returned an action of shape {a.shape}; expected (7,)")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"the agent returned a non-finite action {a.tolist()}")
+    return a
+
+
+def _error_text(err: BaseException) -> dict[str, str]:
+    tb = "".join(traceback.format_exception(type(err), err, err.__traceback__))
+    return {"message": f"{type(err).__name__}: {err}", "traceback": tb[-4000:]}
+
+
+def run_episode(env, agent, req: AgentRequirements, spec: EpisodeSpec, *, limits: EpisodeLimits = EpisodeLimits(),
+                energy=None, video: EpisodeVideo | None = None) -> dict[str, Any]:
+    """Play one episode; returns its results row (without ``energy`` when ``energy`` is None).
+
+    ``energy`` is an :class:`~hanoi_env.benchmark.energy.EnergySession`: a window spans
+    the agent's reset and every step (env reset excluded).
+    """
+    obs, info = env.reset(seed=spec.seed, options=spec.reset_options())
+    start = physics_fingerprint(env, Configuration.from_mapping(spec.initial).blocks)
+    keys = req.observation_keys()
+    agent_info = {**info, "episode_seed": spec.seed}
+    guided = req.planner_guided
+    command = spec.first_command() if guided else None
+    commands = [command] if guided else None
+    subtasks_total = 2 * spec.optimal_moves
+    step_info: Mapping[str, Any] = {}
+    steps, agent_time = 0, 0.0
+    termination: str | None = None
+    error: dict[str, str] | None = None
+    window = f"episode-{spec.index}"
+    if video is not None:
+        video.write(obs, command or spec.first_command())
+    if energy is not None:
+        energy.begin(window)
+    t0 = time.perf_counter()
+    try:
+        try:
+            agent.reset({k: obs[k] for k in keys}, agent_info)
+        except Exception as err:
+            termination, error = "agent_error", _error_text(err)
+        max_steps, max_seconds = limits.max_steps, limits.max_seconds
+        while termination is None:
+            ta = time.perf_counter()
+            try:
+                view = {k: obs[k] for k in keys}
+                action = _check_action(agent.act(view, command) if guided else agent.act(view))
+            except Exception as err:
+                termination, error = "agent_error", _error_text(err)
+                break
+            agent_time += time.perf_counter() - ta
+            obs, _, terminated, truncated, step_info = env.step(action)
+            steps += 1
+            if guided and step_info["current_command"] != command:
+                command = step_info["current_command"]
+                commands.append(command)  # type: ignore[union-attr]
+            if video is not None:
+                video.write(obs, step_info["current_command"])
+            if terminated or truncated:
+                termination = step_info.get("termination") or ("success" if step_info.get("success") else "no_progress")
+            elif (max_steps is not None and steps >= max_steps) or (
+                max_seconds is not None and time.perf_counter() - t0 >= max_seconds
+            ):
+                termination = "time_limit"
+    finally:
+        wall = time.perf_counter() - t0
+        energy_doc = energy.end(window) if energy is not None else None
+        if video is not None:
+            video.close()
+    completed = int(step_info.get("subtasks_completed", 0))
+    row: dict[str, Any] = {
+        "type": "episode",
+        "episode": spec.index,
+        "seed": spec.seed,
+        "initial": spec.initial,
+        "goal": spec.goal,
+        "start": start,
+        "optimal_moves": spec.optimal_moves,
+        "success": bool(step_info.get("success", False)) and termination == "success",
+        "subtasks_completed": completed,
+        "subtasks_total": subtasks_total,
+        "advancement": completed / subtasks_total if subtasks_total else 1.0,
+        "termination": termination,
+        "violation": step_info.get("violation"),
+        "error": error,
+        "steps": steps,
+        "sim_time_s": steps / CONTROL_HZ,
+        "wall_time_s": round(wall, 4),
+        "agent_time_s": round(agent_time, 4),
+        "final_state": step_info.get("symbolic_state", spec.initial),
+        "video": str(video.path) if video is not None else None,
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
+        "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+    if guided:
+        row["commands"] = commands
+    if energy_doc is not None:
+        row["energy"] = energy_doc
+    return row
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    """Everything a process needs to run episodes of one agent and setting (picklable)."""
+
+    agent: AgentRef
+    env: EnvConfig
+    limits: EpisodeLimits = EpisodeLimits()
+    video_dir: str | None = None
+    video_episodes: frozenset[int] = field(default_factory=frozenset)
+    video_prefix: str = "episode"
+
+
+class EpisodeRunner:
+    """Holds one agent and its env(s) in one process; :meth:`run` plays a spec.
+
+    Episodes picked for video get a second env that renders both cameras (the agent
+    still sees only the keys it declared).
+    """
+
+    def __init__(self, config: WorkerConfig) -> None:
+        self.config = config
+        self.requirements = config.agent.requirements()
+        self.agent = config.agent.build()
+        self._envs: dict[bool, Any] = {}
+
+    def _env(self, video: bool):
+        if video not in self._envs:
+            cams = tuple(dict.fromkeys((*self.config.env.cameras, *VIDEO_CAMERAS))) if video else None
+            self._envs[video] = self.config.env.make(cameras=cams)
+        return self._envs[video]
+
+    def video_path(self, spec: EpisodeSpec) -> Path | None:
+        if self.config.video_dir is None or spec.index not in self.config.video_episodes:
+            return None
+        return Path(self.config.video_dir) / f"{self.config.video_prefix}{spec.index:03d}.mp4"
+
+    def run(self, spec: EpisodeSpec, energy=None) -> dict[str, Any]:
+        path = self.video_path(spec)
+        video = EpisodeVideo(path) if path is not None else None
+        return run_episode(self._env(video is not None), self.agent, self.requirements, spec,
+                           limits=self.config.limits, energy=energy, video=video)
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+        close = getattr(self.agent, "close", None)
+        if callable(close):
+            close()

@@ -1,0 +1,161 @@
+"""One benchmark run: an agent on a setting, N fixed episodes, streamed to a results file.
+
+:func:`run_benchmark` resolves the agent, computes the episode list, opens (or resumes)
+the results file ``OUT/<agent>_<setting>.jsonl``, runs the episodes not yet in it through
+the chosen executor, writes each row the moment it arrives, and finally writes a
+``segment`` record (with the run's energy and power trace). Ctrl-C keeps every finished
+episode; ``--resume`` continues from there.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hanoi_env.benchmark.agents import resolve_agent
+from hanoi_env.benchmark.energy import EnergySession, energy_unavailable, summarise_window
+from hanoi_env.benchmark.errors import AgentUnavailableError, UsageError
+from hanoi_env.benchmark.parallel import make_executor
+from hanoi_env.benchmark.results import ResultsWriter, make_header, now
+from hanoi_env.benchmark.runner import EnvConfig, EpisodeLimits, WorkerConfig
+from hanoi_env.benchmark.settings import check_start, episode_specs, get_setting, setting_key
+
+__all__ = ["RunOptions", "RunSummary", "results_path", "run_benchmark"]
+
+
+@dataclass
+class RunOptions:
+    """Arguments of one run (the ``hanoi-bench run`` options for one setting)."""
+
+    agent: str
+    setting: str
+    agent_options: Mapping[str, Any] = field(default_factory=dict)
+    start: str = "tower"
+    episodes: int = 50
+    seed: int = 0
+    out: Path = Path("results")
+    resume: bool = False
+    overwrite: bool = False
+    workers: int = 1
+    ray: str | None = None
+    video: int = 0
+    camera_size: int = 256
+    max_steps: int | None = None
+    max_seconds: float | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.resume and self.overwrite:
+            raise UsageError("--resume and --overwrite exclude each other")
+        if isinstance(self.video, bool) or not isinstance(self.video, int) or self.video < 0:
+            raise UsageError(f"--video must be an integer >= 0, got {self.video!r}")
+
+
+@dataclass
+class RunSummary:
+    path: Path
+    label: str
+    key: str
+    episodes: int  # in the file now
+    new: int  # run by this call
+    successes: int
+    status: str
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-") or "agent"
+
+
+def results_path(out: Path | str, agent: str, key: str) -> Path:
+    """``OUT/<agent>_<setting key>.jsonl``."""
+    return Path(out) / f"{_safe(agent)}_{key}.jsonl"
+
+
+def _concurrency_reason(executor) -> str | None:
+    if executor.mode == "processes":
+        return (f"episodes ran concurrently in {executor.workers} worker processes, so per-episode energy "
+                "cannot be separated; the segment record has the whole run's energy")
+    if executor.mode == "ray":
+        return (f"episodes ran on Ray ({executor.address}), so per-episode energy cannot be separated; "
+                "the segment record has this machine's energy only")
+    return None
+
+
+def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
+    """Run (or resume) one agent on one setting; see the module docstring."""
+    ref = resolve_agent(opts.agent, opts.agent_options)
+    reason = ref.availability()
+    if reason is not None:
+        raise AgentUnavailableError(f"agent {ref.name!r} cannot run here: {reason}")
+    req = ref.requirements()
+    setting = get_setting(opts.setting)
+    start = check_start(opts.start)
+    key = setting_key(setting.name, start)
+    specs = episode_specs(setting, start, opts.episodes, opts.seed)
+    env_cfg = EnvConfig.for_agent(setting, req, opts.camera_size)
+    limits = EpisodeLimits(opts.max_steps, opts.max_seconds)
+    label = ref.label()
+    header = make_header(
+        agent={**ref.to_dict(), "label": label, **req.to_dict()},
+        setting={**setting.to_dict(), "start": start}, key=key, env=env_cfg.to_dict(),
+        limits=limits.to_dict(), base_seed=opts.seed, specs=specs,
+    )
+    path = results_path(opts.out, ref.name, key)
+    writer = ResultsWriter(path, header, resume=opts.resume, overwrite=opts.overwrite)
+    done = writer.done
+    todo = [s for s in specs if s.index not in done]
+    successes = sum(bool(r["success"]) for r in writer.existing.episodes) if writer.existing else 0
+    worker_cfg = WorkerConfig(
+        ref, env_cfg, limits, video_dir=str(Path(opts.out) / "videos"),
+        video_episodes=frozenset(range(min(opts.video, len(specs)))), video_prefix=f"{_safe(ref.name)}_{key}_ep",
+    )
+    if not todo:
+        writer.close()
+        return RunSummary(path, label, key, len(done), 0, successes, "completed")
+
+    executor = make_executor(worker_cfg, workers=opts.workers, ray_address=opts.ray,
+                             energy=energy if energy.available else None)
+    per_episode_reason = _concurrency_reason(executor) or energy.reason or "energy not measured"
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(specs), initial=len(done), desc=f"{ref.name} {key}", unit="ep",
+               disable=not opts.progress, dynamic_ncols=True)
+    segment_window = f"segment-{ref.name}-{key}-{time.monotonic_ns()}"
+    energy.begin(segment_window)
+    started_at, t0 = now(), time.perf_counter()
+    ran: list[int] = []
+    status = "failed"
+    try:
+        with executor:
+            for row in executor.run(todo):
+                if "energy" not in row:
+                    row["energy"] = energy_unavailable(per_episode_reason)
+                writer.write(row)
+                ran.append(row["episode"])
+                successes += bool(row["success"])
+                bar.update(1)
+                bar.set_postfix(success=f"{successes}/{len(done) + len(ran)}")
+        status = "completed"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    finally:
+        bar.close()
+        result = energy.end_raw(segment_window)
+        segment: dict[str, Any] = {
+            "type": "segment", "started_at": started_at, "ended_at": now(), "status": status,
+            "mode": executor.mode, "workers": executor.workers, "episodes": ran,
+            "wall_time_s": round(time.perf_counter() - t0, 3), "idle": energy.idle,
+            "energy": summarise_window(result) if result is not None else energy_unavailable(energy.reason or "not measured"),
+            "power_trace": energy.power_trace(result.start_s, result.start_s + result.duration_s) if result is not None else {},
+        }
+        if ran or status != "failed":
+            writer.write(segment)
+        writer.close()
+        if not ran and status == "failed" and writer.created:
+            path.unlink(missing_ok=True)  # nothing ran (e.g. the agent failed to build): leave no file
+    return RunSummary(path, label, key, len(done) + len(ran), len(ran), successes, status)

@@ -1,0 +1,146 @@
+"""Benchmark settings and the fixed episode list of each.
+
+A setting is a task family; a start mode (``tower`` or ``random``) says where episodes
+begin. :func:`episode_specs` turns (setting, start, N, base seed) into N
+:class:`EpisodeSpec` — each an explicit initial and goal configuration plus the seed
+passed to ``env.reset`` (which draws the block position noise) — so every agent run with
+the same arguments sees exactly the same initial states, in any process. The specs are
+computed here, in pure Python, and recorded in every results row.
+
+| setting | blocks | episode |
+|---|---|---|
+| ``move`` | 3 | one pick-and-place of the optimal 3-block solution (the paper's Individual Move); tower start: move ``i mod 7`` of the standard game (so N=50 covers all seven about equally); random start: the first optimal move from a random valid configuration toward the right-hand tower |
+| ``hanoi3`` | 3 | a full game to the tower on the right area |
+| ``hanoi4`` | 4 | the same with 4 blocks (not in the paper's training data) |
+| ``hanoi5`` | 5 | the same with 5 blocks (ours; the paper stops at 4) |
+
+Seeds: episode ``i`` uses ``base_seed + i``. Random starts draw the configuration from
+``random.Random(f"{setting}:{seed}")``, never the goal itself.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from hanoi_env.benchmark.errors import UnknownSettingError, UsageError
+from hanoi_env.task import Configuration, optimal_distance, sample_configuration, solve, solve_tower
+
+__all__ = ["SETTINGS", "STARTS", "EpisodeSpec", "Setting", "episode_specs", "get_setting", "setting_key"]
+
+STARTS = ("tower", "random")
+
+
+@dataclass(frozen=True)
+class Setting:
+    """A task family of the benchmark."""
+
+    name: str
+    n_blocks: int
+    task: str  # the env's ``task`` ("hanoi" or "move")
+    title: str  # as in the paper's tables
+
+    @property
+    def block_ids(self) -> tuple[int, ...]:
+        return tuple(range(1, self.n_blocks + 1))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "n_blocks": self.n_blocks, "task": self.task, "title": self.title}
+
+
+SETTINGS: dict[str, Setting] = {
+    s.name: s
+    for s in (
+        Setting("move", 3, "move", "Individual Move"),
+        Setting("hanoi3", 3, "hanoi", "3-Block Hanoi"),
+        Setting("hanoi4", 4, "hanoi", "4-Block Hanoi"),
+        Setting("hanoi5", 5, "hanoi", "5-Block Hanoi"),
+    )
+}
+
+
+def get_setting(name: str) -> Setting:
+    """The setting called ``name`` (raises :class:`UnknownSettingError` listing the valid ones)."""
+    try:
+        return SETTINGS[name]
+    except KeyError:
+        raise UnknownSettingError(
+            f"unknown setting {name!r}; choose from {', '.join(SETTINGS)} (or 'all')"
+        ) from None
+
+
+def check_start(start: str) -> str:
+    if start not in STARTS:
+        raise UnknownSettingError(f"unknown start {start!r}; choose 'tower' or 'random'")
+    return start
+
+
+def setting_key(name: str, start: str) -> str:
+    """``hanoi3`` for tower starts, ``hanoi3-random`` for random ones (file names, report rows)."""
+    return name if start == "tower" else f"{name}-{start}"
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode: index, reset seed, initial and goal configuration (area -> ids, bottom to top)."""
+
+    index: int
+    seed: int
+    initial: Mapping[str, list[int]]
+    goal: Mapping[str, list[int]]
+
+    def reset_options(self) -> dict[str, Any]:
+        return {"initial": {a: list(s) for a, s in self.initial.items()},
+                "goal": {a: list(s) for a, s in self.goal.items()}}
+
+    @property
+    def optimal_moves(self) -> int:
+        return optimal_distance(Configuration.from_mapping(self.initial), Configuration.from_mapping(self.goal))
+
+    def first_command(self) -> str | None:
+        """The first sub-task command of the optimal plan (what a planner-guided agent gets first)."""
+        plan = solve(Configuration.from_mapping(self.initial), Configuration.from_mapping(self.goal))
+        return plan[0].pick_command() if plan else None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"index": self.index, "seed": self.seed, "initial": dict(self.initial), "goal": dict(self.goal)}
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any]) -> EpisodeSpec:
+        return cls(int(doc["index"]), int(doc["seed"]), dict(doc["initial"]), dict(doc["goal"]))
+
+
+def _spec(setting: Setting, start: str, index: int, seed: int) -> EpisodeSpec:
+    ids = setting.block_ids
+    tower_goal = Configuration.tower(ids, "right")
+    if setting.task == "move":
+        if start == "tower":
+            plan = solve_tower(list(ids))
+            config = Configuration.tower(ids, "left")
+            for m in plan[: index % len(plan)]:
+                config = config.apply(m)
+            move = plan[index % len(plan)]
+        else:
+            config = sample_configuration(ids, random.Random(f"{setting.name}:{seed}"), exclude=[tower_goal])
+            move = solve(config, tower_goal)[0]
+        initial, goal = config, config.apply(move)
+    else:
+        goal = tower_goal
+        if start == "tower":
+            initial = Configuration.tower(ids, "left")
+        else:
+            initial = sample_configuration(ids, random.Random(f"{setting.name}:{seed}"), exclude=[goal])
+    return EpisodeSpec(index, seed, initial.to_mapping(), goal.to_mapping())
+
+
+def episode_specs(setting: str | Setting, start: str = "tower", episodes: int = 50, base_seed: int = 0) -> list[EpisodeSpec]:
+    """The fixed episode list of a setting (see the module docstring)."""
+    s = setting if isinstance(setting, Setting) else get_setting(setting)
+    check_start(start)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise UsageError(f"episodes must be a positive integer, got {episodes!r}")
+    if isinstance(base_seed, bool) or not isinstance(base_seed, int) or base_seed < 0:
+        raise UsageError(f"seed must be an integer >= 0, got {base_seed!r}")
+    return [_spec(s, start, i, base_seed + i) for i in range(episodes)]
