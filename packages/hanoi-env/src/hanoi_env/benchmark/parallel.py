@@ -22,7 +22,7 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from hanoi_env.benchmark.errors import BenchmarkError, UsageError
-from hanoi_env.benchmark.runner import EpisodeRunner, WorkerConfig
+from hanoi_env.benchmark.runner import EpisodeRunner, WorkerConfig, quiet_robosuite
 from hanoi_env.benchmark.settings import EpisodeSpec
 
 __all__ = ["ProcessExecutor", "RayExecutor", "SerialExecutor", "make_executor"]
@@ -60,19 +60,13 @@ _WORKER: EpisodeRunner | None = None
 _CLOSE_REGISTERED = False
 
 
-def _quiet_robosuite() -> None:
-    import logging
-
-    logging.getLogger("robosuite").setLevel(logging.ERROR)
-
-
 def _process_episode(config: WorkerConfig, spec: dict[str, Any]) -> dict[str, Any]:
     """Run one episode in a pool process (the runner is built on the first call and kept)."""
     global _WORKER
     if _WORKER is None or _WORKER.config != config:
         if _WORKER is not None:
             _WORKER.close()
-        _quiet_robosuite()
+        quiet_robosuite()
         _WORKER = EpisodeRunner(config)
     row = _WORKER.run(EpisodeSpec.from_dict(spec))
     global _CLOSE_REGISTERED
@@ -149,7 +143,7 @@ class _RayEpisodeWorker:
     """The Ray actor: one agent and env(s), episodes one at a time."""
 
     def __init__(self, config: WorkerConfig) -> None:
-        _quiet_robosuite()
+        quiet_robosuite()
         self.runner = EpisodeRunner(config)
 
     def run(self, spec: dict[str, Any]) -> dict[str, Any]:

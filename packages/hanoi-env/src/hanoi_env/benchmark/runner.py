@@ -13,6 +13,7 @@ The row's fields are documented in :mod:`hanoi_env.benchmark.results`.
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 import os
 import socket
@@ -32,7 +33,16 @@ from hanoi_env.benchmark.settings import EpisodeSpec, Setting
 from hanoi_env.benchmark.video import VIDEO_CAMERAS, EpisodeVideo
 from hanoi_env.task import Configuration
 
-__all__ = ["TERMINATIONS", "EnvConfig", "EpisodeLimits", "EpisodeRunner", "WorkerConfig", "run_episode"]
+__all__ = [
+    "TERMINATIONS",
+    "EnvConfig",
+    "EpisodeLimits",
+    "EpisodeRunner",
+    "WorkerConfig",
+    "physics_fingerprint",
+    "quiet_robosuite",
+    "run_episode",
+]
 
 TERMINATIONS = ("success", "illegal_move", "no_progress", "time_limit", "agent_error")
 CONTROL_HZ = 20
@@ -92,6 +102,21 @@ class EpisodeLimits:
 
     def to_dict(self) -> dict[str, Any]:
         return {"max_steps": self.max_steps, "max_seconds": self.max_seconds}
+
+
+def _below_error(record: logging.LogRecord) -> bool:
+    return record.levelno >= logging.ERROR
+
+
+def quiet_robosuite() -> None:
+    """Show only robosuite's errors (its import and controller set-up warn on every env).
+
+    A filter on robosuite's logger, so it holds even though robosuite resets the level
+    when imported. Used by the CLI and the worker processes, not by library imports.
+    """
+    logger = logging.getLogger("robosuite_logs")
+    if _below_error not in logger.filters:
+        logger.addFilter(_below_error)
 
 
 def physics_fingerprint(env, block_ids) -> dict[str, Any]:

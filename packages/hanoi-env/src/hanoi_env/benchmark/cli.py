@@ -1,0 +1,328 @@
+"""``hanoi-bench``: run the paper's evaluation protocol on any installed agent.
+
+Commands::
+
+    hanoi-bench agents                          installed agents (entry points) and whether they can run
+    hanoi-bench settings                        the settings and their episodes
+    hanoi-bench run --agent NAME --setting S    N episodes (default 50) -> OUT/<agent>_<setting>.jsonl
+    hanoi-bench report RESULTS... --out DIR     Table II (+ Table I with --training), plots
+    hanoi-bench plans PLANS.jsonl...            Table III (+ Table IV) of text plans
+    hanoi-bench demo                            make demo: best agent, hanoi3, 3 episodes, a video, report
+    hanoi-bench reproduce                       make reproduce: everything, 50 episodes -> docs/RESULTS.md
+
+Exit status: 0 on success, 2 on bad input (unknown agent or setting, mismatched results
+file on ``--resume``, a results file of another version, a malformed plans file), 130
+when interrupted (finished episodes are kept; ``--resume`` continues).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from hanoi_env.benchmark.errors import BenchmarkError, UsageError
+
+__all__ = ["main"]
+
+
+def _agent_options(items: Sequence[str]) -> dict[str, Any]:
+    opts: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.isidentifier():
+            raise UsageError(f"--agent-opt expects KEY=VALUE with KEY a Python identifier, got {item!r}")
+        try:
+            opts[key] = json.loads(value)
+        except json.JSONDecodeError:
+            opts[key] = value
+    return opts
+
+
+def _settings(value: str) -> list[str]:
+    from hanoi_env.benchmark.settings import SETTINGS, get_setting
+
+    if value == "all":
+        return list(SETTINGS)
+    names = [v.strip() for v in value.split(",") if v.strip()]
+    for n in names:
+        get_setting(n)
+    if not names:
+        raise UsageError("--setting needs at least one setting name")
+    return names
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return v
+
+
+def _add_run_options(p: argparse.ArgumentParser, *, defaults_out: str) -> None:
+    p.add_argument("--start", choices=["tower", "random"], default="tower", help="initial configurations (default tower)")
+    p.add_argument("--episodes", type=_positive_int, default=50, help="episodes per setting (default 50)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="base seed: episode i uses seed+i (default 0)")
+    p.add_argument("--workers", type=_positive_int, default=1, help="local processes (default 1: this process)")
+    p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: an address for ray.init (e.g. auto), or 'local'")
+    p.add_argument("--video", type=_nonneg_int, default=0, metavar="K", help="record the first K episodes per setting to MP4")
+    p.add_argument("--no-energy", action="store_true", help="do not measure energy")
+    p.add_argument("--idle-seconds", type=float, default=10.0, help="idle baseline before the run (default 10; 0 skips)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hanoi-bench", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sub.add_parser("agents", help="list installed agents").add_argument("--json", action="store_true")
+    sub.add_parser("settings", help="list the settings")
+
+    p = sub.add_parser("run", help="run an agent on settings")
+    p.add_argument("--agent", required=True, help="an installed agent name, or package.module:Class")
+    p.add_argument("--agent-opt", action="append", default=[], metavar="KEY=VALUE",
+                   help="keyword argument for the agent (VALUE parsed as JSON when it is JSON)")
+    p.add_argument("--setting", required=True, help="move, hanoi3, hanoi4, hanoi5, a comma list, or all")
+    p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default results/)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true", help="continue existing results files")
+    g.add_argument("--overwrite", action="store_true", help="replace existing results files")
+    p.add_argument("--camera-size", type=_positive_int, default=256, help="camera images, pixels square (default 256)")
+    p.add_argument("--max-steps", type=_positive_int, help="end an episode after this many steps (time_limit)")
+    p.add_argument("--max-seconds", type=_positive_float, help="end an episode after this many wall seconds (time_limit)")
+    _add_run_options(p, defaults_out="results")
+
+    p = sub.add_parser("report", help="tables and plots from results files")
+    p.add_argument("results", nargs="+", type=Path, help="results .jsonl files or folders")
+    p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default report/)")
+    p.add_argument("--training", action="append", default=[], metavar="LABEL=FILE",
+                   help="energy-meter JSON of a training run (Table I); repeatable")
+    p.add_argument("--paper", action="store_true", help="add the paper's figures as comparison columns")
+    p.add_argument("--no-plots", action="store_true")
+
+    p = sub.add_parser("plans", help="classify text plans: optimal / suboptimal / invalid")
+    p.add_argument("plans", nargs="+", type=Path, help="plans JSONL files (see hanoi_env.benchmark.plans)")
+    p.add_argument("--out", type=Path, help="also write md/tex/csv tables and plan_verdicts.jsonl here")
+    p.add_argument("--paper", action="store_true", help="add the paper's figures as comparison columns")
+    p.add_argument("--details", action="store_true", help="print one verdict per plan")
+
+    p = sub.add_parser("demo", help="make demo: best available agent on hanoi3, with a video and the report")
+    p.add_argument("--out", type=Path, default=Path("outputs/demo"))
+    p.add_argument("--agent", help="agent to run (default: nsm if it can run here, else scripted)")
+    p.add_argument("--setting", default="hanoi3")
+    p.add_argument("--episodes", type=_positive_int, default=3)
+    p.add_argument("--video", type=_nonneg_int, default=1)
+    p.add_argument("--seed", type=_nonneg_int, default=0)
+    p.add_argument("--idle-seconds", type=float, default=5.0)
+    p.add_argument("--no-energy", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+
+    p = sub.add_parser("reproduce", help="make reproduce: every agent and setting, 50 episodes -> docs/RESULTS.md")
+    p.add_argument("--out", type=Path, default=Path("docs/RESULTS.md"))
+    p.add_argument("--results", type=Path, default=Path("results/reproduce"), help="results folder (resumed)")
+    p.add_argument("--agents", help="comma list (default: every installed agent that can run here)")
+    p.add_argument("--setting", default="all", help="comma list or all (default all)")
+    p.add_argument("--training", action="append", default=[], metavar="LABEL=FILE")
+    p.add_argument("--plans", action="append", default=[], type=Path, metavar="PLANS.jsonl")
+    _add_run_options(p, defaults_out="results/reproduce")
+    p.set_defaults(idle_seconds=30.0)
+    return parser
+
+
+def _cmd_agents(args) -> int:
+    from hanoi_env.benchmark.agents import AgentRequirements, installed_agents
+
+    rows = []
+    for name, ia in installed_agents().items():
+        ref = ia.ref()
+        try:
+            factory = ref.load_factory()
+            req = AgentRequirements.of(factory)
+            reason = ref.availability()
+            status = "ready" if reason is None else f"unavailable: {reason}"
+            rows.append({"name": name, "target": ia.target, "package": ia.distribution, **req.to_dict(), "status": status})
+        except BenchmarkError as err:
+            rows.append({"name": name, "target": ia.target, "package": ia.distribution, "status": f"broken: {err}"})
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    if not rows:
+        print("no agents installed")
+    for r in rows:
+        flags = [f for f, on in (("privileged", r.get("privileged")), ("planner-guided", r.get("planner_guided"))) if on]
+        cams = ",".join(r.get("cameras", [])) or "no cameras"
+        print(f"{r['name']:<12} {r['target']}  [{r['package'] or '?'}]  {cams}{'; ' + ', '.join(flags) if flags else ''}  -> {r['status']}")
+    return 0
+
+
+def _cmd_settings(args) -> int:
+    from hanoi_env.benchmark.settings import SETTINGS, episode_specs
+
+    for s in SETTINGS.values():
+        spec = episode_specs(s, "tower", 1)[0]
+        print(f"{s.name:<8} {s.title:<16} {s.n_blocks} blocks, task={s.task}; tower start, episode 0: "
+              f"{spec.initial} -> {spec.goal} ({spec.optimal_moves} moves, {2 * spec.optimal_moves} sub-tasks)")
+    print("starts: tower (default) or random (--start random); episode i uses seed base+i")
+    return 0
+
+
+def _open_session(args):
+    from hanoi_env.benchmark.energy import open_energy
+
+    session = open_energy(not args.no_energy)
+    if session.available and args.idle_seconds > 0:
+        print(f"measuring idle power for {args.idle_seconds:g} s (keep the machine quiet) ...", file=sys.stderr)
+        session.measure_idle(args.idle_seconds)
+    elif not session.available:
+        print(f"energy: {session.reason}", file=sys.stderr)
+    return session
+
+
+def _cmd_run(args) -> int:
+    from hanoi_env.benchmark.report import load_groups, table2
+    from hanoi_env.benchmark.session import RunOptions, run_benchmark
+    from hanoi_env.benchmark.tables import to_markdown
+
+    settings = _settings(args.setting)
+    options = _agent_options(args.agent_opt)
+    from hanoi_env.benchmark.agents import resolve_agent
+
+    resolve_agent(args.agent, options)  # fail fast on an unknown agent, before the idle wait
+    summaries = []
+    with _open_session(args) as session:
+        for s in settings:
+            summaries.append(run_benchmark(RunOptions(
+                agent=args.agent, agent_options=options, setting=s, start=args.start, episodes=args.episodes,
+                seed=args.seed, out=args.out, resume=args.resume, overwrite=args.overwrite, workers=args.workers,
+                ray=args.ray, video=args.video, camera_size=args.camera_size, max_steps=args.max_steps,
+                max_seconds=args.max_seconds, progress=not args.no_progress), session))
+    for s in summaries:
+        print(f"{s.path}: {s.episodes} episodes ({s.new} new), {s.successes} successes", file=sys.stderr)
+    table, _ = table2(load_groups([s.path for s in summaries]))
+    print(to_markdown(table))
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from hanoi_env.benchmark.report import parse_training_args, write_report
+
+    rep = write_report(args.results, args.out, training=parse_training_args(args.training), paper=args.paper,
+                       plots=not args.no_plots)
+    print(rep.table2_markdown)
+    print(f"wrote {len(rep.files)} files to {args.out}/ (report.md, table2.md/.tex/.csv, ...)", file=sys.stderr)
+    if rep.plots_note:
+        print(f"plots: {rep.plots_note}", file=sys.stderr)
+    return 0
+
+
+def _cmd_plans(args) -> int:
+    from hanoi_env.benchmark.plans import cost_table, evaluate, load_plans, quality_table
+    from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
+
+    records = load_plans(args.plans)
+    verdicts = evaluate(records)
+    t3, t3_records = quality_table(verdicts, args.paper)
+    print(to_markdown(t3))
+    t4 = cost_table(records, args.paper)
+    if t4 is not None:
+        print(to_markdown(t4[0]))
+    if args.details:
+        for v in verdicts:
+            why = f" ({v['reason']}{', line ' + str(v['line']) if v['line'] else ''})" if v["reason"] else ""
+            print(f"{v['source']}: {v['planner']}: {v['verdict']}, {v['moves']} of {v['optimal_moves']} moves{why}")
+    if args.out:
+        out = args.out
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "plans.md").write_text(to_markdown(t3))
+        (out / "plans.tex").write_text(to_latex(t3, "tab:hanoi_bench_plans"))
+        write_csv(t3_records, out / "plans.csv")
+        if t4 is not None:
+            (out / "plan_cost.md").write_text(to_markdown(t4[0]))
+            (out / "plan_cost.tex").write_text(to_latex(t4[0], "tab:hanoi_bench_plan_cost"))
+            write_csv(t4[1], out / "plan_cost.csv")
+        with open(out / "plan_verdicts.jsonl", "w") as f:
+            for v in verdicts:
+                f.write(json.dumps(v) + "\n")
+        print(f"wrote {out}/plans.md/.tex/.csv and plan_verdicts.jsonl", file=sys.stderr)
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from hanoi_env.benchmark.workflows import demo
+
+    demo(args.out, agent=args.agent, setting=args.setting, episodes=args.episodes, video=args.video,
+         idle_seconds=args.idle_seconds, seed=args.seed, energy=not args.no_energy, progress=not args.no_progress)
+    return 0
+
+
+def _cmd_reproduce(args, argv: Sequence[str]) -> int:
+    from hanoi_env.benchmark.report import parse_training_args
+    from hanoi_env.benchmark.workflows import reproduce
+
+    agents = [a.strip() for a in args.agents.split(",") if a.strip()] if args.agents else None
+    reproduce(args.out, results_dir=args.results, agents=agents, settings=_settings(args.setting), start=args.start,
+              episodes=args.episodes, seed=args.seed, workers=args.workers, ray=args.ray, video=args.video,
+              idle_seconds=args.idle_seconds, training=parse_training_args(args.training), plans=args.plans,
+              energy=not args.no_energy, progress=not args.no_progress,
+              command="hanoi-bench " + " ".join(shlex.quote(a) for a in argv))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    from hanoi_env.benchmark.runner import quiet_robosuite
+
+    quiet_robosuite()
+    try:
+        if args.command == "agents":
+            return _cmd_agents(args)
+        if args.command == "settings":
+            return _cmd_settings(args)
+        if args.command == "run":
+            return _cmd_run(args)
+        if args.command == "report":
+            return _cmd_report(args)
+        if args.command == "plans":
+            return _cmd_plans(args)
+        if args.command == "demo":
+            return _cmd_demo(args)
+        return _cmd_reproduce(args, argv)
+    except BenchmarkError as err:
+        print(f"hanoi-bench: error: {err}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        print("hanoi-bench: interrupted; finished episodes are saved (continue with --resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

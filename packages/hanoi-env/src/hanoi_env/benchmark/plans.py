@@ -1,0 +1,304 @@
+"""Planning quality (the paper's Tables III and IV): classify text plans by simulation.
+
+A plan is text, one command per line, in the paper's formats::
+
+    Pick the blue block.
+    Place the blue block in the right area.
+    Place the blue block on the red block.
+
+Lines may carry list markers (``1.``, ``2)``, ``-``, ``*``); case, surrounding space and
+the final period do not matter; blank lines are skipped. :func:`classify_plan` runs the
+commands on the symbolic task from the initial configuration and calls the plan
+
+- **invalid** when a line is not one of the three commands, names a block that is not
+  there, picks a block that is covered or while holding one, places a block it does not
+  hold, places "in" an area that is not empty (the block would land on the top block:
+  the command must name it), places on a covered or smaller block, or does not end in
+  the goal with the gripper empty;
+- **optimal** when it reaches the goal in :func:`hanoi_env.task.optimal_distance` moves;
+- **suboptimal** when it reaches the goal in more.
+
+## Plans file (JSONL, one query per line)
+
+| key | meaning |
+|---|---|
+| ``planner`` | name of the planner (a column of the tables) |
+| ``initial``, ``goal`` | configurations, area -> block ids bottom to top |
+| ``plan`` | the planner's raw text (or a list of lines) |
+| ``id`` | optional query id |
+| ``latency_s`` | optional: seconds the query took (Table IV) |
+| ``energy`` | optional: the energy-meter window document of the query (Table IV) |
+
+``hanoi-bench plans PLANS.jsonl`` prints Table III (and Table IV when latency or energy
+is present) and, with ``--out``, writes them as Markdown, LaTeX and CSV plus
+``plan_verdicts.jsonl`` (one verdict per query).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from hanoi_env.benchmark.errors import PlanFileError
+from hanoi_env.benchmark.paper import PAPER_PLANNERS, PAPER_PLANS
+from hanoi_env.benchmark.stats import mean_ci, rate_ci
+from hanoi_env.benchmark.tables import Table
+from hanoi_env.task import (
+    AREAS,
+    BLOCKS,
+    Configuration,
+    InvalidConfigurationError,
+    optimal_distance,
+    solve,
+)
+
+__all__ = [
+    "PlanVerdict",
+    "classify_plan",
+    "cost_table",
+    "load_plans",
+    "optimal_plan_text",
+    "parse_command",
+    "quality_table",
+]
+
+VERDICTS = ("optimal", "suboptimal", "invalid")
+_COLOURS = {b.colour: b.id for b in BLOCKS.values()}
+_COLOUR = "|".join(_COLOURS)
+_AREA = "|".join(AREAS)
+_MARKER = re.compile(r"^\s*(?:\d+\s*[.):]|[-*•])\s*")
+_PICK = re.compile(rf"^pick the ({_COLOUR}) block$")
+_PLACE_AREA = re.compile(rf"^place the ({_COLOUR}) block in the ({_AREA}) area$")
+_PLACE_BLOCK = re.compile(rf"^place the ({_COLOUR}) block on the ({_COLOUR}) block$")
+
+
+@dataclass(frozen=True)
+class Command:
+    kind: str  # "pick" | "place"
+    block: int
+    target: int | str | None = None  # place: a block id or an area
+
+
+def parse_command(line: str) -> Command | None:
+    """The command a plan line states, or None when it is not one of the paper's formats."""
+    text = _MARKER.sub("", line).strip().rstrip(".").strip().lower()
+    text = re.sub(r"\s+", " ", text)
+    if m := _PICK.match(text):
+        return Command("pick", _COLOURS[m[1]])
+    if m := _PLACE_AREA.match(text):
+        return Command("place", _COLOURS[m[1]], m[2])
+    if m := _PLACE_BLOCK.match(text):
+        return Command("place", _COLOURS[m[1]], _COLOURS[m[2]])
+    return None
+
+
+@dataclass(frozen=True)
+class PlanVerdict:
+    """``verdict`` is optimal, suboptimal or invalid; ``reason`` and ``line`` say why invalid."""
+
+    verdict: str
+    moves: int | None  # moves executed (None when invalid)
+    optimal_moves: int
+    reason: str | None = None
+    line: int | None = None  # 1-based line of the plan text where it went wrong
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _plan_lines(plan: str | Sequence[str]) -> list[tuple[int, str]]:
+    lines = plan.splitlines() if isinstance(plan, str) else [str(x) for x in plan]
+    return [(i, ln) for i, ln in enumerate(lines, 1) if ln.strip()]
+
+
+def _colour(b: int) -> str:
+    return f"{BLOCKS[b].colour} block"
+
+
+def classify_plan(initial: Configuration | Mapping[str, Sequence[int]], goal: Configuration | Mapping[str, Sequence[int]],
+                  plan: str | Sequence[str]) -> PlanVerdict:
+    """Simulate ``plan`` from ``initial``; see the module docstring for the rules."""
+    start, target = Configuration.coerce(initial), Configuration.coerce(goal)
+    best = optimal_distance(start, target)
+    stacks = {a: list(s) for a, s in start.to_mapping().items()}
+    held: int | None = None
+    moves = 0
+
+    def invalid(reason: str, line: int | None) -> PlanVerdict:
+        return PlanVerdict("invalid", None, best, reason, line)
+
+    for n, text in _plan_lines(plan):
+        cmd = parse_command(text)
+        if cmd is None:
+            return invalid(f"not a pick or place command: {text.strip()!r}", n)
+        if cmd.block not in start.blocks:
+            return invalid(f"there is no {_colour(cmd.block)} in this task", n)
+        if cmd.kind == "pick":
+            if held is not None:
+                return invalid(f"picks the {_colour(cmd.block)} while holding the {_colour(held)}", n)
+            area = next(a for a, s in stacks.items() if cmd.block in s)
+            if stacks[area][-1] != cmd.block:
+                return invalid(f"the {_colour(cmd.block)} is under the {_colour(stacks[area][-1])}", n)
+            stacks[area].pop()
+            held = cmd.block
+            continue
+        if held != cmd.block:
+            what = "nothing" if held is None else f"the {_colour(held)}"
+            return invalid(f"places the {_colour(cmd.block)} while holding {what}", n)
+        if isinstance(cmd.target, str):
+            if stacks[cmd.target]:
+                top = stacks[cmd.target][-1]
+                return invalid(f"the {cmd.target} area is not empty (the {_colour(top)} is on top); "
+                               f"the command must be 'on the {_colour(top)}'", n)
+            stacks[cmd.target].append(held)
+        else:
+            if cmd.target == held:
+                return invalid(f"places the {_colour(held)} on itself", n)
+            area = next((a for a, s in stacks.items() if cmd.target in s), None)
+            if area is None or stacks[area][-1] != cmd.target:
+                return invalid(f"the {_colour(cmd.target)} is not clear", n)  # type: ignore[arg-type]
+            if cmd.target < held:  # type: ignore[operator]
+                return invalid(f"places the {_colour(held)} on the smaller {_colour(cmd.target)}", n)  # type: ignore[arg-type]
+            stacks[area].append(held)
+        held = None
+        moves += 1
+    if held is not None:
+        return invalid(f"ends holding the {_colour(held)}", None)
+    try:
+        final = Configuration.from_mapping(stacks)
+    except InvalidConfigurationError as err:  # cannot happen after the checks above
+        return invalid(str(err), None)
+    if final != target:
+        return invalid(f"ends in {final}, not the goal {target}", None)
+    return PlanVerdict("optimal" if moves == best else "suboptimal", moves, best)
+
+
+def optimal_plan_text(initial: Configuration | Mapping[str, Sequence[int]], goal: Configuration | Mapping[str, Sequence[int]]) -> str:
+    """An optimal plan in the paper's command format (what PG-VLA is given)."""
+    plan = solve(Configuration.coerce(initial), Configuration.coerce(goal))
+    return "\n".join(line for m in plan for line in (m.pick_command(), m.place_command()))
+
+
+# -- files and tables ------------------------------------------------------------------------
+
+
+def load_plans(paths: Iterable[Path | str]) -> list[dict[str, Any]]:
+    """Plans-file records (see the module docstring), each with ``source`` ("file:line")."""
+    records = []
+    for path in map(Path, paths):
+        try:
+            text = path.read_text()
+        except OSError as err:
+            raise PlanFileError(f"cannot read plans file {path}: {err.strerror or err}") from err
+        for n, line in enumerate(text.splitlines(), 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError as err:
+                raise PlanFileError(f"{path}:{n}: not valid JSON ({err.msg})") from err
+            if not isinstance(rec, dict):
+                raise PlanFileError(f"{path}:{n}: expected a JSON object")
+            missing = [k for k in ("planner", "initial", "goal", "plan") if k not in rec]
+            if missing:
+                raise PlanFileError(f"{path}:{n}: missing {missing} (needs planner, initial, goal, plan)")
+            if not isinstance(rec["plan"], str | list):
+                raise PlanFileError(f"{path}:{n}: 'plan' must be text or a list of lines")
+            try:
+                initial, goal = Configuration.coerce(rec["initial"]), Configuration.coerce(rec["goal"])
+                optimal_distance(initial, goal)
+            except (InvalidConfigurationError, TypeError, ValueError) as err:
+                raise PlanFileError(f"{path}:{n}: bad initial/goal configuration: {err}") from err
+            records.append({**rec, "source": f"{path}:{n}"})
+    if not records:
+        raise PlanFileError("the plans file(s) hold no plans")
+    return records
+
+
+def evaluate(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One verdict record per plan record."""
+    out = []
+    for r in records:
+        v = classify_plan(r["initial"], r["goal"], r["plan"])
+        out.append({"planner": r["planner"], "id": r.get("id"), "source": r.get("source"), **v.to_dict()})
+    return out
+
+
+def _pct(est) -> str:
+    if est.value is None:
+        return "n/a"
+    return f"{est.value * 100:.0f} [{est.low * 100:.0f}, {est.high * 100:.0f}]"
+
+
+def quality_table(verdicts: Sequence[Mapping[str, Any]], paper: bool = False) -> tuple[Table, list[dict[str, Any]]]:
+    """Table III: percent optimal / suboptimal / invalid per planner (Wilson 95 % CI)."""
+    planners = list(dict.fromkeys(v["planner"] for v in verdicts))
+    rows: dict[str, list[str]] = {"Plans": []}
+    rows.update({f"{k.capitalize()} (%)": [] for k in VERDICTS})
+    records = []
+    for p in planners:
+        vs = [v for v in verdicts if v["planner"] == p]
+        rows["Plans"].append(str(len(vs)))
+        for k in VERDICTS:
+            est = rate_ci(sum(v["verdict"] == k for v in vs), len(vs))
+            rows[f"{k.capitalize()} (%)"].append(_pct(est))
+            records.append({"planner": p, "metric": k, "value": est.value, "ci_low": est.low, "ci_high": est.high, "n": est.n})
+    columns = planners + ([f"{p} (paper)" for p in PAPER_PLANNERS] if paper else [])
+    body = []
+    for metric, cells in rows.items():
+        extra = [("" if PAPER_PLANS.get(metric) is None else f"{x:g}") for x in PAPER_PLANS.get(metric, (None,) * 3)] if paper else []
+        body.append((metric, cells + extra))
+    notes = ["Percent of plans [95 % Wilson CI]. A plan is simulated on the symbolic task: invalid if a "
+             "command is malformed or illegal or the goal is not reached, optimal if it reaches the goal "
+             "in the fewest moves, suboptimal otherwise."]
+    return Table("Table III: planning accuracy", columns, [("", body)], notes, group_header="", metric_header="Metric"), records
+
+
+def _fig(doc: Mapping[str, Any] | None, kind: str, key: str) -> float | None:
+    if not doc:
+        return None
+    fig = (doc.get("totals", {}).get(kind) or {}).get(key) or {}
+    return fig.get("value")
+
+
+def _util(doc: Mapping[str, Any] | None, prefix: str) -> float | None:
+    if not doc:
+        return None
+    vals = [f.get("value") for k, f in doc.get("utilization", {}).items() if k.startswith(prefix) and f.get("value") is not None]
+    return sum(vals) / len(vals) if vals else None
+
+
+def cost_table(records: Sequence[Mapping[str, Any]], paper: bool = False) -> tuple[Table, list[dict[str, Any]]] | None:
+    """Table IV: mean per-query latency and GPU/CPU use, when the records carry them."""
+    if not any("latency_s" in r or "energy" in r for r in records):
+        return None
+    planners = list(dict.fromkeys(r["planner"] for r in records))
+    metrics = [
+        ("Latency (s)", lambda r: r.get("latency_s"), 2),
+        ("GPU util. (%)", lambda r: _util(r.get("energy"), "gpu:"), 1),
+        ("GPU power (W)", lambda r: _fig(r.get("energy"), "gpu", "mean_power_w"), 1),
+        ("GPU energy (J)", lambda r: _fig(r.get("energy"), "gpu", "energy_j"), 1),
+        ("CPU util. (%)", lambda r: _util(r.get("energy"), "cpu:"), 1),
+        ("CPU power (W)", lambda r: _fig(r.get("energy"), "cpu", "mean_power_w"), 1),
+        ("CPU energy (J)", lambda r: _fig(r.get("energy"), "cpu", "energy_j"), 1),
+        ("Total energy (J)", lambda r: _fig(r.get("energy"), "all", "energy_j"), 1),
+    ]
+    body, out = [], []
+    for name, get, digits in metrics:
+        cells = []
+        for p in planners:
+            vals = [float(v) for r in records if r["planner"] == p and (v := get(r)) is not None]
+            est = mean_ci(vals, 0.0)
+            cells.append("--" if est.value is None else f"{est.value:.{digits}f}")
+            out.append({"planner": p, "metric": name, "value": est.value, "ci_low": est.low, "ci_high": est.high, "n": est.n})
+        if paper:
+            ref = PAPER_PLANS.get(name)
+            cells += [("--" if ref is None or x is None else f"{x:g}") for x in (ref or (None, None, None))]
+        body.append((name, cells))
+    columns = planners + ([f"{p} (paper)" for p in PAPER_PLANNERS] if paper else [])
+    notes = ["Mean per query; -- where the plans file has no figure (e.g. an API planner's hardware use)."]
+    return Table("Table IV: planner cost per query", columns, [("", body)], notes, group_header="", metric_header="Metric"), out

@@ -1,0 +1,167 @@
+"""The two end-to-end jobs: ``hanoi-bench demo`` and ``hanoi-bench reproduce``.
+
+``demo`` (``make demo``): the best available agent (the NSM when its package is
+installed and its trained artifacts exist, else the privileged scripted reference) on
+``hanoi3`` for a few episodes, the first one recorded to MP4; prints the Table II rows
+and writes the report. Fetches nothing.
+
+``reproduce`` (``make reproduce``): the full protocol, every installed agent that can
+run here on every setting, 50 episodes each, resumable (re-running continues), then
+``docs/RESULTS.md`` with Table II, how episodes ended, Tables I/III/IV when training
+energy or plans files are given, and the plots.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+
+from hanoi_env.benchmark.agents import installed_agents, resolve_agent
+from hanoi_env.benchmark.energy import open_energy
+from hanoi_env.benchmark.errors import BenchmarkError, UnknownAgentError
+from hanoi_env.benchmark.report import write_report
+from hanoi_env.benchmark.session import RunOptions, RunSummary, run_benchmark
+from hanoi_env.benchmark.settings import SETTINGS, get_setting
+from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
+
+__all__ = ["DEMO_PREFERENCE", "best_agent", "demo", "reproduce"]
+
+DEMO_PREFERENCE = ("nsm", "scripted")
+
+
+def best_agent(preference: Sequence[str] = DEMO_PREFERENCE) -> tuple[str, list[str]]:
+    """The first agent of ``preference`` installed and able to run here, and why others were skipped."""
+    installed = installed_agents()
+    skipped = []
+    for name in preference:
+        if name not in installed:
+            skipped.append(f"{name}: not installed")
+            continue
+        try:
+            reason = resolve_agent(name).availability()
+        except BenchmarkError as err:
+            reason = str(err)
+        if reason is None:
+            return name, skipped
+        skipped.append(f"{name}: {reason}")
+    raise UnknownAgentError("no agent can run here: " + "; ".join(skipped))
+
+
+def machine_description() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} {platform.release()}, Python {platform.python_version()}"
+
+
+def demo(out: Path, *, agent: str | None = None, setting: str = "hanoi3", episodes: int = 3, video: int = 1,
+         idle_seconds: float = 5.0, seed: int = 0, energy: bool = True, progress: bool = True) -> list[RunSummary]:
+    """See the module docstring; returns the run summary."""
+    t0 = time.perf_counter()
+    if agent is None:
+        agent, skipped = best_agent()
+        for s in skipped:
+            print(f"(skipped {s})")
+    print(f"hanoi-bench demo: agent {agent!r} on {setting}, {episodes} episode(s), {video} recorded")
+    with open_energy(energy) as session:
+        if session.available:
+            print(f"measuring idle power for {idle_seconds:g} s ...")
+            session.measure_idle(idle_seconds)
+        else:
+            print(f"energy: {session.reason}")
+        summary = run_benchmark(RunOptions(agent=agent, setting=setting, episodes=episodes, seed=seed,
+                                           out=out / "results", overwrite=True, video=video,
+                                           progress=progress), session)
+    rep = write_report([summary.path], out / "report", title=f"hanoi-bench demo: {summary.label} on {setting}")
+    print()
+    print(rep.table2_markdown)
+    videos = sorted((out / "results" / "videos").glob("*.mp4"))
+    print(f"results: {summary.path}")
+    print(f"report:  {out / 'report' / 'report.md'} (+ table2.md/.tex/.csv, plots)")
+    for v in videos:
+        print(f"video:   {v}")
+    if rep.plots_note:
+        print(f"plots:   {rep.plots_note}")
+    print(f"done in {time.perf_counter() - t0:.0f} s")
+    return [summary]
+
+
+def reproduce(out_md: Path, *, results_dir: Path, agents: Sequence[str] | None = None,
+              settings: Sequence[str] | None = None, start: str = "tower", episodes: int = 50, seed: int = 0,
+              workers: int = 1, ray: str | None = None, video: int = 0, idle_seconds: float = 30.0,
+              training: Sequence[tuple[str, Path]] = (), plans: Sequence[Path] = (), energy: bool = True,
+              progress: bool = True, command: str | None = None) -> Path:
+    """Run the full protocol (resuming what exists) and write ``out_md``; see the module docstring."""
+    names = list(agents) if agents else list(installed_agents())
+    chosen, skipped = [], []
+    for name in names:
+        ref = resolve_agent(name)  # unknown names are an error, not a skip
+        reason = ref.availability()
+        (skipped.append(f"`{name}`: {reason}") if reason else chosen.append(name))
+    if not chosen:
+        raise UnknownAgentError("no agent can run here: " + "; ".join(skipped))
+    setting_names = list(settings) if settings else list(SETTINGS)
+    for s in setting_names:
+        get_setting(s)
+    started = datetime.now(UTC)
+    summaries: list[RunSummary] = []
+    with open_energy(energy) as session:
+        if session.available:
+            session.measure_idle(idle_seconds)
+        for name in chosen:
+            for s in setting_names:
+                summaries.append(run_benchmark(RunOptions(
+                    agent=name, setting=s, start=start, episodes=episodes, seed=seed, out=results_dir,
+                    resume=True, workers=workers, ray=ray, video=video, progress=progress), session))
+    files_dir = out_md.parent / f"{out_md.stem}_files"
+    rep = write_report([s.path for s in summaries], files_dir, training=training, paper=True,
+                       title="hanoi-bench results")
+    parts = [
+        "# hanoi-bench results",
+        "",
+        f"Generated by `{command or 'hanoi-bench reproduce'}` on {machine_description()}, "
+        f"{started.isoformat(timespec='minutes')} to {datetime.now(UTC).isoformat(timespec='minutes')}. "
+        f"{episodes} episodes per setting ({start} start, seeds {seed}..{seed + episodes - 1}), "
+        f"agents: {', '.join(f'`{n}`' for n in chosen)}. Energy: "
+        + ("energy-meter." if session.available else f"not measured ({session.reason})."),
+        "",
+    ]
+    if skipped:
+        parts += ["Not run: " + "; ".join(skipped) + ".", ""]
+    parts += rep.sections
+    if training:
+        parts.append("Training energy: " + ", ".join(f"{label} = `{p}`" for label, p in training) + "\n")
+    if plans:
+        from hanoi_env.benchmark.plans import cost_table, evaluate, load_plans, quality_table
+
+        records = load_plans(plans)
+        verdicts = evaluate(records)
+        t3, t3_records = quality_table(verdicts, paper=True)
+        parts.append(to_markdown(t3))
+        (files_dir / "plans.tex").write_text(to_latex(t3, "tab:hanoi_bench_plans"))
+        write_csv(t3_records, files_dir / "plans.csv")
+        t4 = cost_table(records, paper=True)
+        if t4 is not None:
+            parts.append(to_markdown(t4[0]))
+            (files_dir / "plan_cost.tex").write_text(to_latex(t4[0], "tab:hanoi_bench_plan_cost"))
+            write_csv(t4[1], files_dir / "plan_cost.csv")
+    rel = files_dir.name
+    if rep.images:
+        parts.append("**Plots**\n\n" + "\n\n".join(f"![{p.stem}]({rel}/{p.name})" for p in rep.images) + "\n")
+    if rep.plots_note:
+        parts.append(f"Plots: {rep.plots_note}\n")
+    parts.append(f"LaTeX and CSV versions of every table: `{files_dir}`.\n")
+    out_md.parent.mkdir(parents=True, exist_ok=True)
+    out_md.write_text("\n".join(parts))
+    print(f"wrote {out_md} and {files_dir}/", file=sys.stderr)
+    return out_md
