@@ -1,0 +1,1 @@
+"""Symbolic layer: graphs, bisimulation, the ASP domain learner, PDDL, grounding, planners."""

@@ -1,0 +1,1 @@
+"""The ASP domain learner (clingo): encodings, search driver and verifier."""
