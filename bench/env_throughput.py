@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import os
 import platform
 import time
 from pathlib import Path
@@ -59,12 +60,12 @@ def stock_stack(cameras: bool, n: int, warmup: int) -> float:
     return sps
 
 
-def hanoi(obs_mode: str, n: int, warmup: int) -> float:
+def hanoi(obs_mode: str, n: int, warmup: int, visual_mesh_faces: int | None = 1500) -> float:
     import gymnasium as gym
 
     cameras = ("agentview_image", "wrist_image") if obs_mode == "rgb" else ()
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode=obs_mode, cameras=cameras, camera_size=256,
-                   no_progress_limit=10**9).unwrapped
+                   no_progress_limit=10**9, visual_mesh_faces=visual_mesh_faces).unwrapped
     env.reset(seed=0)
     sps = _time_steps(env.step, n, warmup, 0)
     env.close()
@@ -81,11 +82,13 @@ def main() -> None:
     stock_cam = stock_stack(True, n, w)
     stock_state = stock_stack(False, n, w)
     ours_rgb = hanoi("rgb", n, w)
+    ours_rgb_full_mesh = hanoi("rgb", n, w, visual_mesh_faces=None)
     ours_state = hanoi("state", n, w)
     lines = [
         f"### Environment throughput ({dt.date.today().isoformat()})",
         "",
-        f"Machine: {platform.machine()}, {__import__('os').cpu_count()} cores, no GPU, Mesa EGL software rendering. "
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU, Mesa EGL software rendering; "
+        f"load average at the start {os.getloadavg()[0]:.1f} (other work shared the machine). "
         f"Command: `python bench/env_throughput.py --steps {n} --write` ({n} timed steps after {w} warm-up steps, "
         "random actions, 20 Hz control).",
         "",
@@ -93,6 +96,8 @@ def main() -> None:
         "|---|---|---|",
         f"| robosuite Stack, agentview + eye-in-hand 256x256 | {stock_cam:.1f} | 1.00 |",
         f"| HanoiRobosuite-v0 rgb, agentview + wrist 256x256 | {ours_rgb:.1f} | {ours_rgb / stock_cam:.2f} |",
+        f"| same, original robot meshes (`visual_mesh_faces=None`) | {ours_rgb_full_mesh:.1f} | "
+        f"{ours_rgb_full_mesh / stock_cam:.2f} |",
         f"| robosuite Stack, no cameras | {stock_state:.1f} | 1.00 |",
         f"| HanoiRobosuite-v0 state mode, no cameras | {ours_state:.1f} | {ours_state / stock_state:.2f} |",
         "",
