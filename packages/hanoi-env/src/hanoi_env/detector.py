@@ -116,6 +116,8 @@ class ProgressTracker:
     steps_since_progress: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
+        self._command_key: tuple | None = None
+        self._command: str | None = None
         self._dist = distances_to_goal(self.goal)
         self.config = self.initial
         self.d0 = self.distance(self.initial)
@@ -139,6 +141,12 @@ class ProgressTracker:
 
     def current_command(self) -> str | None:
         """The next command of an optimal plan from the tracked state (None when done)."""
+        key = (self.config, self.held, self.pick_counted)
+        if self._command_key != key:  # recomputed only when the tracked state changes
+            self._command_key, self._command = key, self._next_command()
+        return self._command
+
+    def _next_command(self) -> str | None:
         if self.held is not None and self.pick_counted:
             d = self.distance(self.config)
             for m in self.config.legal_moves():
