@@ -139,6 +139,8 @@ class HanoiTableEnv(ManipulationEnv):
         self.placement_initializer: StackPlacementSampler | None = None
         self._initial_configuration = Configuration.tower([1, 2, 3], "left")
         controller = load_composite_controller_config(controller="BASIC", robot="Panda")
+        # A single fixed-base arm: drop the parts a Panda lacks (robosuite warns about each).
+        controller["body_parts"] = {k: v for k, v in controller["body_parts"].items() if k == "right"}
         super().__init__(
             robots="Panda",
             controller_configs=controller,
