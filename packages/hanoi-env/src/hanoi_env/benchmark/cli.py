@@ -118,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera-size", type=_positive_int, default=256, help="camera images, pixels square (default 256)")
     p.add_argument("--max-steps", type=_positive_int, help="end an episode after this many steps (time_limit)")
     p.add_argument("--max-seconds", type=_positive_float, help="end an episode after this many wall seconds (time_limit)")
+    p.add_argument("--no-progress-limit", type=_positive_int, default=750,
+                   help="steps without a sub-task before an episode fails (the protocol's 750; recorded in the header)")
     _add_run_options(p, defaults_out="results")
 
     p = sub.add_parser("report", help="tables and plots from results files")
@@ -223,7 +225,8 @@ def _cmd_run(args) -> int:
                 agent=args.agent, agent_options=options, setting=s, start=args.start, episodes=args.episodes,
                 seed=args.seed, out=args.out, resume=args.resume, overwrite=args.overwrite, workers=args.workers,
                 ray=args.ray, video=args.video, camera_size=args.camera_size, max_steps=args.max_steps,
-                max_seconds=args.max_seconds, progress=not args.no_progress), session))
+                max_seconds=args.max_seconds, no_progress_limit=args.no_progress_limit,
+                progress=not args.no_progress), session))
     for s in summaries:
         print(f"{s.path}: {s.episodes} episodes ({s.new} new), {s.successes} successes", file=sys.stderr)
     table, _ = table2(load_groups([s.path for s in summaries]))

@@ -143,7 +143,7 @@ def _episode_figure(rows: Sequence[Mapping[str, Any]], key: str, scale: float) -
             reasons.append((fig or {}).get("note") or e.get("reason") or "not measured")
     if not values:
         return Measured(Estimate(None, None, None, 0), reason="; ".join(dict.fromkeys(reasons)) or "not measured")
-    return Measured(mean_ci(values, lower=None), _weakest(provs), approx,
+    return Measured(mean_ci(values, lower=0.0), _weakest(provs), approx,
                     reason=None if not reasons else f"{len(reasons)} episode(s) without it")
 
 
@@ -191,6 +191,10 @@ def _energy_measure(rows, segments, key: str, scale: float, per_episode: bool) -
         share = _segment_share(segments, key, per_episode, scale)
         if share is not None:
             return share
+        seg_notes = [((s.get("energy") or {}).get(key) or {}).get("note") for s in segments
+                     if (s.get("energy") or {}).get("available")]
+        if any(seg_notes):  # the run was measured, this figure was not: say why
+            m.reason = "; ".join(dict.fromkeys(n for n in seg_notes if n))
     return m
 
 
@@ -320,6 +324,17 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
         for a, g in by_key[key].items():
             stats[a] = group_stats(g.episodes, g.segments, g.expected)
             records += _records(a, key, stats[a], g.privileged)
+            h = g.files[0].header
+            deviations = []
+            if h.get("env", {}).get("no_progress_limit", 750) != 750:
+                deviations.append(f"no-progress limit {h['env']['no_progress_limit']} steps (the protocol's is 750)")
+            if h.get("env", {}).get("cameras") and h["env"].get("camera_size", 256) != 256:
+                deviations.append(f"{h['env']['camera_size']}x{h['env']['camera_size']} cameras (the protocol's are 256)")
+            for limit, unit in (("max_steps", "steps"), ("max_seconds", "s")):
+                if (h.get("limits") or {}).get(limit) is not None:
+                    deviations.append(f"episodes cut at {h['limits'][limit]} {unit} (time_limit)")
+            if deviations:
+                notes.append(f"{a} on {key}: not the paper's protocol: " + ", ".join(deviations))
             if stats[a].n < g.expected:
                 notes.append(f"{a} on {key}: {stats[a].n} of {g.expected} episodes (an unfinished run)")
             if stats[a].videos:

@@ -46,6 +46,7 @@ class RunOptions:
     camera_size: int = 256
     max_steps: int | None = None
     max_seconds: float | None = None
+    no_progress_limit: int = 750  # the paper's; lower only to test the harness quickly
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -96,7 +97,7 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
     start = check_start(opts.start)
     key = setting_key(setting.name, start)
     specs = episode_specs(setting, start, opts.episodes, opts.seed)
-    env_cfg = EnvConfig.for_agent(setting, req, opts.camera_size)
+    env_cfg = EnvConfig.for_agent(setting, req, opts.camera_size, opts.no_progress_limit)
     limits = EpisodeLimits(opts.max_steps, opts.max_seconds)
     label = ref.label()
     header = make_header(
