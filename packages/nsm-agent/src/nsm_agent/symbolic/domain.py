@@ -167,7 +167,8 @@ class Valuation:
     """Truth of the domain's atoms over one graph's real objects.
 
     ``fluents[i]``: fluent facts true in node ``i``; ``statics``: true static facts;
-    ``actions[k]``: the ground action ``(name, args)`` of edge ``k`` of the graph.
+    ``actions[k]``: the ground action ``(name, args)`` of edge ``k`` of the graph;
+    ``node_ids[i]``: the file id of node ``i``.
     """
 
     graph: str
@@ -175,6 +176,7 @@ class Valuation:
     fluents: list[frozenset[Fact]]
     statics: frozenset[Fact]
     actions: list[tuple[str, tuple[str, ...]]]
+    node_ids: list[str] = field(default_factory=list)
 
     def state(self, node: int) -> frozenset[Fact]:
         """Everything true in ``node``: its fluents and the statics."""

@@ -150,7 +150,9 @@ def decode_valuation(symbols: list[clingo.Symbol], domain: Domain, graph: Transi
     for k, e in enumerate(graph.edges):
         bound = args.get(k, {})
         actions.append((facts.action_name(e.label), tuple(bound[i] for i in sorted(bound))))
-    return Valuation(graph.name, list(objs), [frozenset(f) for f in fluents], frozenset(statics), actions)
+    return Valuation(
+        graph.name, list(objs), [frozenset(f) for f in fluents], frozenset(statics), actions, [n.id for n in graph.nodes]
+    )
 
 
 def infer_roles(domain: Domain, graph: TransitionGraph, valuation: Valuation) -> Domain:

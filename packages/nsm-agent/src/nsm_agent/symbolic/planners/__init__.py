@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from nsm_agent.symbolic.pddl_io import pddl_text
@@ -101,15 +102,24 @@ def plan(
     if timeout <= 0:
         raise ValueError(f"timeout must be positive, got {timeout}")
     domain_text, problem_text = pddl_text(domain), pddl_text(problem)
-    simulator = Simulator(domain_text, problem_text)  # raises PDDLError on malformed input
-    with tempfile.TemporaryDirectory(prefix="nsm-plan-") as tmp:
-        domain_file, problem_file = Path(tmp) / "domain.pddl", Path(tmp) / "problem.pddl"
-        domain_file.write_text(domain_text)
-        problem_file.write_text(problem_text)
-        if planner == "auto":
-            result = _auto(domain_file, problem_file, timeout, search)
-        else:
-            result = get_planner(planner).solve(domain_file, problem_file, timeout, search)
+    # Parse (for validation) while the planner runs: it waits on its subprocess.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        parsing = pool.submit(Simulator, domain_text, problem_text)
+        failure: PlannerError | None = None
+        with tempfile.TemporaryDirectory(prefix="nsm-plan-") as tmp:
+            domain_file, problem_file = Path(tmp) / "domain.pddl", Path(tmp) / "problem.pddl"
+            domain_file.write_text(domain_text)
+            problem_file.write_text(problem_text)
+            try:
+                if planner == "auto":
+                    result = _auto(domain_file, problem_file, timeout, search)
+                else:
+                    result = get_planner(planner).solve(domain_file, problem_file, timeout, search)
+            except PlannerError as exc:
+                failure = exc
+        simulator = parsing.result()  # malformed PDDL is reported before the planner's error
+    if failure is not None:
+        raise failure
     if isinstance(result, Unsolvable):
         raise UnsolvableProblemError(f"{result.planner} ({result.search}): {result.reason}")
     if isinstance(result, Timeout):

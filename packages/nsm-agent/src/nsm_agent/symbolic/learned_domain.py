@@ -1,0 +1,394 @@
+"""Learn a domain from a node-transition file, end to end, and use it.
+
+:func:`learn_domain` runs the whole symbolic pipeline:
+
+1. read the file and compact every graph by minimal bisimulation;
+2. learn on the smallest complete (``feasible``) graph, with the ASP learner;
+3. find the learned actions' parameter roles (moved object, what it goes onto, where it
+   came from) on that graph;
+4. verify the domain on every other feasible graph of the file (and check that it
+   explains every demonstrated transition); if any fails, learn again on the next
+   larger graph;
+5. train the grounding classifiers on the valuations of all nodes;
+6. write ``domain.pddl``, ``domain.json``, ``grounding.json``, ``learning.json`` and
+   ``report.md``.
+
+:class:`LearnedDomain` is the result, and what the agent loads at run time.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from nsm_agent.symbolic.bisimulation import minimal_bisimulation
+from nsm_agent.symbolic.describe import describe
+from nsm_agent.symbolic.domain import Domain, Fact, Valuation, fact_str
+from nsm_agent.symbolic.graph import (
+    GraphFormatError,
+    ObjectPose,
+    TransitionGraph,
+    read_node_transitions,
+)
+from nsm_agent.symbolic.grounding import Grounder, GroundingError
+from nsm_agent.symbolic.learner.search import Attempt, LearnerConfig, NoModelError, learn_schema
+from nsm_agent.symbolic.learner.verify import (
+    VerificationError,
+    explains_transition,
+    find_valuation,
+    infer_roles,
+)
+from nsm_agent.symbolic.pddl_io import DISTINCT, domain_to_pddl, problem_to_pddl
+from nsm_agent.symbolic.planners import Plan, PlanStep
+from nsm_agent.symbolic.planners import plan as run_planner
+
+DOMAIN_NAME = "nsm-learned"
+Sample = tuple[dict[str, ObjectPose], frozenset[Fact]]
+FILES = ("domain.pddl", "domain.json", "grounding.json", "learning.json", "report.md")
+
+
+@dataclass(frozen=True)
+class StepObjects:
+    """The real objects a ground plan step involves, by their learned roles."""
+
+    action: str
+    args: tuple[str, ...]
+    moved: str | None
+    onto: str | None
+    source: str | None
+
+
+@dataclass
+class GraphCheck:
+    name: str
+    nodes: int
+    edges: int
+    objects: int
+    seconds: float
+    ok: bool
+    reason: str = ""
+
+
+@dataclass
+class LearningReport:
+    """Everything about one learning run (``learning.json``)."""
+
+    graph_file: str
+    training_graph: str = ""
+    training_size: tuple[int, int, int] = (0, 0, 0)
+    hyperparameters: dict[str, int] = field(default_factory=dict)
+    optimal: bool = False
+    cost: list[int] = field(default_factory=list)
+    attempts: list[str] = field(default_factory=list)
+    checks: list[GraphCheck] = field(default_factory=list)
+    fallbacks: list[str] = field(default_factory=list)
+    meanings: list[str] = field(default_factory=list)
+    roles: dict[str, dict[str, int | None]] = field(default_factory=dict)
+    grounding_accuracy: dict[str, float] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    config: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> LearningReport:
+        data = dict(data)
+        data["checks"] = [GraphCheck(**c) for c in data.get("checks", [])]
+        data["training_size"] = tuple(data.get("training_size", (0, 0, 0)))
+        return cls(**data)
+
+
+class LearnedDomain:
+    """A learned domain with its grounding models: facts from poses, problems, plans."""
+
+    def __init__(self, domain: Domain, grounder: Grounder, report: LearningReport):
+        self.domain = domain
+        self.grounder = grounder
+        self.report = report
+
+    # -- PDDL ------------------------------------------------------------------------
+    @property
+    def domain_pddl(self) -> str:
+        r = self.report
+        comment = (
+            f"Learned by nsm-agent from {Path(r.graph_file).name}, graph {r.training_graph} "
+            f"({r.training_size[0]} nodes, {r.training_size[1]} edges)."
+        )
+        return domain_to_pddl(self.domain, comment)
+
+    def ground_state(self, objects: Mapping[str, ObjectPose | Mapping[str, Any]]) -> frozenset[Fact]:
+        """Facts (fluents and statics) of the state given by object poses and sizes."""
+        return self.grounder.ground(objects)
+
+    def ground_goal(self, objects: Mapping[str, ObjectPose | Mapping[str, Any]]) -> frozenset[Fact]:
+        """The fluent facts of a goal configuration (statics belong to the init)."""
+        fluents = {p.name for p in self.domain.fluents}
+        return frozenset(f for f in self.grounder.ground(objects) if f[0] in fluents)
+
+    def make_problem(
+        self,
+        init_facts: Iterable[Fact],
+        goal_facts: Iterable[Fact],
+        objects: Sequence[str] | None = None,
+        name: str = "task",
+    ) -> str:
+        """A PDDL problem (``distinct`` facts are added where the domain needs them)."""
+        init, goal = set(init_facts), set(goal_facts)
+        if objects is None:
+            objects = sorted({o for f in init | goal for o in f[1:]})
+        return problem_to_pddl(self.domain, list(objects), init, goal, name)
+
+    def problem_from_poses(
+        self,
+        init_objects: Mapping[str, ObjectPose | Mapping[str, Any]],
+        goal_objects: Mapping[str, ObjectPose | Mapping[str, Any]],
+        name: str = "task",
+    ) -> str:
+        """Ground an initial and a goal configuration and write the PDDL problem."""
+        if set(init_objects) != set(goal_objects):
+            raise GroundingError(
+                f"the goal names other objects than the initial state: {sorted(set(init_objects) ^ set(goal_objects))}"
+            )
+        return self.make_problem(
+            self.ground_state(init_objects), self.ground_goal(goal_objects), sorted(init_objects), name
+        )
+
+    def plan(self, problem: str | Path, planner: str = "auto", search: str | None = None, timeout: float = 60.0) -> Plan:
+        return run_planner(self.domain_pddl, problem, planner=planner, search=search, timeout=timeout)
+
+    def step_objects(self, step: PlanStep | Sequence[str]) -> StepObjects:
+        """Which object a plan step moves, onto what, and from where (learned roles)."""
+        if not isinstance(step, PlanStep):
+            step = PlanStep(str(step[0]).lower(), tuple(str(a).lower() for a in step[1:]))
+        action = self.domain.action(step.action)
+        if len(step.args) != action.arity:
+            raise ValueError(f"{step}: {action.name} takes {action.arity} arguments")
+
+        def arg(index: int | None) -> str | None:
+            return step.args[index - 1] if index is not None else None
+
+        r = action.roles
+        return StepObjects(action.name, step.args, arg(r.moved), arg(r.onto), arg(r.source))
+
+    def verify(self, graph: TransitionGraph, time_limit: float = 300.0) -> Valuation:
+        """A valuation of ``graph`` with this domain fixed (raises ``VerificationError``)."""
+        return find_valuation(self.domain, graph, time_limit=time_limit)
+
+    # -- files -----------------------------------------------------------------------
+    def save(self, out_dir: str | Path) -> Path:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "domain.pddl").write_text(self.domain_pddl)
+        (out / "domain.json").write_text(json.dumps(self.domain.to_json(), indent=1))
+        (out / "grounding.json").write_text(json.dumps(self.grounder.to_json()))
+        (out / "learning.json").write_text(json.dumps(self.report.to_json(), indent=1))
+        (out / "report.md").write_text(render_report(self))
+        return out
+
+    @classmethod
+    def load(cls, directory: str | Path) -> LearnedDomain:
+        d = Path(directory)
+        missing = [f for f in FILES[1:4] if not (d / f).is_file()]
+        if missing:
+            raise FileNotFoundError(f"{d} is not a learned-domain directory: missing {missing}")
+        domain = Domain.from_json(json.loads((d / "domain.json").read_text()))
+        grounder = Grounder.from_json(domain, json.loads((d / "grounding.json").read_text()))
+        report = LearningReport.from_json(json.loads((d / "learning.json").read_text()))
+        return cls(domain, grounder, report)
+
+
+def training_ladder(graphs: Sequence[TransitionGraph]) -> list[TransitionGraph]:
+    """One graph per size, smallest first: learn on the first, fall back to the next."""
+    ladder: list[TransitionGraph] = []
+    seen: set[tuple[int, int, int]] = set()
+    for g in sorted(graphs, key=lambda g: (len(g.nodes), len(g.edges), len(g.objects), g.name)):
+        key = (len(g.nodes), len(g.edges), len(g.objects))
+        if key not in seen:
+            seen.add(key)
+            ladder.append(g)
+    return ladder
+
+
+def learn_domain(
+    graph_file: str | Path,
+    out_dir: str | Path | None = None,
+    time_limit: float = 600.0,
+    config: LearnerConfig | None = None,
+    verify_time_limit: float = 120.0,
+) -> LearnedDomain:
+    """Learn, verify and ground a domain from a node-transition file.
+
+    Raises :class:`~nsm_agent.symbolic.graph.GraphFormatError` for a malformed file and
+    :class:`~nsm_agent.symbolic.learner.search.NoModelError` when no domain within the
+    search limits explains the graphs (listing every attempt and failed verification).
+    """
+    start = time.monotonic()
+    config = config or LearnerConfig()
+    report = LearningReport(graph_file=str(graph_file), config=asdict(config))
+    data = read_node_transitions(graph_file)
+    feasible = [minimal_bisimulation(g) for g in data.of_kind("feasible")]
+    demos = [minimal_bisimulation(g) for g in data.of_kind("demonstrations")]
+    if not feasible:
+        kinds = sorted({g.kind for g in data.graphs})
+        raise GraphFormatError(
+            f"{graph_file}: no 'feasible' graph (a complete state space), which the learner needs; kinds present: {kinds}"
+        )
+    report.timings["read_seconds"] = time.monotonic() - start
+    deadline = start + time_limit
+    attempts: list[Attempt] = []
+    learned: tuple[Domain, list[Sample], TransitionGraph] | None = None
+    for training in training_ladder(feasible):
+        t0 = time.monotonic()
+        try:
+            model = learn_schema(training, config, deadline=deadline, name=DOMAIN_NAME)
+        except NoModelError as exc:
+            attempts += exc.attempts
+            report.fallbacks.append(f"{training}: no model ({len(exc.attempts)} attempts)")
+            continue
+        attempts += model.attempts
+        report.timings[f"learn_seconds[{training.name}]"] = time.monotonic() - t0
+        t0 = time.monotonic()
+        try:
+            domain = infer_roles(model.domain, training, find_valuation(model.domain, training, time_limit=verify_time_limit))
+            samples, checks = _verify_all(domain, feasible, demos, verify_time_limit)
+        except VerificationError as exc:
+            report.fallbacks.append(f"learned on {training}, rejected: {exc}")
+            report.timings[f"verify_seconds[{training.name}]"] = time.monotonic() - t0
+            continue
+        report.timings[f"verify_seconds[{training.name}]"] = time.monotonic() - t0
+        report.checks = checks
+        report.training_graph, report.training_size = training.name, (len(training.nodes), len(training.edges), len(training.objects))
+        report.hyperparameters = asdict(model.hyper)
+        report.optimal, report.cost = model.optimal, model.cost
+        learned = (domain, samples, training)
+        break
+    report.attempts = [str(a) for a in attempts]
+    if learned is None:
+        raise NoModelError(str(graph_file), attempts, "; ".join(report.fallbacks) or "no graph to learn on")
+    domain, samples, training = learned
+    t0 = time.monotonic()
+    grounder = Grounder.train(domain, samples)
+    report.timings["grounding_seconds"] = time.monotonic() - t0
+    report.grounding_accuracy = {
+        name: _accuracy(grounder, name, samples) for name in (p.name for p in domain.predicates)
+    }
+    t0 = time.monotonic()
+    v = find_valuation(domain, training, time_limit=verify_time_limit)
+    training_samples = [({o: n.objects[o] for o in v.objects}, v.state(n.index)) for n in training.nodes]
+    report.meanings = [describe(p, training_samples).sentence() for p in domain.predicates]
+    report.timings["describe_seconds"] = time.monotonic() - t0
+    report.roles = {a.name: asdict(a.roles) for a in domain.actions}
+    report.timings["total_seconds"] = time.monotonic() - start
+    result = LearnedDomain(domain, grounder, report)
+    if out_dir is not None:
+        result.save(out_dir)
+    return result
+
+
+def _verify_all(
+    domain: Domain, feasible: Sequence[TransitionGraph], demos: Sequence[TransitionGraph], time_limit: float
+) -> tuple[list[Sample], list[GraphCheck]]:
+    """Training samples from every node of every graph (raises VerificationError)."""
+    valuations: dict[str, Valuation] = {}
+    samples: list[Sample] = []
+    checks = []
+    for g in sorted(feasible, key=lambda g: (len(g.nodes), g.name)):
+        t0 = time.monotonic()
+        v = valuations[g.name] = find_valuation(domain, g, time_limit=time_limit)
+        samples += [({o: n.objects[o] for o in v.objects}, v.state(n.index)) for n in g.nodes]
+        checks.append(GraphCheck(g.name, len(g.nodes), len(g.edges), len(g.objects), time.monotonic() - t0, True))
+    for g in demos:
+        t0 = time.monotonic()
+        samples += _demo_samples(domain, g, valuations.values())
+        checks.append(GraphCheck(g.name, len(g.nodes), len(g.edges), len(g.objects), time.monotonic() - t0, True))
+    return samples, checks
+
+
+def _demo_samples(domain: Domain, demo: TransitionGraph, known: Iterable[Valuation]) -> list[Sample]:
+    """Samples of a demonstration graph's nodes, after checking each demonstrated edge.
+
+    Every demonstrated state should be a node of a feasible graph of the file (same id,
+    same objects); it takes that graph's valuation, and every demonstrated transition
+    must be a ground action of the domain between the two valuations.
+    """
+    by_id: dict[str, tuple[frozenset[Fact], frozenset[Fact], list[str]]] = {}
+    for v in known:
+        for i, node_id in enumerate(v.node_ids):
+            by_id.setdefault(node_id, (v.fluents[i], v.statics, v.objects))
+    unknown = [n.id for n in demo.nodes if n.id not in by_id]
+    if unknown:
+        raise VerificationError(
+            demo.name, f"{len(unknown)} demonstrated states are in no feasible graph of the file (e.g. {unknown[0]})"
+        )
+    for e in demo.edges:
+        before, statics, objects = by_id[demo.nodes[e.source].id]
+        after = by_id[demo.nodes[e.target].id][0]
+        if explains_transition(domain, objects, before, after, statics) is None:
+            raise VerificationError(
+                demo.name, f"no ground action leads from {demo.nodes[e.source].id} to {demo.nodes[e.target].id}"
+            )
+    samples = []
+    for n in demo.nodes:
+        fluents, statics, objects = by_id[n.id]
+        missing = [o for o in objects if o not in n.objects]
+        if missing:
+            raise VerificationError(demo.name, f"node {n.id} has no poses for {missing}")
+        samples.append(({o: n.objects[o] for o in objects}, fluents | statics))
+    return samples
+
+
+def _accuracy(grounder: Grounder, predicate: str, samples: Sequence[Sample]) -> float:
+    agree = total = 0
+    for poses, truth in samples:
+        got = {f for f in grounder.ground(poses) if f[0] == predicate}
+        want = {f for f in truth if f[0] == predicate}
+        arity = grounder.domain.predicate(predicate).arity
+        n = len(poses) ** arity
+        agree += n - len(got ^ want)
+        total += n
+    return agree / total if total else 1.0
+
+
+def render_report(learned: LearnedDomain) -> str:
+    """``report.md``: what was learned, what it means, how it was checked, how long it took."""
+    r, d = learned.report, learned.domain
+    lines = [
+        "# Learned domain",
+        "",
+        f"From `{r.graph_file}`; learned on `{r.training_graph}` ({r.training_size[0]} nodes, "
+        f"{r.training_size[1]} edges, {r.training_size[2]} objects) with hyperparameters "
+        + ", ".join(f"{k}={v}" for k, v in r.hyperparameters.items())
+        + f"; model {'proven simplest' if r.optimal else 'best found in the time given (not proven simplest)'}.",
+        "",
+        "## Predicates (meaning on the training graph)",
+        "",
+        *[f"- {m}" for m in r.meanings],
+    ]
+    if d.uses_distinct:
+        lines.append(f"- `{DISTINCT}(x, y)` (static, added to every problem): x and y are different objects")
+    lines += ["", "## Actions", ""]
+    for a in d.actions:
+        role = ", ".join(f"{k}: ?x{v}" for k, v in asdict(a.roles).items() if v is not None) or "none found"
+        lines.append(f"- `{a.name}` ({a.arity} parameters; roles {role})")
+        lines.append(f"  - pre: {', '.join(fact_str((x.predicate, *[f'?x{i}' for i in x.args])) for x in a.pre)}")
+        lines.append(f"  - add: {', '.join(fact_str((x.predicate, *[f'?x{i}' for i in x.args])) for x in a.add)}")
+        lines.append(f"  - del: {', '.join(fact_str((x.predicate, *[f'?x{i}' for i in x.args])) for x in a.delete)}")
+        if a.distinct:
+            lines.append(f"  - distinct: {', '.join(f'?x{i} ?x{j}' for i, j in a.distinct)}")
+    lines += ["", "```pddl", learned.domain_pddl.rstrip(), "```", "", "## Verification", ""]
+    lines += [
+        f"- `{c.name}` ({c.nodes} nodes, {c.edges} edges, {c.objects} objects): reproduced in {c.seconds:.2f} s"
+        for c in r.checks
+    ]
+    if r.fallbacks:
+        lines += ["", "Fallbacks:", *[f"- {f}" for f in r.fallbacks]]
+    lines += ["", "## Grounding (agreement with the valuations, all nodes)", ""]
+    lines += [f"- `{k}`: {100 * v:.2f}%" for k, v in r.grounding_accuracy.items()]
+    lines += ["", "## Search", "", *[f"- {a}" for a in r.attempts], "", "## Timing", ""]
+    lines += [f"- {k}: {v:.2f} s" for k, v in r.timings.items()]
+    return "\n".join(lines) + "\n"
