@@ -12,9 +12,9 @@ import pytest
 
 pytest.importorskip("lerobot")
 
-from hanoi_env.collect.presets import episode_specs  # noqa: E402
-from hanoi_env.collect.runner import CollectionError, collect  # noqa: E402
-from hanoi_env.task import AREAS, Configuration  # noqa: E402
+from hanoi_env.collect.presets import episode_specs
+from hanoi_env.collect.runner import CollectionError, collect
+from hanoi_env.task import AREAS, Configuration
 
 
 def load(root, repo_id):
@@ -96,7 +96,7 @@ def test_vla_preset_with_single_prompt_and_png_frames(tmp_path):
     moves = {int(ds[i]["move_index"]) for i in range(int(e["dataset_from_index"]), int(e["dataset_to_index"]), 25)}
     assert max(moves) == 2  # a full 2-block game: 3 moves
     img = ds[0]["observation.images.image"].numpy()
-    assert img.shape == (3, 256, 256) and 0.0 <= img.min() and img.max() <= 1.0
+    assert img.shape == (3, 256, 256) and img.min() >= 0.0 and img.max() <= 1.0
 
 
 def test_existing_output_is_refused_and_settings_checked_on_resume(nsm_dataset, tmp_path):
@@ -135,7 +135,7 @@ def test_killed_collection_resumes_without_duplicates(tmp_path):
     partial = load(out, "hanoi-env/nsm-50")  # what a kill leaves is loadable
     n_partial = partial.meta.total_episodes
     assert 1 <= n_partial < 3
-    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True)
+    r = subprocess.run([*cmd, "--resume"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     ds = load(out, "hanoi-env/nsm-50")
     assert ds.meta.total_episodes == 3

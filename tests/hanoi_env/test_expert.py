@@ -1,5 +1,7 @@
 """The scripted expert: solves games through the action interface and annotates its steps."""
 
+import itertools
+
 import gymnasium as gym
 import pytest
 
@@ -27,7 +29,7 @@ def test_expert_solves_random_three_block_game_and_annotates():
     # sub-task indices rise 0, 1, 2, ... through the step stream, never back
     idx = [a.subtask_index for a in anns if a is not None]
     assert idx[0] == 0 and idx[-1] == 2 * len(expert.plan) - 1
-    assert all(b - a in (0, 1) for a, b in zip(idx, idx[1:], strict=False))
+    assert all(b - a in (0, 1) for a, b in itertools.pairwise(idx))
     assert len(expert.move_log) == len(expert.plan)
     for rec, nxt in zip(expert.move_log, expert.move_log[1:], strict=False):
         assert rec.after == nxt.before and rec.place_steps[1] <= nxt.pick_steps[0] + 1

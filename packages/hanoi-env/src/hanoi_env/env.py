@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import random
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -104,7 +104,7 @@ def _quat2axisangle(q_wxyz: np.ndarray) -> np.ndarray:
 class HanoiRobosuiteEnv(gym.Env):
     """Towers of Hanoi with a Franka Panda (see the module docstring)."""
 
-    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 20}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 20}
 
     def __init__(
         self,

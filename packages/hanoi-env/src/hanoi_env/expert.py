@@ -195,64 +195,72 @@ class ScriptedExpert:
         self.annotation = ExpertAnnotation(2 * i + (kind == "place"), i, kind, cmd, phase)
 
     def _run(self) -> Iterator[np.ndarray]:
-        c = self.config
         state = self.initial
         for i, move in enumerate(self.plan):
             record = MoveRecord(i, move, state, state.apply(move))
-            b = move.block
-            safe_z = self._safe_z(state, b)
-            start = self.steps
-            # ---- pick
-            self._annotate(i, move, "pick", "rise")
-            yield from self._reach(lambda: np.array([*self._eef[:2], safe_z]), 1.0, 0.02)
-            self._annotate(i, move, "pick", "over")
-            yield from self._reach(lambda: np.array([*self._block(b)[:2], safe_z]), c.xy_tolerance, 0.02)
-            self._annotate(i, move, "pick", "open")
-            self._gripper = -1.0
-            for _ in range(c.open_steps):
-                yield self._toward(np.array([*self._block(b)[:2], safe_z]))
-            self._annotate(i, move, "pick", "descend")
-            grasp_z = lambda: self._block(b)[2] - c.grasp_depth  # noqa: E731
-            yield from self._reach(lambda: np.array([*self._block(b)[:2], grasp_z()]), c.xy_tolerance, c.z_tolerance)
-            self._annotate(i, move, "pick", "close")
-            self._gripper = 1.0
-            for _ in range(c.close_steps):
-                yield self._toward(np.array([*self._block(b)[:2], grasp_z()]))
-            offset = self._eef - self._block(b)  # grip site relative to the held block
-            self._annotate(i, move, "pick", "lift")
-            yield from self._reach(lambda: np.array([*self._eef[:2], safe_z]), 1.0, 0.01)
-            record.pick_steps = (start, self.steps)
-            # ---- place
-            start = self.steps
-            onto: str | int = move.onto if move.onto is not None else move.target
-            self._annotate(i, move, "place", "over")
-            yield from self._reach(
-                lambda: np.array([*(self._support_top(onto)[:2] + offset[:2]), safe_z]), c.xy_tolerance, 0.02
-            )
-            self._annotate(i, move, "place", "descend")
-            h = BLOCKS[b].half_size
-
-            def rest_target() -> np.ndarray:
-                top = self._support_top(onto)
-                return np.array([top[0] + offset[0], top[1] + offset[1], top[2] + h + c.place_clearance + offset[2]])
-
-            yield from self._reach(rest_target, c.xy_tolerance, c.z_tolerance, max_step=0.4)
-            # The block rests on its target: the move is logged now, because an env may
-            # end the episode (success) as soon as the gripper lets go; the release and
-            # retract steps below still extend its step span.
-            record.place_steps = (start, self.steps + 1)
-            self.move_log.append(record)
+            yield from self._execute(record)
             state = record.after
-            self._annotate(i, move, "place", "release")
-            self._gripper = -1.0
-            for _ in range(c.release_steps):
-                yield self._toward(rest_target())
-                record.place_steps = (start, self.steps)
-            self._annotate(i, move, "place", "retract")
-            for a in self._reach(lambda: np.array([*self._eef[:2], safe_z]), 1.0, 0.02):
-                yield a
-                record.place_steps = (start, self.steps)
         self.annotation = None
+
+    def _execute(self, record: MoveRecord) -> Iterator[np.ndarray]:
+        """Pick then place for one move of the plan."""
+        c = self.config
+        i, move = record.move_index, record.move
+        b = move.block
+        safe_z = self._safe_z(record.before, b)
+        start = self.steps
+        # ---- pick
+        self._annotate(i, move, "pick", "rise")
+        yield from self._reach(lambda: np.array([*self._eef[:2], safe_z]), 1.0, 0.02)
+        self._annotate(i, move, "pick", "over")
+        yield from self._reach(lambda: np.array([*self._block(b)[:2], safe_z]), c.xy_tolerance, 0.02)
+        self._annotate(i, move, "pick", "open")
+        self._gripper = -1.0
+        for _ in range(c.open_steps):
+            yield self._toward(np.array([*self._block(b)[:2], safe_z]))
+        self._annotate(i, move, "pick", "descend")
+        def grasp_target() -> np.ndarray:
+            p = self._block(b)
+            return np.array([p[0], p[1], p[2] - c.grasp_depth])
+
+        yield from self._reach(grasp_target, c.xy_tolerance, c.z_tolerance)
+        self._annotate(i, move, "pick", "close")
+        self._gripper = 1.0
+        for _ in range(c.close_steps):
+            yield self._toward(grasp_target())
+        offset = self._eef - self._block(b)  # grip site relative to the held block
+        self._annotate(i, move, "pick", "lift")
+        yield from self._reach(lambda: np.array([*self._eef[:2], safe_z]), 1.0, 0.01)
+        record.pick_steps = (start, self.steps)
+        # ---- place
+        start = self.steps
+        onto: str | int = move.onto if move.onto is not None else move.target
+        self._annotate(i, move, "place", "over")
+        yield from self._reach(
+            lambda: np.array([*(self._support_top(onto)[:2] + offset[:2]), safe_z]), c.xy_tolerance, 0.02
+        )
+        self._annotate(i, move, "place", "descend")
+        h = BLOCKS[b].half_size
+
+        def rest_target() -> np.ndarray:
+            top = self._support_top(onto)
+            return np.array([top[0] + offset[0], top[1] + offset[1], top[2] + h + c.place_clearance + offset[2]])
+
+        yield from self._reach(rest_target, c.xy_tolerance, c.z_tolerance, max_step=0.4)
+        # The block rests on its target: the move is logged now, because an env may
+        # end the episode (success) as soon as the gripper lets go; the release and
+        # retract steps below still extend its step span.
+        record.place_steps = (start, self.steps + 1)
+        self.move_log.append(record)
+        self._annotate(i, move, "place", "release")
+        self._gripper = -1.0
+        for _ in range(c.release_steps):
+            yield self._toward(rest_target())
+            record.place_steps = (start, self.steps)
+        self._annotate(i, move, "place", "retract")
+        for a in self._reach(lambda: np.array([*self._eef[:2], safe_z]), 1.0, 0.02):
+            yield a
+            record.place_steps = (start, self.steps)
 
 
 # Keep the area table honest against the scene definition.

@@ -16,6 +16,7 @@ Example::
 
 from __future__ import annotations
 
+import itertools
 import random
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -124,7 +125,7 @@ class Configuration:
                 if b in seen:
                     raise InvalidConfigurationError(f"block {b} appears twice")
                 seen.add(b)
-            for lower, upper in zip(stack, stack[1:], strict=False):
+            for lower, upper in itertools.pairwise(stack):
                 if upper > lower:
                     raise InvalidConfigurationError(
                         f"block {upper} ({BLOCKS[upper].colour}) is larger than block {lower} "
@@ -313,7 +314,7 @@ def _neighbours(assign: tuple[int, ...]) -> Iterator[tuple[int, ...]]:
             continue
         for dst in range(3):
             if dst != src and (tops[dst] is None or tops[dst] > i):
-                yield assign[:i] + (dst,) + assign[i + 1 :]
+                yield (*assign[:i], dst, *assign[i + 1:])
 
 
 @lru_cache(maxsize=64)
