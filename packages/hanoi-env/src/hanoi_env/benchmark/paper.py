@@ -40,10 +40,18 @@ PAPER_TRAINING: dict[str, tuple[str, str, str]] = {
 }
 
 PAPER_PLANNERS = ("GPT-5", "Qwen2.5-VL-7B", "PaliGemma-3B")
-# Table III (percent of 50 plans) and the latency row of Table IV.
+# Table III (percent of 50 plans) and Table IV (mean per query; GPT-5 ran through an API,
+# so it has no hardware figures).
 PAPER_PLANS: dict[str, tuple[float | None, float | None, float | None]] = {
     "Optimal (%)": (84.0, 0.0, 0.0),
     "Suboptimal (%)": (0.0, 0.0, 0.0),
     "Invalid (%)": (16.0, 100.0, 100.0),
     "Latency (s)": (63.1, 1.83, 0.22),
+    "GPU util. (%)": (None, 14.3, 4.65),
+    "GPU power (W)": (None, 105.8, 92.9),
+    "GPU energy (J)": (None, 193.6, 20.4),
+    "CPU util. (%)": (None, 5.00, 5.48),
+    "CPU power (W)": (None, 41.3, 38.0),
+    "CPU energy (J)": (None, 75.6, 8.4),
+    "Total energy (J)": (None, 269.2, 28.8),
 }

@@ -255,7 +255,7 @@ def quality_table(verdicts: Sequence[Mapping[str, Any]], paper: bool = False) ->
     notes = ["Percent of plans [95 % Wilson CI]. A plan is simulated on the symbolic task: invalid if a "
              "command is malformed or illegal or the goal is not reached, optimal if it reaches the goal "
              "in the fewest moves, suboptimal otherwise."]
-    return Table("Table III: planning accuracy", columns, [("", body)], notes, group_header="", metric_header="Metric"), records
+    return Table("Table III: planning accuracy", columns, [("", body)], notes, group_header=None), records
 
 
 def _fig(doc: Mapping[str, Any] | None, kind: str, key: str) -> float | None:
@@ -301,4 +301,4 @@ def cost_table(records: Sequence[Mapping[str, Any]], paper: bool = False) -> tup
         body.append((name, cells))
     columns = planners + ([f"{p} (paper)" for p in PAPER_PLANNERS] if paper else [])
     notes = ["Mean per query; -- where the plans file has no figure (e.g. an API planner's hardware use)."]
-    return Table("Table IV: planner cost per query", columns, [("", body)], notes, group_header="", metric_header="Metric"), out
+    return Table("Table IV: planner cost per query", columns, [("", body)], notes, group_header=None), out

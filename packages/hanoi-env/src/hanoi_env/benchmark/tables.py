@@ -24,7 +24,7 @@ class Table:
     columns: list[str]
     groups: list[tuple[str, list[tuple[str, list[str]]]]]  # (group label, [(metric, cells)])
     notes: list[str] = field(default_factory=list)
-    group_header: str = "Setting"
+    group_header: str | None = "Setting"  # None: a single group, no group column
     metric_header: str = "Metric"
 
 
@@ -33,12 +33,14 @@ def _md_cell(text: str) -> str:
 
 
 def to_markdown(table: Table) -> str:
-    header = [table.group_header, table.metric_header, *table.columns]
+    grouped = table.group_header is not None
+    header = [*([table.group_header] if grouped else []), table.metric_header, *table.columns]
     lines = [f"**{table.title}**", "", "| " + " | ".join(map(_md_cell, header)) + " |",
-             "|" + "|".join(["---", "---", *["---:"] * len(table.columns)]) + "|"]
+             "|" + "|".join([*(["---"] if grouped else []), "---", *["---:"] * len(table.columns)]) + "|"]
     for group, rows in table.groups:
         for i, (metric, cells) in enumerate(rows):
-            lines.append("| " + " | ".join(_md_cell(c) for c in [group if i == 0 else "", metric, *cells]) + " |")
+            first = [group if i == 0 else ""] if grouped else []
+            lines.append("| " + " | ".join(_md_cell(c) for c in [*first, metric, *cells]) + " |")
     if table.notes:
         lines.append("")
         lines.extend(f"- {n}" for n in table.notes)
@@ -54,15 +56,16 @@ def latex_escape(text: str) -> str:
 
 
 def to_latex(table: Table, label: str) -> str:
-    cols = "l l " + " ".join("r" for _ in table.columns)
+    grouped = table.group_header is not None
+    cols = ("l l " if grouped else "l ") + " ".join("r" for _ in table.columns)
+    heads = [*([table.group_header] if grouped else []), table.metric_header, *table.columns]
     out = [r"\begin{table}[t]", r"\centering", rf"\caption{{{latex_escape(table.title)}}}",
            r"\begin{footnotesize}", rf"\begin{{tabular}}{{{cols}}}", r"\toprule",
-           " & ".join(rf"\textbf{{{latex_escape(h)}}}" for h in [table.group_header, table.metric_header, *table.columns])
-           + r" \\", r"\midrule"]
+           " & ".join(rf"\textbf{{{latex_escape(h)}}}" if h else "" for h in heads) + r" \\", r"\midrule"]
     for gi, (group, rows) in enumerate(table.groups):
         for i, (metric, cells) in enumerate(rows):
             first = rf"\multirow{{{len(rows)}}}{{*}}{{{latex_escape(group)}}}" if i == 0 and group else ""
-            out.append(" & ".join([first, latex_escape(metric), *map(latex_escape, cells)]) + r" \\")
+            out.append(" & ".join([*([first] if grouped else []), latex_escape(metric), *map(latex_escape, cells)]) + r" \\")
         if gi < len(table.groups) - 1:
             out.append(r"\midrule")
     out += [r"\bottomrule", r"\end{tabular}", r"\end{footnotesize}", rf"\label{{{label}}}", r"\end{table}"]
