@@ -6,6 +6,11 @@ by an observation of the nodes (by default their recorded abstract state, so dup
 nodes from different demonstrations merge and distinct states never do) and splits
 blocks by their nodes' (label, successor block) signatures until nothing changes.
 
+Demonstration graphs list only the transitions that were demonstrated, so two records
+of the same state may show different edges; :func:`merge_observed` first merges nodes
+with equal observations (uniting their edges), which is what the learner does before
+refinement.
+
 Starting from a single block instead (``observe=None``, refinement by action labels
 alone) is the textbook bisimulation of an unobserved graph; on a Hanoi state space,
 where every node has outgoing ``move`` edges and nothing else tells nodes apart, it
@@ -83,3 +88,11 @@ def minimal_bisimulation(
 ) -> TransitionGraph:
     """The quotient of ``graph`` by its coarsest bisimulation refining ``observe``."""
     return quotient(graph, bisimulation_blocks(graph, observe))
+
+
+def merge_observed(graph: TransitionGraph, observe: Observation = observed_state) -> TransitionGraph:
+    """Merge nodes with equal observations, uniting their edges (for partial graphs)."""
+    groups: dict[Hashable, list[int]] = {}
+    for n in graph.nodes:
+        groups.setdefault(observe(n), []).append(n.index)
+    return quotient(graph, list(groups.values()))

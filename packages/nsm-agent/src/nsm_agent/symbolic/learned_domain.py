@@ -2,7 +2,8 @@
 
 :func:`learn_domain` runs the whole symbolic pipeline:
 
-1. read the file and compact every graph by minimal bisimulation;
+1. read the file and compact every graph by minimal bisimulation (demonstration graphs
+   first merged by observed state);
 2. learn on the smallest complete (``feasible``) graph, with the ASP learner;
 3. find the learned actions' parameter roles (moved object, what it goes onto, where it
    came from) on that graph;
@@ -25,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from nsm_agent.symbolic.bisimulation import minimal_bisimulation
+from nsm_agent.symbolic.bisimulation import merge_observed, minimal_bisimulation
 from nsm_agent.symbolic.describe import describe
 from nsm_agent.symbolic.domain import Domain, Fact, Valuation, fact_str
 from nsm_agent.symbolic.graph import (
@@ -35,7 +36,13 @@ from nsm_agent.symbolic.graph import (
     read_node_transitions,
 )
 from nsm_agent.symbolic.grounding import Grounder, GroundingError
-from nsm_agent.symbolic.learner.search import Attempt, LearnerConfig, NoModelError, learn_schema
+from nsm_agent.symbolic.learner.search import (
+    TIME_OUT,
+    Attempt,
+    LearnerConfig,
+    NoModelError,
+    learn_schema,
+)
 from nsm_agent.symbolic.learner.verify import (
     VerificationError,
     explains_transition,
@@ -232,7 +239,7 @@ def learn_domain(
     report = LearningReport(graph_file=str(graph_file), config=asdict(config))
     data = read_node_transitions(graph_file)
     feasible = [minimal_bisimulation(g) for g in data.of_kind("feasible")]
-    demos = [minimal_bisimulation(g) for g in data.of_kind("demonstrations")]
+    demos = [minimal_bisimulation(merge_observed(g)) for g in data.of_kind("demonstrations")]
     if not feasible:
         kinds = sorted({g.kind for g in data.graphs})
         raise GraphFormatError(
@@ -248,7 +255,9 @@ def learn_domain(
             model = learn_schema(training, config, deadline=deadline, name=DOMAIN_NAME)
         except NoModelError as exc:
             attempts += exc.attempts
-            report.fallbacks.append(f"{training}: no model ({len(exc.attempts)} attempts)")
+            report.fallbacks.append(f"{training}: {exc.reason or 'no model within the limits'} ({len(exc.attempts)} attempts)")
+            if exc.reason == TIME_OUT:
+                break
             continue
         attempts += model.attempts
         report.timings[f"learn_seconds[{training.name}]"] = time.monotonic() - t0

@@ -17,13 +17,15 @@ from typing import Literal
 
 import clingo
 
-from nsm_agent.symbolic.domain import ActionSchema, Atom, Domain, Predicate
+from nsm_agent.symbolic.domain import ActionSchema, Atom, Domain, Predicate, Valuation
 from nsm_agent.symbolic.graph import TransitionGraph
 from nsm_agent.symbolic.learner import facts
 from nsm_agent.symbolic.learner.anchors import RoleHypothesis, edge_anchors
 from nsm_agent.symbolic.learner.solver import Status, available_threads, solve
+from nsm_agent.symbolic.learner.verify import decode_valuation
 
 ObjectMode = Literal["observed", "abstract"]
+TIME_OUT = "the time limit ran out"
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,7 @@ class NoModelError(RuntimeError):
     def __init__(self, graph: str, attempts: list[Attempt], reason: str = ""):
         self.graph = graph
         self.attempts = attempts
+        self.reason = reason
         timeouts = [a for a in attempts if a.status == "timeout"]
         lines = [f"no domain within the search limits explains {graph}{': ' + reason if reason else ''}"]
         lines.append(f"  hyperparameters tried ({len(attempts)}, {len(timeouts)} timed out):")
@@ -114,6 +117,7 @@ class SchemaModel:
     cost: list[int]
     attempts: list[Attempt]
     seconds: float
+    valuation: Valuation  # of the training graph, over the learner's objects
 
 
 def hyperparameters(config: LearnerConfig, graph: TransitionGraph) -> Iterator[Hyperparameters]:
@@ -145,7 +149,7 @@ def learn_schema(
     for hyper in hyperparameters(config, graph):
         remaining = deadline - time.monotonic()
         if remaining < 1.0:
-            raise NoModelError(graph.name, attempts, "the time limit ran out")
+            raise NoModelError(graph.name, attempts, TIME_OUT)
         bindings = facts.Bindings(hyper.objects, range(hyper.action_arity + 1))
         # Parameters are interchangeable, so the moved object may as well be the first.
         roles = RoleHypothesis(moved=1) if observed else None
@@ -168,14 +172,17 @@ def learn_schema(
         )
         attempts.append(Attempt(graph.name, hyper, outcome.status, outcome.seconds))
         if outcome.has_model:
+            domain = decode_domain(outcome.symbols, graph, name)
+            objects = graph.objects if observed else [f"o{i}" for i in range(1, hyper.objects + 1)]
             return SchemaModel(
-                domain=decode_domain(outcome.symbols, graph, name),
+                domain=domain,
                 graph=graph,
                 hyper=hyper,
                 optimal=outcome.status == "optimal",
                 cost=outcome.cost,
                 attempts=attempts,
                 seconds=time.monotonic() - start,
+                valuation=decode_valuation(outcome.symbols, domain, graph, objects),
             )
     raise NoModelError(graph.name, attempts)
 

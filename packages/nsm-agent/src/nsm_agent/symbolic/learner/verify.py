@@ -125,11 +125,13 @@ def _twins(valuation: Valuation) -> list[tuple[int, int]]:
     return out
 
 
-def decode_valuation(symbols: list[clingo.Symbol], domain: Domain, graph: TransitionGraph) -> Valuation:
-    """Real-object facts from ``hold/4``, ``sval/3`` and ``asgp/3`` atoms."""
+def decode_valuation(
+    symbols: list[clingo.Symbol], domain: Domain, graph: TransitionGraph, objects: Sequence[str] | None = None
+) -> Valuation:
+    """Facts from ``hold/4``, ``sval/3`` and ``asgp/3`` atoms (objects 1..K named by ``objects``)."""
     ids = facts.predicate_ids(domain)
     by_id = {i: domain.predicate(n) for n, i in ids.items()}
-    objs = graph.objects
+    objs = list(objects) if objects is not None else graph.objects
 
     def fact(p: int, x: int, y: int) -> Fact:
         pred = by_id[p]

@@ -20,7 +20,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from nsm_agent.symbolic.pddl_io import pddl_text
+from nsm_agent.symbolic.pddl_io import PDDLError, pddl_text
 from nsm_agent.symbolic.planners.base import (
     InvalidPlanError,
     Plan,
@@ -105,7 +105,7 @@ def plan(
     # Parse (for validation) while the planner runs: it waits on its subprocess.
     with ThreadPoolExecutor(max_workers=1) as pool:
         parsing = pool.submit(Simulator, domain_text, problem_text)
-        failure: PlannerError | None = None
+        failure: PlannerError | PDDLError | None = None
         with tempfile.TemporaryDirectory(prefix="nsm-plan-") as tmp:
             domain_file, problem_file = Path(tmp) / "domain.pddl", Path(tmp) / "problem.pddl"
             domain_file.write_text(domain_text)
@@ -115,7 +115,7 @@ def plan(
                     result = _auto(domain_file, problem_file, timeout, search)
                 else:
                     result = get_planner(planner).solve(domain_file, problem_file, timeout, search)
-            except PlannerError as exc:
+            except (PlannerError, PDDLError) as exc:
                 failure = exc
         simulator = parsing.result()  # malformed PDDL is reported before the planner's error
     if failure is not None:
