@@ -9,7 +9,13 @@ import pytest
 from scipy import stats as scipy_stats
 
 from hanoi_env.benchmark.errors import ResultsFormatError
-from hanoi_env.benchmark.report import group_stats, load_groups, table2, training_table, write_report
+from hanoi_env.benchmark.report import (
+    group_stats,
+    load_groups,
+    table2,
+    training_table,
+    write_report,
+)
 from hanoi_env.benchmark.results import ResultsWriter, make_header
 from hanoi_env.benchmark.settings import episode_specs
 from hanoi_env.benchmark.stats import mean_ci, rate_ci, wilson

@@ -31,6 +31,8 @@ def _pyplot():
 
 def advancement_histograms(groups: Sequence[Any], path: Path) -> Path:
     plt = _pyplot()
+    from matplotlib.ticker import MaxNLocator
+
     agents = list(dict.fromkeys(g.label for g in groups))
     keys = list(dict.fromkeys(g.key for g in groups))
     fig, axes = plt.subplots(len(agents), len(keys), figsize=(3.2 * len(keys), 2.4 * len(agents)),
@@ -55,6 +57,7 @@ def advancement_histograms(groups: Sequence[Any], path: Path) -> Path:
                 ax.bar([c / total * 100 for c in range(total + 1)], counts, width=80 / max(total, 1), color="tab:blue")
             else:
                 ax.hist([f * 100 for f in fractions], bins=10, range=(0, 100), color="tab:blue")
+            ax.yaxis.set_major_locator(MaxNLocator(integer=True))
             ax.set_title(f"{a}\n{k} (n={len(g.episodes)})", fontsize=8)
             ax.set_xlim(-5, 105)
             if i == len(agents) - 1:
