@@ -31,6 +31,12 @@ Optional class (or instance) attributes declare what an agent needs:
 - ``label``: display name in reports (default: the registered name).
 - ``availability()`` (a classmethod or staticmethod): ``None`` when the agent can run
   here, else the reason it cannot (e.g. "no trained artifacts; run `nsm-agent train`").
+- ``close()``: called once when the harness is done with the agent.
+
+One agent object plays all episodes of a run in its process (``reset`` starts each), so
+load models in ``__init__``. An exception from ``reset``/``act``, or an action that is not
+7 finite numbers, ends the episode as ``agent_error`` (message and traceback recorded);
+the run goes on.
 
 ## Discovery
 

@@ -217,7 +217,12 @@ def _cmd_run(args) -> int:
     options = _agent_options(args.agent_opt)
     from hanoi_env.benchmark.agents import resolve_agent
 
-    resolve_agent(args.agent, options)  # fail fast on an unknown agent, before the idle wait
+    ref = resolve_agent(args.agent, options)  # fail fast, before the idle wait
+    reason = ref.availability()
+    if reason is not None:
+        from hanoi_env.benchmark.errors import AgentUnavailableError
+
+        raise AgentUnavailableError(f"agent {ref.name!r} cannot run here: {reason}")
     summaries = []
     with _open_session(args) as session:
         for s in settings:

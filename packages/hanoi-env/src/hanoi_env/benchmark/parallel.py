@@ -80,6 +80,17 @@ def _process_episode(config: WorkerConfig, spec: dict[str, Any]) -> dict[str, An
     return row
 
 
+def _ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent, which terminates them."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _process_job(job: tuple[WorkerConfig, dict[str, Any]]) -> dict[str, Any]:
+    return _process_episode(*job)
+
+
 def _close_worker() -> None:
     global _WORKER
     if _WORKER is not None:
@@ -88,7 +99,12 @@ def _close_worker() -> None:
 
 
 class ProcessExecutor:
-    """``workers`` spawned processes on this machine."""
+    """``workers`` spawned processes on this machine (a ``multiprocessing`` pool).
+
+    Episodes are handed out one at a time (``imap_unordered``, chunk size 1). On an error
+    or Ctrl-C the pool is terminated at once: episodes still running are lost (they were
+    not written) and ``--resume`` runs them again.
+    """
 
     mode = "processes"
 
@@ -100,40 +116,25 @@ class ProcessExecutor:
         self._pool = None
 
     def __enter__(self) -> ProcessExecutor:
-        import atexit
         import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
 
-        self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"))
-        atexit.register(self._shutdown)
+        self._pool = mp.get_context("spawn").Pool(self.workers, initializer=_ignore_sigint)
         return self
 
     def run(self, specs: Iterable[EpisodeSpec]) -> Iterator[dict[str, Any]]:
-        from concurrent.futures import FIRST_COMPLETED, wait
-
         assert self._pool is not None, "use the executor as a context manager"
-        queue = iter(list(specs))
-        pending = set()
-        for spec in queue:  # keep each worker busy with one queued episode in reserve
-            pending.add(self._pool.submit(_process_episode, self.config, spec.to_dict()))
-            if len(pending) >= 2 * self.workers:
-                break
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                row = future.result()
-                nxt = next(queue, None)
-                if nxt is not None:
-                    pending.add(self._pool.submit(_process_episode, self.config, nxt.to_dict()))
-                yield row
+        jobs = [(self.config, spec.to_dict()) for spec in specs]
+        yield from self._pool.imap_unordered(_process_job, jobs, chunksize=1)
 
-    def _shutdown(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
-
-    def __exit__(self, *exc: object) -> None:
-        self._shutdown()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        if exc_type is None:
+            pool.close()  # workers finish, run their exit handlers (GL teardown), and leave
+        else:
+            pool.terminate()
+        pool.join()
 
 
 # -- Ray -------------------------------------------------------------------------------------
@@ -216,13 +217,14 @@ class RayExecutor:
                 pending[a.run.remote(spec.to_dict())] = a
             yield row
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type, exc, tb) -> None:
         ray = self._ray
         if ray is None:
             return
         for a in self._actors:
-            with contextlib.suppress(Exception):
-                ray.get(a.close.remote(), timeout=30)
+            if exc_type is None:  # a clean end: let each actor free its renderer first
+                with contextlib.suppress(Exception):
+                    ray.get(a.close.remote(), timeout=30)
             with contextlib.suppress(Exception):
                 ray.kill(a)
         self._actors = []
