@@ -212,3 +212,16 @@ def test_record_video(tmp_path):
         env.step(np.zeros(7, np.float32))
     env.close()
     assert list(tmp_path.glob("*.mp4"))
+
+
+def test_start_blocks_lie_within_the_detector_radius_of_their_area():
+    from hanoi_env.scene import NOISE_MAX_RADIUS, area_centre
+
+    env = make(n_blocks=3, init="random", obs_mode="state", cameras=(), position_noise_std=0.02)
+    for seed in range(25):
+        obs, info = env.reset(seed=seed)
+        for area, stack in info["initial"].items():
+            for b in stack:
+                d = np.hypot(*(obs["block_pos"][b - 1][:2] - area_centre(area)[:2]))
+                assert d <= NOISE_MAX_RADIUS + 1e-6, (seed, b, d)
+    env.close()

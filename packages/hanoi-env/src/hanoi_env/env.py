@@ -21,7 +21,8 @@ Agents are evaluated in ``"rgb"`` mode only; ``"state"`` is for experts and debu
 ## Starting state
 ``init="tower"``: all blocks on the left area; ``init="random"``: a uniformly random valid
 configuration (not the goal). Block x,y get Gaussian noise (``position_noise_std``, shared
-by the blocks of one stack). ``task="move"``: one pick-and-place of the optimal solution of
+by the blocks of one stack, truncated at 0.025 m so every start block lies within the
+detector's 0.03 m ``on`` radius). ``task="move"``: one pick-and-place of the optimal solution of
 the standard tower (``options["move_index"]`` or a random one). Explicit configurations:
 ``reset(options={"initial": {...}, "goal": {...}})`` with mappings area -> block ids
 bottom to top.

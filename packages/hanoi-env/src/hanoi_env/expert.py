@@ -58,6 +58,7 @@ class ExpertConfig:
     place_clearance: float = 0.004  # gap left under the held block before release
     orientation_gain: float = 2.0
     phase_timeout: int = 150  # steps before a phase gives up and moves on
+    settle_steps: int = 10  # hold still after the last move, so the detector sees the blocks at rest
 
 
 @dataclass(frozen=True)
@@ -200,6 +201,10 @@ class ScriptedExpert:
             record = MoveRecord(i, move, state, state.apply(move))
             yield from self._execute(record)
             state = record.after
+        if self.plan and self.annotation is not None:
+            last = self.plan[-1]
+            self._annotate(len(self.plan) - 1, last, "place", "settle")
+            yield from self._wait(self.config.settle_steps)
         self.annotation = None
 
     def _execute(self, record: MoveRecord) -> Iterator[np.ndarray]:

@@ -43,6 +43,7 @@ AREA_CENTRES_TABLE: dict[str, tuple[float, float]] = {
 }
 AREA_HALF_SIZE = (0.045, 0.045, 0.0005)
 AREA_RGBA = (0.35, 0.35, 0.38, 1.0)
+NOISE_MAX_RADIUS = 0.025  # stack position noise is truncated here (see StackPlacementSampler)
 PARKING_Y0 = 3.0  # parked blocks sit on the floor far to the side, out of view
 CAMERAS = ("agentview", "robot0_eye_in_hand")
 CONTROL_FREQ = 20
@@ -91,6 +92,20 @@ class StackPlacementSampler(ObjectPositionSampler):
     def set_configuration(self, config: Configuration) -> None:
         self.configuration = config
 
+    def _stack_noise(self) -> np.ndarray:
+        """Gaussian x,y offset of one stack, redrawn beyond ``NOISE_MAX_RADIUS``.
+
+        The truncation keeps every initial block within the evaluation detector's
+        ``on(block, area)`` radius (0.03 m), so a start state always reads as the
+        configuration it was built from (untruncated, about 1 stack in 90 would not).
+        """
+        if self.position_noise_std <= 0:
+            return np.zeros(2)
+        while True:
+            noise = self.rng.normal(0.0, self.position_noise_std, size=2)
+            if np.hypot(*noise) <= NOISE_MAX_RADIUS:
+                return noise
+
     def sample(self, fixtures=None, reference=None, on_top=True):
         if self.configuration is None:
             raise RuntimeError("StackPlacementSampler.sample() before set_configuration()")
@@ -98,7 +113,7 @@ class StackPlacementSampler(ObjectPositionSampler):
         placements = {}
         for area in AREAS:
             centre = area_centre(area)
-            noise = self.rng.normal(0.0, self.position_noise_std, size=2) if self.position_noise_std > 0 else np.zeros(2)
+            noise = self._stack_noise()
             z = TABLE_TOP_Z + self.drop_gap
             for b in self.configuration.stack(area):
                 h = BLOCKS[b].half_size
