@@ -86,7 +86,7 @@ def _positive_float(text: str) -> float:
     return v
 
 
-def _add_run_options(p: argparse.ArgumentParser, *, defaults_out: str) -> None:
+def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", choices=["tower", "random"], default="tower", help="initial configurations (default tower)")
     p.add_argument("--episodes", type=_positive_int, default=50, help="episodes per setting (default 50)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="base seed: episode i uses seed+i (default 0)")
@@ -120,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-seconds", type=_positive_float, help="end an episode after this many wall seconds (time_limit)")
     p.add_argument("--no-progress-limit", type=_positive_int, default=750,
                    help="steps without a sub-task before an episode fails (the protocol's 750; recorded in the header)")
-    _add_run_options(p, defaults_out="results")
+    _add_run_options(p)
 
     p = sub.add_parser("report", help="tables and plots from results files")
     p.add_argument("results", nargs="+", type=Path, help="results .jsonl files or folders")
@@ -154,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--setting", default="all", help="comma list or all (default all)")
     p.add_argument("--training", action="append", default=[], metavar="LABEL=FILE")
     p.add_argument("--plans", action="append", default=[], type=Path, metavar="PLANS.jsonl")
-    _add_run_options(p, defaults_out="results/reproduce")
+    _add_run_options(p)
     p.set_defaults(idle_seconds=30.0)
     return parser
 
