@@ -28,13 +28,14 @@ def _vocabulary(arity: int) -> list[tuple[str, Relation]]:
     """(phrase, test) pairs over the atom's arguments (named x, y)."""
     names = "xy"[:arity]
     out: list[tuple[str, Relation]] = []
+    if arity == 2:
+        out.append(("x = y", lambda p, s, a: a[0] == a[1]))
     for i, v in enumerate(names):
         out.append((f"{v} is a block", lambda p, s, a, i=i: p[a[i]].kind == "block"))
         out.append((f"nothing rests on {v}", lambda p, s, a, i=i: a[i] not in s.values()))
     if arity == 1:
         out.append(("x rests on an area", lambda p, s, a: s[a[0]] is not None and p[s[a[0]]].kind == "area"))
     if arity == 2:
-        out.append(("x = y", lambda p, s, a: a[0] == a[1]))
         out.append(("x rests directly on y", lambda p, s, a: s[a[0]] == a[1]))
         out.append(("y rests directly on x", lambda p, s, a: s[a[1]] == a[0]))
         out.append(("x is smaller than y", lambda p, s, a: p[a[0]].half_size[0] < p[a[1]].half_size[0] - 1e-9))
@@ -83,13 +84,18 @@ def describe(predicate: Predicate, samples: Sequence[tuple[Poses, frozenset[Fact
     terms += [
         (f"{a} and {b}", ca & cb, 2) for (a, ca), (b, cb) in itertools.combinations(literals, 2)
     ]
-    best: tuple[float, int, str] = (-1.0, 0, "")
-    for name, col, size in terms:
-        best = max(best, ((col == y).mean(), -size, name))
-    if best[0] < 1.0:
-        for (a, ca, sa), (b, cb, sb) in itertools.combinations(terms, 2):
-            best = max(best, (((ca | cb) == y).mean(), -(sa + sb), f"{a}, or {b}"))
-    return Meaning(predicate.name, predicate.arity, predicate.static, best[2], float(best[0]), len(y))
+    # best: highest agreement, then fewest literals, then the first phrase in vocabulary order
+    best = min(((-(col == y).mean(), size, k, name) for k, (name, col, size) in enumerate(terms)))
+    if best[0] > -1.0:
+        pairs = itertools.combinations(enumerate(terms), 2)
+        best = min(
+            best,
+            *(
+                (-((ca | cb) == y).mean(), sa + sb, len(terms) * (1 + i) + j, f"{a}, or {b}")
+                for (i, (a, ca, sa)), (j, (b, cb, sb)) in pairs
+            ),
+        )
+    return Meaning(predicate.name, predicate.arity, predicate.static, best[3], float(-best[0]), len(y))
 
 
 def _negate(phrase: str) -> str:

@@ -230,62 +230,24 @@ def learn_domain(
 ) -> LearnedDomain:
     """Learn, verify and ground a domain from a node-transition file.
 
-    Raises :class:`~nsm_agent.symbolic.graph.GraphFormatError` for a malformed file and
+    ``time_limit`` bounds the search over all training graphs; each verification is
+    bounded by ``verify_time_limit``. Raises
+    :class:`~nsm_agent.symbolic.graph.GraphFormatError` for a malformed file and
     :class:`~nsm_agent.symbolic.learner.search.NoModelError` when no domain within the
     search limits explains the graphs (listing every attempt and failed verification).
     """
     start = time.monotonic()
     config = config or LearnerConfig()
     report = LearningReport(graph_file=str(graph_file), config=asdict(config))
-    data = read_node_transitions(graph_file)
-    feasible = [minimal_bisimulation(g) for g in data.of_kind("feasible")]
-    demos = [minimal_bisimulation(merge_observed(g)) for g in data.of_kind("demonstrations")]
-    if not feasible:
-        kinds = sorted({g.kind for g in data.graphs})
-        raise GraphFormatError(
-            f"{graph_file}: no 'feasible' graph (a complete state space), which the learner needs; kinds present: {kinds}"
-        )
+    feasible, demos = _read_graphs(graph_file)
     report.timings["read_seconds"] = time.monotonic() - start
-    deadline = start + time_limit
-    attempts: list[Attempt] = []
-    learned: tuple[Domain, list[Sample], TransitionGraph] | None = None
-    for training in training_ladder(feasible):
-        t0 = time.monotonic()
-        try:
-            model = learn_schema(training, config, deadline=deadline, name=DOMAIN_NAME)
-        except NoModelError as exc:
-            attempts += exc.attempts
-            report.fallbacks.append(f"{training}: {exc.reason or 'no model within the limits'} ({len(exc.attempts)} attempts)")
-            if exc.reason == TIME_OUT:
-                break
-            continue
-        attempts += model.attempts
-        report.timings[f"learn_seconds[{training.name}]"] = time.monotonic() - t0
-        t0 = time.monotonic()
-        try:
-            domain = infer_roles(model.domain, training, find_valuation(model.domain, training, time_limit=verify_time_limit))
-            samples, checks = _verify_all(domain, feasible, demos, verify_time_limit)
-        except VerificationError as exc:
-            report.fallbacks.append(f"learned on {training}, rejected: {exc}")
-            report.timings[f"verify_seconds[{training.name}]"] = time.monotonic() - t0
-            continue
-        report.timings[f"verify_seconds[{training.name}]"] = time.monotonic() - t0
-        report.checks = checks
-        report.training_graph, report.training_size = training.name, (len(training.nodes), len(training.edges), len(training.objects))
-        report.hyperparameters = asdict(model.hyper)
-        report.optimal, report.cost = model.optimal, model.cost
-        learned = (domain, samples, training)
-        break
-    report.attempts = [str(a) for a in attempts]
-    if learned is None:
-        raise NoModelError(str(graph_file), attempts, "; ".join(report.fallbacks) or "no graph to learn on")
-    domain, samples, training = learned
+    domain, samples, training = _learn_and_verify(
+        feasible, demos, config, report, start + time_limit, verify_time_limit
+    )
     t0 = time.monotonic()
     grounder = Grounder.train(domain, samples)
+    report.grounding_accuracy = {p.name: _accuracy(grounder, p.name, samples) for p in domain.predicates}
     report.timings["grounding_seconds"] = time.monotonic() - t0
-    report.grounding_accuracy = {
-        name: _accuracy(grounder, name, samples) for name in (p.name for p in domain.predicates)
-    }
     t0 = time.monotonic()
     v = find_valuation(domain, training, time_limit=verify_time_limit)
     training_samples = [({o: n.objects[o] for o in v.objects}, v.state(n.index)) for n in training.nodes]
@@ -297,6 +259,60 @@ def learn_domain(
     if out_dir is not None:
         result.save(out_dir)
     return result
+
+
+def _read_graphs(graph_file: str | Path) -> tuple[list[TransitionGraph], list[TransitionGraph]]:
+    """The file's feasible and demonstration graphs, each bisimulation-minimal."""
+    data = read_node_transitions(graph_file)
+    feasible = [minimal_bisimulation(g) for g in data.of_kind("feasible")]
+    demos = [minimal_bisimulation(merge_observed(g)) for g in data.of_kind("demonstrations")]
+    if not feasible:
+        kinds = sorted({g.kind for g in data.graphs})
+        raise GraphFormatError(
+            f"{graph_file}: no 'feasible' graph (a complete state space), which the learner needs; kinds present: {kinds}"
+        )
+    return feasible, demos
+
+
+def _learn_and_verify(
+    feasible: list[TransitionGraph],
+    demos: list[TransitionGraph],
+    config: LearnerConfig,
+    report: LearningReport,
+    deadline: float,
+    verify_time_limit: float,
+) -> tuple[Domain, list[Sample], TransitionGraph]:
+    """Walk the training ladder until a learned domain passes every verification."""
+    attempts: list[Attempt] = []
+    for training in training_ladder(feasible):
+        t0 = time.monotonic()
+        try:
+            model = learn_schema(training, config, deadline=deadline, name=DOMAIN_NAME)
+        except NoModelError as exc:
+            attempts += exc.attempts
+            report.fallbacks.append(f"{training}: {exc.reason or 'no model within the limits'} ({len(exc.attempts)} attempts)")
+            if exc.reason == TIME_OUT:
+                break
+            continue
+        attempts += model.attempts
+        report.attempts = [str(a) for a in attempts]
+        report.timings[f"learn_seconds[{training.name}]"] = time.monotonic() - t0
+        t0 = time.monotonic()
+        try:
+            fitted = find_valuation(model.domain, training, time_limit=verify_time_limit)
+            domain = infer_roles(model.domain, training, fitted)
+            samples, report.checks = _verify_all(domain, feasible, demos, verify_time_limit)
+        except VerificationError as exc:
+            report.fallbacks.append(f"learned on {training}, rejected: {exc}")
+            continue
+        finally:
+            report.timings[f"verify_seconds[{training.name}]"] = time.monotonic() - t0
+        report.training_graph = training.name
+        report.training_size = (len(training.nodes), len(training.edges), len(training.objects))
+        report.hyperparameters = asdict(model.hyper)
+        report.optimal, report.cost = model.optimal, model.cost
+        return domain, samples, training
+    raise NoModelError(report.graph_file, attempts, "; ".join(report.fallbacks) or "no graph to learn on")
 
 
 def _verify_all(

@@ -68,6 +68,8 @@ sfalse(P) :- static(P), gatom(P,X,Y), not sval(P,X,Y).
             1@1,L,P,I,J,add : add(L,P,I,J) ;
             1@1,L,P,I,J,del : del(L,P,I,J) ;
             1@1,L,I,J,neq : neq(L,I,J) }.
+% Among equally simple models, prefer static tests to inequalities (no extra PDDL facts).
+#minimize { 1@0,L,I,J : neq(L,I,J) }.
 
 #show arity/2.
 #show fluent/1.
