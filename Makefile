@@ -49,6 +49,7 @@ help:
 	@echo "make test-<pkg>     one package alone in its own fresh venv: $(PACKAGES)"
 	@echo "make lint           ruff"
 	@echo "make bench          the benchmarks under bench/"
+	@echo "make reproduce      the full protocol (all settings, 50 episodes, all installed agents) -> docs/RESULTS.md"
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -57,6 +58,8 @@ $(BIN)/python:
 $(VENV)/.installed: $(BIN)/python $(PYPROJECTS)
 	$(BIN)/pip install --quiet ruff hatchling
 	$(BIN)/pip install --quiet $(foreach p,$(PACKAGES),-e "packages/$(p)[$(EXTRAS_$(p))]")
+	# lerobot without its dependencies: see the `datasets` extra in packages/hanoi-env/pyproject.toml
+	$(BIN)/pip install --quiet --no-deps "lerobot==0.4.4"
 	touch $@
 
 setup: $(VENV)/.installed
@@ -80,7 +83,10 @@ lint: setup
 	$(BIN)/ruff check .
 
 demo: setup
-	$(BIN)/python -m hanoi_env.demo
+	$(BIN)/hanoi-bench demo --out outputs/demo
+
+reproduce: setup
+	$(BIN)/hanoi-bench reproduce --out docs/RESULTS.md
 
 bench: setup
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b; done

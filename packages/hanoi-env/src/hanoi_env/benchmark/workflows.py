@@ -64,6 +64,27 @@ def machine_description() -> str:
     return f"{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} {platform.release()}, Python {platform.python_version()}"
 
 
+def save_start_frames(out: Path, setting: str, seed: int) -> list[Path]:
+    """PNGs of the agentview and wrist cameras at the start of the setting's first episode."""
+    import cv2
+    import gymnasium as gym
+
+    from hanoi_env.benchmark.settings import get_setting
+
+    spec = get_setting(setting)
+    env = gym.make("HanoiRobosuite-v0", n_blocks=spec.n_blocks, task=spec.task)
+    try:
+        obs, _ = env.reset(seed=seed)
+    finally:
+        env.close()
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for key, name in (("agentview_image", "agentview_start.png"), ("wrist_image", "wrist_start.png")):
+        cv2.imwrite(str(out / name), cv2.cvtColor(obs[key], cv2.COLOR_RGB2BGR))
+        paths.append(out / name)
+    return paths
+
+
 def demo(out: Path, *, agent: str | None = None, setting: str = "hanoi3", episodes: int = 3, video: int = 1,
          idle_seconds: float = 5.0, seed: int = 0, energy: bool = True, progress: bool = True) -> list[RunSummary]:
     """See the module docstring; returns the run summary."""
@@ -73,6 +94,8 @@ def demo(out: Path, *, agent: str | None = None, setting: str = "hanoi3", episod
         for s in skipped:
             print(f"(skipped {s})")
     print(f"hanoi-bench demo: agent {agent!r} on {setting}, {episodes} episode(s), {video} recorded")
+    for path in save_start_frames(out, setting, seed):
+        print(f"start frame: {path}")
     with open_energy(energy) as session:
         if session.available:
             print(f"measuring idle power for {idle_seconds:g} s ...")

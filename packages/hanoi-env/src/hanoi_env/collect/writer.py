@@ -54,7 +54,13 @@ class DatasetWriter:
     """Creates or reopens a LeRobot dataset and appends whole episodes."""
 
     def __init__(self, root: Path, repo_id: str, image_size: int = 256, video: bool = True, resume: bool = False):
-        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+        try:
+            from lerobot.datasets.lerobot_dataset import LeRobotDataset
+        except ImportError as e:
+            raise ImportError(
+                f"dataset collection needs lerobot ({e}): pip install 'hanoi-env[datasets]' and then "
+                "pip install --no-deps lerobot==0.4.4 (docs/DEPENDENCIES.md says why --no-deps)"
+            ) from e
 
         self._cls = LeRobotDataset
         self.root = Path(root)
