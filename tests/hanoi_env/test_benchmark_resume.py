@@ -59,7 +59,7 @@ def test_killed_run_resumes_to_exactly_n_episodes(tmp_path):
 
 
 def test_ctrl_c_keeps_finished_episodes(tmp_path):
-    out, n = tmp_path / "r", 4
+    out, n = tmp_path / "r", 12  # enough that the run cannot finish before the signal lands
     path = out / "random_move.jsonl"
     proc = start_and_wait(command(out, n), path, 1)
     os.kill(proc.pid, signal.SIGINT)
