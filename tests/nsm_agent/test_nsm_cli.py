@@ -56,3 +56,12 @@ def test_errors_are_one_line_with_exit_code_1(tmp_path: Path, args: list[str], m
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert err.startswith("nsm-agent: error:") and message in err
+
+
+def test_no_model_is_reported_with_the_limits_tried(nsm_file: Path, tmp_path: Path, capsys) -> None:
+    argv = ["learn-domain", "--graph", str(nsm_file), "--out", str(tmp_path / "o"), "--max-predicates", "1"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("nsm-agent: error: no domain within the search limits explains")
+    assert "hyperparameters tried (8, 0 timed out)" in err
+    assert not (tmp_path / "o").exists()
