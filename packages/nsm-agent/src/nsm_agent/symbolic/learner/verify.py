@@ -71,7 +71,8 @@ def find_valuation(
             return valuation
         except VerificationError as exc:
             failure = failure or exc
-    assert failure is not None
+    if failure is None:
+        raise VerificationError(graph.name, "an action has no parameter that could bind the object that moves")
     raise failure
 
 
