@@ -56,6 +56,7 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--out", type=Path, default=Path("outputs/bench/expert_success.jsonl"))
     p.add_argument("--write", action="store_true", help="append the table to docs/BENCHMARKS.md")
+    p.add_argument("--table-only", action="store_true", help="run nothing; tabulate what --out already holds")
     args = p.parse_args()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     done = {}
@@ -64,6 +65,8 @@ def main() -> None:
             r = json.loads(line)
             done[(r["n_blocks"], r["init"], r["seed"])] = r
     jobs = [(n, init, s) for n, init in SETTINGS for s in range(args.episodes) if (n, init, s) not in done]
+    if args.table_only:
+        jobs = []
     t0 = time.perf_counter()
     with open(args.out, "a") as f, tqdm(total=len(jobs), desc="expert episodes") as bar:
         if args.workers > 1:
@@ -84,7 +87,8 @@ def main() -> None:
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU (shared with other work during the run). "
         f"Command: `python bench/expert_success.py --episodes {args.episodes} --workers {args.workers} --write` "
-        f"({elapsed / 60:.1f} min for the episodes run in this invocation). position_noise_std = 0.01 m, seeds 0..{args.episodes - 1}.",
+        f"({elapsed / 60:.1f} min for the episodes run in this invocation). position_noise_std = 0.01 m, seeds 0..{args.episodes - 1}; "
+        "a row with fewer episodes than that was cut short by the session's time.",
         "",
         "| blocks | start | episodes | success | mean steps per move | failures (termination) |",
         "|---|---|---|---|---|---|",
