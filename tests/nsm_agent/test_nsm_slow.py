@@ -14,11 +14,11 @@ from nsm_agent.symbolic.planners import PLANNERS, installed_planners, plan
 
 pytestmark = pytest.mark.slow
 
+_ROOT = Path(__file__).resolve().parents[2]
+_CANDIDATES = [_ROOT / "data" / "nsm-50" / "node_transitions.json",
+               _ROOT / "tests" / "fixtures" / "nsm-50" / "node_transitions.json"]  # committed copy
 REAL_FILE = Path(
-    os.environ.get(
-        "NSM_AGENT_NODE_TRANSITIONS",
-        Path(__file__).resolve().parents[2] / "data" / "nsm-50" / "node_transitions.json",
-    )
+    os.environ.get("NSM_AGENT_NODE_TRANSITIONS", next((p for p in _CANDIDATES if p.is_file()), _CANDIDATES[0]))
 )
 
 
