@@ -22,7 +22,10 @@ def episode_lines(path):
 
 
 def start_and_wait(cmd, path, rows, timeout=180):
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # A shell's background jobs inherit SIGINT ignored (and Python then never installs its
+    # KeyboardInterrupt handler): restore the default so the Ctrl-C test means something.
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.monotonic()
     while episode_lines(path) < rows:
         if proc.poll() is not None:
