@@ -5,6 +5,7 @@ Harness tests keep episodes short: the privileged scripted agent without cameras
 agent, 64-pixel cameras where images are needed.
 """
 
+import importlib.util
 import itertools
 import json
 import sys
@@ -146,7 +147,9 @@ def test_scripted_and_random_on_every_setting_give_results_and_reports(tmp_path)
     assert r"\begin{tabular}{l l r r r r r}" in tex and r"\multirow{8}{*}{3-Block Hanoi}" in tex
     terms = (rep / "terminations.md").read_text()
     assert "| random | hanoi3 | 2 | 0 | 0 | 2 | 0 | 0 |" in terms
-    for png in ("advancement_hist.png", "success_vs_blocks.png", "power_traces.png"):
+    # power traces need energy-meter's samples; hanoi-env alone (the CI matrix) has none
+    traces = ("power_traces.png",) if importlib.util.find_spec("energy_meter") else ()
+    for png in ("advancement_hist.png", "success_vs_blocks.png", *traces):
         assert (rep / png).stat().st_size > 1000
     assert "![advancement_hist](advancement_hist.png)" in (rep / "report.md").read_text()
 
