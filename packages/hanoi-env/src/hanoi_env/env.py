@@ -246,6 +246,9 @@ class HanoiRobosuiteEnv(gym.Env):
         py_rng = random.Random(int(self.np_random.integers(2**63)))
         initial, goal = self._episode_configs(options or {}, py_rng)
         self._active = initial.blocks
+        sc = self.scene
+        self._pad_geoms = (set(sc.finger_pad_geom_ids["left"]), set(sc.finger_pad_geom_ids["right"]))
+        self._geom_to_block = {g: b for b in self._active for g in sc.block_geom_ids[b]}
         self.scene.reset_to(initial, np.random.default_rng(int(self.np_random.integers(2**63))))
         self._tracker = ProgressTracker(initial, goal)
         self._task_spec = {
@@ -286,6 +289,7 @@ class HanoiRobosuiteEnv(gym.Env):
 
         sc = self.scene
         data = sc.sim.data
+        fingers = self._finger_qpos()
         pos = {b: np.array(data.body_xpos[sc.block_body_ids[b]]) for b in self._active}
         speed = {}
         for b in self._active:
@@ -296,15 +300,15 @@ class HanoiRobosuiteEnv(gym.Env):
             block_speed=speed,
             area_pos={a: area_centre(a) for a in AREAS},
             grasped=frozenset(self._grasped_blocks()),
-            finger_gap=float(self._finger_qpos()[0] - self._finger_qpos()[1]),
+            finger_gap=float(fingers[0] - fingers[1]),
         )
 
     def _grasped_blocks(self) -> set[int]:
         """Blocks touched by both finger pads (one pass over the contact list)."""
         sc = self.scene
         data = sc.sim.data._data
-        left, right = set(sc.finger_pad_geom_ids["left"]), set(sc.finger_pad_geom_ids["right"])
-        geom_to_block = {g: b for b in self._active for g in sc.block_geom_ids[b]}
+        left, right = self._pad_geoms
+        geom_to_block = self._geom_to_block
         touching: dict[int, set[str]] = {}
         for i in range(data.ncon):
             c = data.contact[i]
