@@ -15,6 +15,7 @@ import json
 import sys
 from pathlib import Path
 
+from hanoi_env.argtypes import int_at_least
 from hanoi_env.headless import configure_headless_gl
 
 configure_headless_gl()
@@ -25,19 +26,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"hanoi-env: error: {message}\n")
 
 
-def _positive(name: str):
-    def parse(v: str) -> int:
-        try:
-            n = int(v)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {v!r}") from None
-        if n < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {n}")
-        return n
-
-    return parse
-
-
 def build_parser() -> argparse.ArgumentParser:
     from hanoi_env.collect.presets import PRESETS
 
@@ -46,9 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("collect", help="collect expert demonstrations into a LeRobot dataset")
     c.add_argument("--preset", required=True, choices=sorted(PRESETS))
     c.add_argument("--out", required=True, type=Path)
-    c.add_argument("--episodes", type=_positive("--episodes"), default=None, help="override the preset's size")
+    c.add_argument("--episodes", type=int_at_least(1), default=None, help="override the preset's size")
     c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--n-blocks", type=_positive("--n-blocks"), default=3)
+    c.add_argument("--n-blocks", type=int_at_least(1), default=3)
     c.add_argument("--prompt", default=None, help='one prompt for every frame, e.g. "Play Towers of Hanoi"')
     c.add_argument("--video", action=argparse.BooleanOptionalAction, default=True,
                    help="encode camera streams as video (default) or store PNG frames in parquet")

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from hanoi_env.argtypes import int_at_least
 from hanoi_env.benchmark.errors import BenchmarkError, UsageError
 
 __all__ = ["main"]
@@ -56,26 +57,6 @@ def _settings(value: str) -> list[str]:
     return names
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
-    return v
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
-    return v
-
-
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -88,11 +69,11 @@ def _positive_float(text: str) -> float:
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", choices=["tower", "random"], default="tower", help="initial configurations (default tower)")
-    p.add_argument("--episodes", type=_positive_int, default=50, help="episodes per setting (default 50)")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="base seed: episode i uses seed+i (default 0)")
-    p.add_argument("--workers", type=_positive_int, default=1, help="local processes (default 1: this process)")
+    p.add_argument("--episodes", type=int_at_least(1), default=50, help="episodes per setting (default 50)")
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed: episode i uses seed+i (default 0)")
+    p.add_argument("--workers", type=int_at_least(1), default=1, help="local processes (default 1: this process)")
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: an address for ray.init (e.g. auto), or 'local'")
-    p.add_argument("--video", type=_nonneg_int, default=0, metavar="K", help="record the first K episodes per setting to MP4")
+    p.add_argument("--video", type=int_at_least(0), default=0, metavar="K", help="record the first K episodes per setting to MP4")
     p.add_argument("--no-energy", action="store_true", help="do not measure energy")
     p.add_argument("--idle-seconds", type=float, default=10.0, help="idle baseline before the run (default 10; 0 skips)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -115,10 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue existing results files")
     g.add_argument("--overwrite", action="store_true", help="replace existing results files")
-    p.add_argument("--camera-size", type=_positive_int, default=256, help="camera images, pixels square (default 256)")
-    p.add_argument("--max-steps", type=_positive_int, help="end an episode after this many steps (time_limit)")
+    p.add_argument("--camera-size", type=int_at_least(1), default=256, help="camera images, pixels square (default 256)")
+    p.add_argument("--max-steps", type=int_at_least(1), help="end an episode after this many steps (time_limit)")
     p.add_argument("--max-seconds", type=_positive_float, help="end an episode after this many wall seconds (time_limit)")
-    p.add_argument("--no-progress-limit", type=_positive_int, default=750,
+    p.add_argument("--no-progress-limit", type=int_at_least(1), default=750,
                    help="steps without a sub-task before an episode fails (the protocol's 750; recorded in the header)")
     _add_run_options(p)
 
@@ -140,9 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("outputs/demo"))
     p.add_argument("--agent", help="agent to run (default: nsm if it can run here, else scripted)")
     p.add_argument("--setting", default="hanoi3")
-    p.add_argument("--episodes", type=_positive_int, default=3)
-    p.add_argument("--video", type=_nonneg_int, default=1)
-    p.add_argument("--seed", type=_nonneg_int, default=0)
+    p.add_argument("--episodes", type=int_at_least(1), default=3)
+    p.add_argument("--video", type=int_at_least(0), default=1)
+    p.add_argument("--seed", type=int_at_least(0), default=0)
     p.add_argument("--idle-seconds", type=float, default=5.0)
     p.add_argument("--no-energy", action="store_true")
     p.add_argument("--no-progress", action="store_true")

@@ -1,0 +1,22 @@
+"""argparse value types shared by the ``hanoi-env`` and ``hanoi-bench`` command lines."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse ``type`` accepting integers >= ``minimum``, with a one-line error."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum} (at least {minimum}), got {value}")
+        return value
+
+    parse.__name__ = f"int >= {minimum}"  # argparse names the type in its messages
+    return parse
