@@ -249,6 +249,9 @@ class HanoiRobosuiteEnv(gym.Env):
         sc = self.scene
         self._pad_geoms = (set(sc.finger_pad_geom_ids["left"]), set(sc.finger_pad_geom_ids["right"]))
         self._geom_to_block = {g: b for b in self._active for g in sc.block_geom_ids[b]}
+        from hanoi_env.scene import area_centre
+
+        self._area_pos = {a: area_centre(a) for a in AREAS}
         self.scene.reset_to(initial, np.random.default_rng(int(self.np_random.integers(2**63))))
         self._tracker = ProgressTracker(initial, goal)
         self._task_spec = {
@@ -285,7 +288,6 @@ class HanoiRobosuiteEnv(gym.Env):
 
     def _world_view(self):
         from hanoi_env.detector import WorldView
-        from hanoi_env.scene import area_centre
 
         sc = self.scene
         data = sc.sim.data
@@ -298,7 +300,7 @@ class HanoiRobosuiteEnv(gym.Env):
         return WorldView(
             block_pos=pos,
             block_speed=speed,
-            area_pos={a: area_centre(a) for a in AREAS},
+            area_pos=self._area_pos,
             grasped=frozenset(self._grasped_blocks()),
             finger_gap=float(fingers[0] - fingers[1]),
         )
