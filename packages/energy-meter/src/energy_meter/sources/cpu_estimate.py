@@ -98,8 +98,9 @@ class CpuEstimate(Source):
         self.cpus = usable_cpus() if cpus is None else list(cpus)
         self._clock = clock
         self._times = times
-        self._last_t = clock()
+        before = clock()
         self._last_busy, self._last_total = times(self.cpus)
+        self._last_t = (before + clock()) / 2.0
         self._load = 0.0
         self._energy_j = 0.0
         self.info = SourceInfo(
@@ -116,8 +117,12 @@ class CpuEstimate(Source):
         )
 
     def read(self) -> float:
-        now = self._clock()
+        # Stamp the interval at the middle of the utilisation read, as the sampler stamps
+        # the reading, so the integrated energy and the trace's timestamps describe the
+        # same interval.
+        before = self._clock()
         busy, total = self._times(self.cpus)
+        now = (before + self._clock()) / 2.0
         if total > self._last_total:
             self._load = (busy - self._last_busy) / (total - self._last_total)
         self._energy_j += self.model.power(self._load) * max(now - self._last_t, 0.0)
