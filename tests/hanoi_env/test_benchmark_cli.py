@@ -56,6 +56,11 @@ def test_bad_values(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["run", "--agent", "random", "--setting", "move", "--resume", "--overwrite"])
     assert exc.value.code == 2
+    for bad in ("-3", "nan", "soon"):
+        with pytest.raises(SystemExit) as exc:
+            main(["run", "--agent", "random", "--setting", "move", "--idle-seconds", bad])
+        assert exc.value.code == 2
+    assert "--idle-seconds: expected a" in capsys.readouterr().err
 
 
 def test_existing_results_need_resume_and_mixups_are_refused(tmp_path, capsys):

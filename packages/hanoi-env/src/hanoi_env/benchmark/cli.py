@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hanoi_env.argtypes import int_at_least
+from hanoi_env.argtypes import float_at_least, int_at_least
 from hanoi_env.benchmark.errors import BenchmarkError, UsageError
 
 __all__ = ["main"]
@@ -75,7 +75,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: an address for ray.init (e.g. auto), or 'local'")
     p.add_argument("--video", type=int_at_least(0), default=0, metavar="K", help="record the first K episodes per setting to MP4")
     p.add_argument("--no-energy", action="store_true", help="do not measure energy")
-    p.add_argument("--idle-seconds", type=float, default=10.0, help="idle baseline before the run (default 10; 0 skips)")
+    p.add_argument("--idle-seconds", type=float_at_least(0), default=10.0,
+                   help="idle baseline before the run, in seconds (default %(default)g; 0 skips)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -118,23 +119,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--details", action="store_true", help="print one verdict per plan")
 
     p = sub.add_parser("demo", help="make demo: best available agent on hanoi3, with a video and the report")
-    p.add_argument("--out", type=Path, default=Path("outputs/demo"))
+    p.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder (default %(default)s)")
     p.add_argument("--agent", help="agent to run (default: nsm if it can run here, else scripted)")
-    p.add_argument("--setting", default="hanoi3")
-    p.add_argument("--episodes", type=int_at_least(1), default=3)
-    p.add_argument("--video", type=int_at_least(0), default=1)
-    p.add_argument("--seed", type=int_at_least(0), default=0)
-    p.add_argument("--idle-seconds", type=float, default=5.0)
-    p.add_argument("--no-energy", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--setting", default="hanoi3", help="setting to run (default %(default)s)")
+    p.add_argument("--episodes", type=int_at_least(1), default=3, help="episodes (default %(default)s)")
+    p.add_argument("--video", type=int_at_least(0), default=1, metavar="K",
+                   help="record the first K episodes to MP4 (default %(default)s)")
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed: episode i uses seed+i (default 0)")
+    p.add_argument("--idle-seconds", type=float_at_least(0), default=5.0,
+                   help="idle baseline before the run, in seconds (default %(default)g; 0 skips)")
+    p.add_argument("--no-energy", action="store_true", help="do not measure energy")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     p = sub.add_parser("reproduce", help="make reproduce: every agent and setting, 50 episodes -> docs/RESULTS.md")
-    p.add_argument("--out", type=Path, default=Path("docs/RESULTS.md"))
-    p.add_argument("--results", type=Path, default=Path("results/reproduce"), help="results folder (resumed)")
+    p.add_argument("--out", type=Path, default=Path("docs/RESULTS.md"), help="report to write (default %(default)s)")
+    p.add_argument("--results", type=Path, default=Path("results/reproduce"),
+                   help="results folder, resumed when it exists (default %(default)s)")
     p.add_argument("--agents", help="comma list (default: every installed agent that can run here)")
     p.add_argument("--setting", default="all", help="comma list or all (default all)")
-    p.add_argument("--training", action="append", default=[], metavar="LABEL=FILE")
-    p.add_argument("--plans", action="append", default=[], type=Path, metavar="PLANS.jsonl")
+    p.add_argument("--training", action="append", default=[], metavar="LABEL=FILE",
+                   help="energy-meter JSON of a training run, for Table I (repeatable)")
+    p.add_argument("--plans", action="append", default=[], type=Path, metavar="PLANS.jsonl",
+                   help="plans to classify, for Tables III/IV (repeatable)")
     _add_run_options(p)
     p.set_defaults(idle_seconds=30.0)
     return parser
