@@ -9,10 +9,14 @@ from energy_meter.sources.cpu_estimate import CpuEstimate, CpuPowerModel, resolv
 from energy_meter.sources.tdp import DEFAULT_WATTS_PER_THREAD, TDP_TABLE, lookup
 
 
-def test_default_model_is_codecarbon_form():
+def test_default_model_is_linear_in_load_above_an_idle_floor():
     model = resolve_model(tdp_w=100.0)
     for load in (0.0, 0.3, 0.5, 1.0):
-        assert model.power(load) == pytest.approx(100.0 * (0.1 + 0.9 * load**3))
+        assert model.power(load) == pytest.approx(100.0 * (0.1 + 0.9 * load))
+    # CodeCarbon's cpu_load mode, max(TDP x load, 0.1 TDP), agrees at idle and full load
+    assert model.power(0.0) == pytest.approx(10.0) and model.power(1.0) == pytest.approx(100.0)
+    fitted = CpuPowerModel(10.0, 1.0, "fitted", exponent=2.0)  # a user's own curve
+    assert fitted.power(0.5) == pytest.approx(1.0 + 9.0 * 0.25) and "x load^2;" in fitted.describe()
     assert model.power(1.7) == model.power(1.0) and model.power(-1) == model.power(0.0)
     assert "given by the user" in model.basis
 
@@ -63,9 +67,9 @@ def test_estimate_integrates_model_power_at_the_interval_load(clock):
     times = iter([(0.0, 0.0), (1.0, 2.0), (1.0, 4.0), (4.0, 6.0)])  # (busy, total) CPU-seconds
     source = CpuEstimate(resolve_model(tdp_w=10.0), cpus=[0, 1], clock=clock, times=lambda c: next(times))
     clock.advance(1.0)
-    assert source.read() == pytest.approx(10 * (0.1 + 0.9 * 0.5**3))  # load 1/2 for 1 s
+    assert source.read() == pytest.approx(10 * (0.1 + 0.9 * 0.5))  # load 1/2 for 1 s
     clock.advance(1.0)
-    e1 = 10 * (0.1 + 0.9 * 0.5**3)
+    e1 = 10 * (0.1 + 0.9 * 0.5)
     assert source.read() == pytest.approx(e1 + 1.0)  # idle for 1 s
     clock.advance(2.0)
     assert source.read() == pytest.approx(e1 + 1.0 + 2 * 10.0)  # fully busy for 2 s
@@ -87,4 +91,4 @@ def test_estimate_is_never_presented_as_measured():
     # clocks can disagree by a fraction of a percent (CI once saw 1.9974 W): allow 1 %.
     assert 2.0 * 0.99 <= cpu.mean_power_w.value <= 20.0 * 1.01
     assert "CPU figures are estimates from utilisation, not measurements" in result.notes
-    assert cpu.method.startswith("estimate from utilisation: P = 2 W + (20 - 2) W x load^3")
+    assert cpu.method.startswith("estimate from utilisation: P = 2 W + (20 - 2) W x load; TDP")

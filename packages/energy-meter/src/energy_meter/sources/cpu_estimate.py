@@ -1,9 +1,11 @@
 """CPU power estimated from utilisation where no RAPL counter exists (VMs, containers).
 
-Model: ``P = idle + (TDP - idle) x load^3`` with ``idle = 0.1 x TDP`` unless given, which
-with the default idle floor is CodeCarbon's ``TDP x (0.1 + 0.9 x load^3)``. ``TDP`` is the
-share of the package this process can use: user-given, else the table value x (usable
-CPUs / CPU threads), else usable CPUs x :data:`~energy_meter.sources.tdp.DEFAULT_WATTS_PER_THREAD`.
+Model: the linear utilisation model of Fan, Weber & Barroso (ISCA 2007),
+``P = idle + (TDP - idle) x load``, with ``idle = 0.1 x TDP`` unless given. CodeCarbon's
+``cpu_load`` mode is close to it: ``max(TDP x load, 0.1 x TDP)`` (same at idle and at full
+load; ours does not stay flat below 10 % load). ``TDP`` is the share of the package this
+process can use: user-given, else the table value x (usable CPUs / CPU threads), else
+usable CPUs x :data:`~energy_meter.sources.tdp.DEFAULT_WATTS_PER_THREAD`.
 Every figure from this source is labelled ``estimated``.
 """
 
@@ -21,7 +23,8 @@ from energy_meter.sources.tdp import DEFAULT_WATTS_PER_THREAD, cpu_model_name, l
 from energy_meter.sources.utilization import busy_and_total, clock_tick_s, usable_cpus
 
 DEFAULT_IDLE_FRACTION = 0.1
-LOAD_EXPONENT = 3.0
+#: 1 = linear in load. Kept as a parameter for users who fit their own curve.
+LOAD_EXPONENT = 1.0
 
 
 @dataclass(frozen=True)
@@ -48,9 +51,10 @@ class CpuPowerModel:
 
     def describe(self) -> str:
         """One line: the formula with its numbers."""
+        load = "load" if self.exponent == 1 else f"load^{self.exponent:g}"
         return (
-            f"P = {self.idle_w:.3g} W + ({self.tdp_w:.3g} - {self.idle_w:.3g}) W x load^"
-            f"{self.exponent:g}; TDP {self.basis}"
+            f"P = {self.idle_w:.3g} W + ({self.tdp_w:.3g} - {self.idle_w:.3g}) W x {load}; "
+            f"TDP {self.basis}"
         )
 
 
