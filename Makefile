@@ -86,7 +86,7 @@ demo: setup
 	$(BIN)/hanoi-bench demo --out outputs/demo
 
 reproduce: setup
-	$(BIN)/hanoi-bench reproduce --out docs/RESULTS.md
+	$(BIN)/hanoi-bench reproduce --out docs/RESULTS.md --results docs/results
 
 bench: setup
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b; done
