@@ -89,7 +89,7 @@ reproduce: setup
 	$(BIN)/hanoi-bench reproduce --out docs/RESULTS.md --results docs/results
 
 bench: setup
-	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b; done
+	for b in bench/[!_]*.py; do echo "== $$b"; $(BIN)/python $$b; done
 
 clean:
 	rm -rf $(VENV) .venvs build dist

@@ -20,6 +20,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when run as a script
+
 from hanoi_env.collect.presets import PRESETS
 from hanoi_env.collect.runner import collect
 
@@ -66,8 +68,7 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if args.write:
-        with open(Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md", "a") as f:
-            f.write("\n" + text)
+        append_to_benchmarks(text)
 
 
 if __name__ == "__main__":

@@ -19,9 +19,9 @@ import datetime as dt
 import os
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when run as a script
 
 import hanoi_env  # noqa: F401  (sets MUJOCO_GL before robosuite imports mujoco)
 
@@ -107,9 +107,7 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if args.write:
-        path = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
-        with open(path, "a") as f:
-            f.write("\n" + text)
+        append_to_benchmarks(text)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,8 @@ import platform
 import time
 from pathlib import Path
 
+from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when run as a script
+
 SETTINGS = [(3, "tower"), (3, "random"), (4, "tower"), (4, "random")]
 
 
@@ -108,8 +110,7 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if args.write:
-        with open(Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md", "a") as f:
-            f.write("\n" + text)
+        append_to_benchmarks(text)
 
 
 if __name__ == "__main__":

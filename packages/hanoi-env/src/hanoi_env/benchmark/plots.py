@@ -65,10 +65,7 @@ def advancement_histograms(groups: Sequence[Any], path: Path) -> Path:
             if j == 0:
                 ax.set_ylabel("episodes", fontsize=8)
             ax.tick_params(labelsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save_figure(plt, fig, path)
 
 
 def success_vs_blocks(groups: Sequence[Any], path: Path) -> Path | None:
@@ -94,10 +91,7 @@ def success_vs_blocks(groups: Sequence[Any], path: Path) -> Path | None:
     ax.set_xticks(sorted({x for pts in series.values() for x, _ in pts}))
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save_figure(plt, fig, path)
 
 
 def power_traces(groups: Sequence[Any], path: Path) -> Path | None:
@@ -123,10 +117,7 @@ def power_traces(groups: Sequence[Any], path: Path) -> Path | None:
         ax.tick_params(labelsize=7)
         ax.legend(fontsize=7, loc="upper right")
     axes[-1][0].set_xlabel("time in run segments (s)", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save_figure(plt, fig, path)
 
 
 def write_plots(groups: Sequence[Any], out: Path) -> tuple[list[Path], str | None]:
@@ -148,3 +139,11 @@ def write_plots(groups: Sequence[Any], out: Path) -> tuple[list[Path], str | Non
     else:
         files.append(p)
     return files, "; ".join(notes) or None
+
+
+def _save_figure(plt: Any, fig: Any, path: Path) -> Path:
+    """Lay out, write at 120 dpi and close ``fig``; returns ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
