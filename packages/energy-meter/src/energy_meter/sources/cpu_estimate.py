@@ -102,9 +102,7 @@ class CpuEstimate(Source):
         self.cpus = usable_cpus() if cpus is None else list(cpus)
         self._clock = clock
         self._times = times
-        before = clock()
-        self._last_busy, self._last_total = times(self.cpus)
-        self._last_t = (before + clock()) / 2.0
+        self._last_t, self._last_busy, self._last_total = self._stamped_times()
         self._load = 0.0
         self._energy_j = 0.0
         self.info = SourceInfo(
@@ -120,13 +118,16 @@ class CpuEstimate(Source):
             notes=("estimated from utilisation and a power model, not measured",),
         )
 
-    def read(self) -> float:
-        # Stamp the interval at the middle of the utilisation read, as the sampler stamps
-        # the reading, so the integrated energy and the trace's timestamps describe the
-        # same interval.
+    def _stamped_times(self) -> tuple[float, float, float]:
+        """``(t, busy, total)``: CPU times stamped at the middle of their read, as the
+        sampler stamps readings, so the integrated energy and the trace's timestamps
+        describe the same interval."""
         before = self._clock()
         busy, total = self._times(self.cpus)
-        now = (before + self._clock()) / 2.0
+        return (before + self._clock()) / 2.0, busy, total
+
+    def read(self) -> float:
+        now, busy, total = self._stamped_times()
         if total > self._last_total:
             self._load = (busy - self._last_busy) / (total - self._last_total)
         self._energy_j += self.model.power(self._load) * max(now - self._last_t, 0.0)
