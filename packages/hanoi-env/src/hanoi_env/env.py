@@ -9,8 +9,11 @@ Out-of-range values are clipped; a wrong shape or a NaN/inf raises ``ValueError`
 
 ## Observation space
 A flat ``Dict``: ``agentview_image`` and ``wrist_image`` (uint8, ``camera_size`` square,
-upright) and ``state`` (float32 (8,): end-effector position, end-effector orientation as
-axis-angle, the two finger joint positions). ``obs_mode="state"`` adds privileged
+upright) and ``state`` (float32 (8,): end-effector position (robosuite's ``robot0_eef_pos``, the grip
+site), end-effector orientation as axis-angle (robosuite's ``robot0_eef_quat``, the hand
+body, through robosuite's ``quat2axisangle`` with no sign flip: angle in [0, 2 pi],
+continuous around the working pose, about (3.14, 0, 0.2) at the start), the two finger
+joint positions). ``obs_mode="state"`` adds privileged
 ``block_pos`` (float32 (5, 3), world frame, zeros for absent blocks), ``block_quat``
 (float32 (5, 4), wxyz) and ``blocks_present`` (int8 (5,)), indexed by block id - 1.
 Agents are evaluated in ``"rgb"`` mode only; ``"state"`` is for experts and debugging.
@@ -25,7 +28,10 @@ by the blocks of one stack, truncated at 0.025 m so every start block lies withi
 detector's 0.03 m ``on`` radius). ``task="move"``: one pick-and-place of the optimal solution of
 the standard tower (``options["move_index"]`` or a random one). Explicit configurations:
 ``reset(options={"initial": {...}, "goal": {...}})`` with mappings area -> block ids
-bottom to top.
+bottom to top. The arm starts at robosuite's Panda home pose with robosuite's default joint
+noise (Gaussian, 0.02 rad per joint). All of it is drawn from the reset seed. Before the
+first observation the scene settles for 50 control steps (1250 physics steps of 2 ms) of
+zero arm motion with the gripper opening; these are not episode steps.
 
 ## Episode end
 ``terminated``: success (goal configuration reached, nothing held), or an illegal move
@@ -35,7 +41,8 @@ sub-task completed for ``no_progress_limit`` consecutive steps (or a ``TimeLimit
 ## Info
 Each step: ``success``, ``is_success``, ``subtasks_completed``, ``subtasks_total``,
 ``advancement``, ``current_command``, ``violation``, ``symbolic_state``,
-``steps_since_progress`` (see :mod:`hanoi_env.detector` for the progress rule).
+``steps_since_progress`` (see :mod:`hanoi_env.detector` for the progress rule) and
+``termination`` (``"success"``, ``"illegal_move"``, ``"no_progress"`` or None).
 Reset info: the task specification a user gives an agent (``blocks``, ``initial``,
 ``goal``, ``prompt``, ``task``), without detector state.
 
@@ -90,16 +97,6 @@ def _choice(name: str, value: Any, choices: Sequence[Any]) -> Any:
     if value not in choices:
         raise ValueError(f"{name}={value!r} is not valid; choose one of {list(choices)}")
     return value
-
-
-def _quat2axisangle(q_wxyz: np.ndarray) -> np.ndarray:
-    w = float(np.clip(q_wxyz[0], -1.0, 1.0))
-    if w < 0:  # same rotation, angle in [0, pi]
-        q_wxyz, w = -q_wxyz, -w
-    s = np.sqrt(max(1.0 - w * w, 0.0))
-    if s < 1e-8:
-        return np.zeros(3)
-    return q_wxyz[1:] * (2.0 * np.arccos(w) / s)
 
 
 class HanoiRobosuiteEnv(gym.Env):
@@ -326,14 +323,15 @@ class HanoiRobosuiteEnv(gym.Env):
 
     # -- observations ---------------------------------------------------------------------
     def _proprio(self) -> np.ndarray:
-        import mujoco
+        """``state``: as robosuite's ``robot0_eef_pos``, ``robot0_eef_quat`` through
+        ``quat2axisangle`` (the paper's runner and openpi's LIBERO example), finger joints."""
+        from robosuite.utils.transform_utils import convert_quat, quat2axisangle
 
         sc = self.scene
         data = sc.sim.data
         pos = np.array(data.site_xpos[sc.eef_site_id])
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, np.array(data.site_xmat[sc.eef_site_id]).reshape(9))
-        return np.concatenate([pos, _quat2axisangle(quat), self._finger_qpos()]).astype(np.float32)
+        quat_xyzw = convert_quat(np.array(data.body_xquat[sc.eef_body_id]), to="xyzw")
+        return np.concatenate([pos, quat2axisangle(quat_xyzw), self._finger_qpos()]).astype(np.float32)
 
     def _observation(self) -> dict[str, np.ndarray]:
         renderer = self._renderer_for_scene() if self.cameras else None

@@ -11,6 +11,12 @@ the table frame left (0, -0.18), middle (0, 0.02), right (0, 0.22); block half-s
 in an episode are parked off the table, out of both cameras' view, so a different block
 subset needs no model rebuild.
 
+Control: robosuite's OSC_POSE loop, torques recomputed at every one of the 25 physics
+substeps of a control step (:mod:`hanoi_env.osc` computes the substeps between policy
+steps with robosuite's maths and less overhead). robosuite's default initial joint noise
+(Gaussian, 0.02 rad) is drawn from the reset's generator; every reset ends with
+:data:`SETTLE_STEPS` settling steps.
+
 Speed: robosuite recomputes every observable at each of the 25 physics substeps of a
 control step; nothing here reads robosuite observables (the Gymnasium layer reads the
 simulator state directly and renders through :mod:`hanoi_env.rendering`), so
@@ -30,7 +36,9 @@ from robosuite.models.objects import BoxObject
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.placement_samplers import ObjectPositionSampler
 
+from hanoi_env.appearance import AREA_FRAME_RGBA, AREA_FRAME_SIZE, build_area_frame, build_block
 from hanoi_env.meshes import simplify_visual_meshes
+from hanoi_env.osc import FastOSCUpdate
 from hanoi_env.task import AREAS, BLOCKS, Configuration
 
 TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
@@ -41,12 +49,19 @@ AREA_CENTRES_TABLE: dict[str, tuple[float, float]] = {
     "middle": (0.0, 0.02),
     "right": (0.0, 0.22),
 }
+# The detector's reference square of an area (area_centre's height, node_transitions.json's
+# half_size): the 1 mm plate the areas were drawn as before. What is drawn now is the paper's
+# frame, AREA_FRAME_SIZE (outer x, y, rim height; visual only, see hanoi_env.appearance).
 AREA_HALF_SIZE = (0.045, 0.045, 0.0005)
-AREA_RGBA = (0.35, 0.35, 0.38, 1.0)
+AREA_RGBA = AREA_FRAME_RGBA
 NOISE_MAX_RADIUS = 0.025  # stack position noise is truncated here (see StackPlacementSampler)
 PARKING_Y0 = 3.0  # parked blocks sit on the floor far to the side, out of view
 CAMERAS = ("agentview", "robot0_eye_in_hand")
 CONTROL_FREQ = 20
+# Control steps of SETTLE_ACTION run inside every reset, not counted as episode steps (the
+# paper's runner: 50 neutral steps). Zero arm deltas, gripper open (LIBERO's dummy action).
+SETTLE_STEPS = 50
+SETTLE_ACTION = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
 
 
 def area_centre(area: str) -> np.ndarray:
@@ -139,14 +154,16 @@ class HanoiTableEnv(ManipulationEnv):
         self,
         position_noise_std: float = 0.01,
         visual_mesh_faces: int | None = 1500,
-        controller_substeps: int = 5,
+        fast_controller: bool = True,
+        settle_steps: int = SETTLE_STEPS,
         seed: int | None = None,
         **kwargs,
     ):
         self.position_noise_std = position_noise_std
         self.visual_mesh_faces = visual_mesh_faces
-        self.controller_substeps = int(controller_substeps)
-        self._substep = 0
+        self.fast_controller = bool(fast_controller)
+        self.settle_steps = int(settle_steps)
+        self._fast_osc: FastOSCUpdate | None = None
         self.table_full_size = TABLE_FULL_SIZE
         self.table_offset = np.array(TABLE_OFFSET)
         self.blocks: dict[int, BoxObject] = {}
@@ -160,7 +177,7 @@ class HanoiTableEnv(ManipulationEnv):
             robots="Panda",
             controller_configs=controller,
             gripper_types="default",
-            initialization_noise=None,
+            initialization_noise="default",  # robosuite's: Gaussian, 0.02 rad per joint, from self.rng
             use_camera_obs=False,
             has_renderer=False,
             has_offscreen_renderer=False,
@@ -180,24 +197,16 @@ class HanoiTableEnv(ManipulationEnv):
         arena = TableArena(table_full_size=self.table_full_size, table_offset=self.table_offset)
         arena.set_origin([0, 0, 0])
         for area in AREAS:
-            plate = BoxObject(
-                name=f"area_{area}",
-                size=list(AREA_HALF_SIZE),
-                rgba=list(AREA_RGBA),
-                obj_type="visual",
-                joints=None,
-            )
-            body = plate.get_obj()
+            frame = build_area_frame(f"area_{area}", outer=AREA_FRAME_SIZE, rgba=AREA_RGBA)
+            body = frame.get_obj()
             centre = area_centre(area)
-            body.set("pos", f"{centre[0]} {centre[1]} {centre[2] - AREA_HALF_SIZE[2]}")
+            body.set("pos", f"{centre[0]} {centre[1]} {TABLE_TOP_Z}")  # the frame stands on the table
             arena.worldbody.append(body)
-            arena.merge_assets(plate)
-            self.areas[area] = plate
-        for b, spec in BLOCKS.items():
-            self.blocks[b] = BoxObject(
-                name=spec.name,
-                size=[spec.half_size] * 3,
-                rgba=list(spec.rgba),
+            arena.merge_assets(frame)
+            self.areas[area] = frame
+        for b in BLOCKS:
+            self.blocks[b] = build_block(
+                b,
                 friction=[1.0, 0.005, 0.0001],
                 density=500.0,
             )
@@ -223,9 +232,12 @@ class HanoiTableEnv(ManipulationEnv):
         }
         self.eef_site_id = self.robots[0].eef_site_id["right"]
         self.gripper_qpos_idx = list(self.robots[0]._ref_gripper_joint_pos_indexes["right"])
+        self.eef_body_id = self.sim.model.body_name2id(self.robots[0].robot_model.eef_name["right"])
 
     def _reset_internal(self) -> None:
         super()._reset_internal()
+        # robosuite (re)creates the robot's controllers in its reset: bind to the current one.
+        self._fast_osc = FastOSCUpdate(self.robots[0], "right") if self.fast_controller else None
         assert self.placement_initializer is not None
         self.placement_initializer.rng = self.rng
         self.placement_initializer.set_configuration(self._initial_configuration)
@@ -233,14 +245,14 @@ class HanoiTableEnv(ManipulationEnv):
             self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([np.array(pos), np.array(quat)]))
 
     def _pre_action(self, action, policy_step=False):
-        # Recompute the OSC torques every `controller_substeps` physics steps and hold them
-        # in between (zero-order hold, as a real torque loop does); robosuite recomputes
-        # them at every 2 ms substep, which is most of a control step's cost.
-        if policy_step:
-            self._substep = 0
-        if self._substep % self.controller_substeps == 0:
+        # robosuite's control loop: torques recomputed at every 2 ms physics substep. Policy
+        # steps go through robosuite itself (goal, gripper command, proprioception buffers);
+        # the substeps in between through the same OSC maths without robosuite's per-call
+        # overhead (hanoi_env.osc; equal trajectories, tested).
+        if policy_step or self._fast_osc is None:
             super()._pre_action(action, policy_step)
-        self._substep += 1
+        else:
+            self._fast_osc.apply()
 
     def _setup_observables(self):
         # Nothing reads robosuite observables (see module docstring).
@@ -264,3 +276,13 @@ class HanoiTableEnv(ManipulationEnv):
         self.rng = rng
         self._initial_configuration = config
         self.reset()
+        self.settle()
+
+    def settle(self) -> None:
+        """Let the scene come to rest: ``settle_steps`` control steps of :data:`SETTLE_ACTION`.
+
+        Blocks start 0.5 mm apart and the arm with robosuite's joint noise; without this
+        the tower sinks by 1-4 mm during an episode's first steps.
+        """
+        for _ in range(self.settle_steps):
+            self.step(SETTLE_ACTION)
