@@ -60,6 +60,10 @@ $(VENV)/.installed: $(BIN)/python $(PYPROJECTS)
 	$(BIN)/pip install --quiet $(foreach p,$(PACKAGES),-e "packages/$(p)[$(EXTRAS_$(p))]")
 	# lerobot without its dependencies: see the `datasets` extra in packages/hanoi-env/pyproject.toml
 	$(BIN)/pip install --quiet --no-deps "lerobot==0.4.4"
+	# No torchcodec (see the `datasets` extra): LeRobot prefers it whenever it is importable,
+	# and it needs system FFmpeg libraries. pip never removes what an older extra installed,
+	# so a venv made before that change loses it here.
+	if $(BIN)/pip show --quiet torchcodec 2>/dev/null; then $(BIN)/pip uninstall --quiet --yes torchcodec; fi
 	touch $@
 
 setup: $(VENV)/.installed

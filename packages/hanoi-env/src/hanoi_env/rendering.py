@@ -30,11 +30,21 @@ VISUAL_GEOM_GROUPS = (1, 2)
 _LIVE: weakref.WeakSet[CameraRenderer] = weakref.WeakSet()
 
 
-@atexit.register
 def _close_all() -> None:
-    # Free GL contexts before interpreter teardown, when EGL may already be unloaded.
+    """Free every live renderer's GL context at interpreter exit.
+
+    It must run before MuJoCo's own exit hook: the first ``mujoco.Renderer`` under EGL
+    registers ``atexit.register(eglTerminate, display)``, and a context destroyed after
+    that raises ``EGL_NOT_INITIALIZED`` (and MuJoCo's ``__del__`` retries it during
+    teardown, when the EGL module is already gone: three tracebacks on stderr). atexit
+    runs hooks last-registered first, so :meth:`CameraRenderer._ensure` (re-)registers
+    this hook right after creating a renderer, i.e. after MuJoCo registered its own.
+    """
     for r in list(_LIVE):
         r.close()
+
+
+atexit.register(_close_all)
 
 
 class CameraRenderer:
@@ -65,6 +75,9 @@ class CameraRenderer:
             self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, self.width)
             self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, self.height)
             self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+            # After the renderer, so that it runs before MuJoCo's eglTerminate (see _close_all).
+            atexit.unregister(_close_all)
+            atexit.register(_close_all)
         return self._renderer
 
     def camera_id(self, name: str) -> int:

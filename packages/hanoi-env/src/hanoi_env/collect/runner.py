@@ -9,6 +9,20 @@ Layout of an output directory::
 
 Each episode's spec is fixed by the preset and seed, so ``--resume`` continues with the
 next spec not yet saved. A failed demonstration is discarded (never written) and counted.
+
+Collection format versions (``hanoi_collection.json``'s ``"version"``; what the dataset's
+columns mean, see ``hanoi_env.collect.writer``):
+
+- 1: ``observation.state[3:6]`` was the grip site's orientation as axis-angle with the
+  quaternion's sign flipped to ``w >= 0`` (angle in [0, pi]).
+- 2 (current): ``observation.state[3:6]`` is robosuite's ``robot0_eef_quat`` (the hand
+  body) through robosuite's ``quat2axisangle``, no sign flip (angle in [0, 2 pi], about
+  (3.14, 0, 0.2) at the start). The environment's dynamics changed too (OSC torques at
+  every physics substep, robosuite's initial joint noise, settling steps in every reset),
+  so the same spec gives other trajectories, actions and frames.
+
+Datasets of different versions must not be mixed: ``--resume`` on another version, and
+:func:`read_manifest` (``hanoi-env show`` / ``stats``), refuse it, naming both versions.
 """
 
 from __future__ import annotations
@@ -23,12 +37,15 @@ from pathlib import Path
 from hanoi_env.collect.node_transitions import NodeTransitionBuilder
 from hanoi_env.collect.presets import PRESETS, EpisodeSpec, episode_specs
 
-__all__ = ["CollectionError", "CollectionSummary", "collect"]
+__all__ = ["FORMAT", "VERSION", "CollectionError", "CollectionSummary", "collect", "read_manifest"]
 
 MANIFEST = "hanoi_collection.json"
 EPISODES = "hanoi_episodes.jsonl"
 NODE_FILE = "node_transitions.json"
 MAX_ATTEMPT_STEPS_PER_MOVE = 600
+FORMAT = "hanoi-collection"
+# Bump when a column's meaning or the environment's dynamics change (module docstring).
+VERSION = 2
 
 
 class CollectionError(ValueError):
@@ -48,8 +65,40 @@ class CollectionSummary:
 def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str | None, video: bool) -> dict:
     from hanoi_env import __version__
 
-    return {"format": "hanoi-collection", "version": 1, "generator": f"hanoi-env {__version__}", "preset": preset,
+    return {"format": FORMAT, "version": VERSION, "generator": f"hanoi-env {__version__}", "preset": preset,
             "episodes": episodes, "seed": seed, "n_blocks": n_blocks, "prompt": prompt, "video": video}
+
+
+def read_manifest(root: Path) -> dict | None:
+    """``root``'s collection manifest, or None if it has none.
+
+    Raises :class:`CollectionError` when it is not a hanoi collection or was written in
+    another format version than this hanoi-env's (naming both: such data means something
+    else, see the module docstring).
+    """
+    path = Path(root) / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise CollectionError(f"{path} is not valid JSON ({e})") from e
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        got = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
+        raise CollectionError(f"{path} is not a {FORMAT!r} manifest (format {got!r})")
+    version = manifest.get("version")
+    if version != VERSION:
+        generator = manifest.get("generator", "an unknown generator")
+        if isinstance(version, int) and version > VERSION:
+            advice = "upgrade hanoi-env to read it"
+        else:
+            advice = ("its data mean something else (observation.state, dynamics: hanoi_env.collect.runner's "
+                      "docstring lists the versions); re-collect it (into a new directory, or with --overwrite)")
+        raise CollectionError(
+            f"{path}: collection format version {version!r} (written by {generator}), but this hanoi-env "
+            f"reads and writes version {VERSION}; {advice}"
+        )
+    return manifest
 
 
 def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> list[dict]:
@@ -60,7 +109,7 @@ def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> li
         elif not resume:
             raise CollectionError(f"output directory {out} exists and is not empty; pass --resume or --overwrite")
     if resume and (out / MANIFEST).exists():
-        old = json.loads((out / MANIFEST).read_text())
+        old = read_manifest(out)  # refuses another format version: never mix versions in one dataset
         keys = ("preset", "seed", "n_blocks", "prompt", "video")
         diff = {k: (old.get(k), manifest[k]) for k in keys if old.get(k) != manifest[k]}
         if diff:

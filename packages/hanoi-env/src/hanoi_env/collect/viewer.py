@@ -12,15 +12,23 @@ __all__ = ["format_stats", "load", "show", "stats"]
 
 
 def load(root: Path):
-    """Open a dataset written by ``hanoi-env collect`` (root = the output directory)."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    """Open a dataset written by ``hanoi-env collect`` (root = the output directory).
+
+    A collection of another format version than this hanoi-env's is refused
+    (:func:`hanoi_env.collect.runner.read_manifest`); a bare LeRobot dataset (no
+    ``hanoi_collection.json``) is opened as it is.
+    """
+    from hanoi_env.collect.runner import read_manifest
 
     root = Path(root)
     if not (root / "meta" / "info.json").exists():
         raise ValueError(f"{root} is not a LeRobot dataset (no meta/info.json)")
-    manifest = root / "hanoi_collection.json"
-    repo_id = f"hanoi-env/{json.loads(manifest.read_text())['preset']}" if manifest.exists() else root.name
-    # pyav decodes everywhere; torchcodec needs system FFmpeg libraries.
+    manifest = read_manifest(root)
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    repo_id = f"hanoi-env/{manifest['preset']}" if manifest else root.name
+    # pyav decodes everywhere; torchcodec (not installed by hanoi-env[datasets], LeRobot's
+    # default where it is) needs system FFmpeg libraries.
     return LeRobotDataset(repo_id, root=root, video_backend="pyav")
 
 
@@ -75,7 +83,7 @@ def stats(root: Path) -> dict:
         recs = [json.loads(x) for x in rec_path.read_text().splitlines() if x.strip()]
         out["successful_episodes"] = sum(r["success"] for r in recs)
     manifest = Path(root) / "hanoi_collection.json"
-    if manifest.exists():
+    if manifest.exists():  # load() checked it
         out["collection"] = json.loads(manifest.read_text())
     return out
 

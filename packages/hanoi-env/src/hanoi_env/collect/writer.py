@@ -1,17 +1,28 @@
 """LeRobotDataset v3.0 writing through lerobot's own API, crash-safe per episode.
 
-Features (one row per control step, fps = the control frequency, 20):
+Features of collection format version 2 (``hanoi_collection.json``'s ``"version"``; one
+row per control step, fps = the control frequency, 20):
 
 | key | dtype | shape | meaning |
 |---|---|---|---|
 | ``observation.images.image`` | video or image | (256, 256, 3) | agentview camera, upright |
 | ``observation.images.wrist_image`` | video or image | (256, 256, 3) | wrist camera, upright |
-| ``observation.state`` | float32 | (8,) | eef position, eef axis-angle, 2 finger joints |
+| ``observation.state`` | float32 | (8,) | eef position, eef axis-angle, 2 finger joints (below) |
 | ``action`` | float32 | (7,) | OSC_POSE delta + gripper, as sent to the env |
 | ``subtask_index`` | int64 | (1,) | 0-based sub-task (pick, place, ...) of the expert's plan |
 | ``move_index`` | int64 | (1,) | 0-based move of the plan |
 | ``observation.symbolic_state`` | int64 | (5,) | per block id 1..5: ``area * 8 + height`` or -1 (see ``Configuration.state_vector``) |
 | ``task`` | string | | the current sub-task command, or the single end-to-end prompt |
+
+``observation.state`` is the environment's ``state`` observation: ``[0:3]`` robosuite's
+``robot0_eef_pos`` (the grip site, world frame, metres); ``[3:6]`` robosuite's
+``robot0_eef_quat`` (the hand body) through robosuite's ``quat2axisangle`` with no sign
+flip (axis times angle, angle in [0, 2 pi], continuous around the working pose, about
+(3.14, 0, 0.2) at the start: the encoding of the paper's runner and openpi's LIBERO
+example); ``[6:8]`` the two finger joint positions. Version 1 datasets had the grip site's
+orientation with the quaternion flipped to ``w >= 0`` (angle in [0, pi]) and the previous
+dynamics; they are not to be mixed with version 2 (``--resume`` refuses; see
+``hanoi_env.collect.runner``).
 
 Crash safety: after every episode the writers are closed (``finalize``) and the dataset
 is reopened for appending, the way ``lerobot-record --resume`` does it. A kill therefore
