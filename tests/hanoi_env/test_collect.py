@@ -61,6 +61,37 @@ def test_nsm_preset_loads_with_lerobot(nsm_dataset):
         assert {int(ds[i]["subtask_index"]) for i in (first, last)} == {0, 1}
 
 
+def test_nsm_preset_has_per_frame_block_labels(nsm_dataset):
+    """Perception training labels on every frame, named label.*, never observation.*."""
+    import pandas as pd
+
+    ds = load(nsm_dataset, "hanoi-env/nsm-50")
+    assert {"label.block_pos", "label.block_present", "label.block_grasped"} <= set(ds.meta.features)
+    assert not any(k.startswith("observation.") and "block" in k for k in ds.meta.features)
+    recs = [json.loads(x) for x in (nsm_dataset / "hanoi_episodes.jsonl").read_text().splitlines()]
+    frames = pd.concat(pd.read_parquet(f) for f in sorted((nsm_dataset / "data").rglob("*.parquet")))
+    for ep, rec in enumerate(recs):
+        rows = frames[frames["episode_index"] == ep].sort_values("frame_index")
+        pos = np.stack(rows["label.block_pos"].to_numpy()).reshape(-1, 5, 3)
+        present = np.stack(rows["label.block_present"].to_numpy())
+        grasped = np.stack(rows["label.block_grasped"].to_numpy())
+        assert len(pos) == rec["steps"]
+        ids = sorted(int(b) for b in rec["poses_before"])
+        assert present[0].tolist() == [int(b in ids) for b in range(1, 6)]
+        assert (present == present[0]).all()
+        for b in range(1, 6):
+            if b in ids:  # frame 0 is the recorded start pose
+                np.testing.assert_allclose(pos[0, b - 1], rec["poses_before"][str(b)], atol=1e-6)
+            else:
+                assert not pos[:, b - 1].any()
+        moved = rec["moves"][0]["block"]
+        assert grasped[:, moved - 1].sum() > 20  # carried for a while
+        assert grasped[:, [b - 1 for b in range(1, 6) if b != moved]].sum() == 0
+        # while carried, the block moves with the gripper (labels follow the block on every frame)
+        carried = grasped[:, moved - 1] == 1
+        assert np.ptp(pos[carried, moved - 1], axis=0).max() > 0.05
+
+
 def test_node_transition_file_matches_the_recorded_states(nsm_dataset):
     data = json.loads((nsm_dataset / "node_transitions.json").read_text())
     assert data["format"] == "hanoi-node-transitions" and data["version"] == 1

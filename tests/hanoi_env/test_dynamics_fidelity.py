@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 import pytest
 
-import hanoi_env  # noqa: F401
+import hanoi_env
 from hanoi_env.scene import SETTLE_STEPS, HanoiTableEnv
 from hanoi_env.task import Configuration
 
@@ -19,7 +18,7 @@ def _state_env(**kwargs):
 def _sweep(env, axis: int, degrees: float = 10.0, per_step: float = 0.5) -> list[np.ndarray]:
     """Rotate the hand about one action axis +degrees, -2 degrees, +degrees; record state[3:6]."""
     rate = np.radians(per_step) / 0.5  # OSC_POSE scales rotation actions by 0.5 rad
-    n = int(round(degrees / per_step))
+    n = round(degrees / per_step)
     out = []
     for sign, steps in ((1, n), (-1, 2 * n), (1, n)):
         for _ in range(steps):
@@ -109,7 +108,7 @@ def test_blocks_have_robosuites_default_density():
     env = _state_env()
     env.reset(seed=0)
     sc = env.scene
-    for b, obj in sc.blocks.items():
+    for b in sc.blocks:
         body = sc.block_body_ids[b]
         side = 2 * hanoi_env.task.BLOCKS[b].half_size
         assert sc.sim.model.body_mass[body] == pytest.approx(1000.0 * side**3, rel=1e-6)

@@ -302,6 +302,10 @@ class HanoiRobosuiteEnv(gym.Env):
             finger_gap=float(fingers[0] - fingers[1]),
         )
 
+    def grasped_blocks(self) -> set[int]:
+        """Blocks touched by both finger pads now (privileged: for experts and training labels)."""
+        return self._grasped_blocks()
+
     def _grasped_blocks(self) -> set[int]:
         """Blocks touched by both finger pads (one pass over the contact list)."""
         sc = self.scene

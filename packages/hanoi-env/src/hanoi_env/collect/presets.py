@@ -64,8 +64,9 @@ def _nsm_50(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
 
 
 PRESETS = {
-    "vla-300": {"episodes": 300, "build": _vla_300, "node_transitions": False},
-    "nsm-50": {"episodes": 50, "build": _nsm_50, "node_transitions": True},
+    "vla-300": {"episodes": 300, "build": _vla_300, "node_transitions": False, "labels": False},
+    # per-frame ground-truth block poses as training labels for the NSM's perception
+    "nsm-50": {"episodes": 50, "build": _nsm_50, "node_transitions": True, "labels": True},
 }
 
 

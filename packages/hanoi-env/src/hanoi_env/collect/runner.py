@@ -7,6 +7,9 @@ Layout of an output directory::
     DIR/hanoi_episodes.jsonl   one line per saved episode: its spec, result and move records
     DIR/node_transitions.json  (nsm presets) the node-transition file, rewritten after each episode
 
+nsm presets also write per-frame training labels (``label.block_pos`` etc., see
+``hanoi_env.collect.writer``) for perception.
+
 Each episode's spec is fixed by the preset and seed, so ``--resume`` continues with the
 next spec not yet saved. A failed demonstration is discarded (never written) and counted.
 
@@ -147,7 +150,7 @@ def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None) -> t
         symbolic = Configuration.from_mapping(step_info["symbolic_state"]) if step_info else config
         first_frame.setdefault(ann.subtask_index, steps)
         writer.add_frame(obs, action, prompt or ann.command, ann.subtask_index, ann.move_index,
-                         symbolic.state_vector(block_order))
+                         symbolic.state_vector(block_order), grasped=env.unwrapped.grasped_blocks())
         obs, _, terminated, truncated, step_info = env.step(action)
         steps += 1
         if terminated or truncated:
@@ -200,7 +203,8 @@ def collect(
     records = _prepare_dir(out, manifest, resume, overwrite)
     repo_id = f"hanoi-env/{preset}"
     writer_exists = (out / "meta" / "info.json").exists()
-    writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists)
+    writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists,
+                           labels=PRESETS[preset]["labels"])
     # Records written after the last episode the dataset really holds are dropped (a kill
     # between the record and the dataset's own files).
     records = records[: writer.num_episodes]

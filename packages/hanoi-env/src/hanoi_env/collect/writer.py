@@ -14,6 +14,20 @@ row per control step, fps = the control frequency, 20):
 | ``observation.symbolic_state`` | int64 | (5,) | per block id 1..5: ``area * 8 + height`` or -1 (see ``Configuration.state_vector``) |
 | ``task`` | string | | the current sub-task command, or the single end-to-end prompt |
 
+Presets with training labels (``nsm-50``) add ground truth for perception, one row per
+frame, taken from the simulator at the frame's observation. They are labels for training
+and evaluation, never observations: agents must not read them at run time (they are not
+``observation.*`` keys, and the environment's ``rgb`` mode has no such data).
+
+| key | dtype | shape | meaning |
+|---|---|---|---|
+| ``label.block_pos`` | float32 | (15,) | per block id 1..5: centre x, y, z (world frame, metres); zeros for absent blocks |
+| ``label.block_present`` | int64 | (5,) | per block id 1..5: 1 if the block is in the scene |
+| ``label.block_grasped`` | int64 | (5,) | per block id 1..5: 1 if both finger pads touch it (the detector's ``grasped``) |
+
+Sub-step boundaries for skills come from the demonstration itself: ``subtask_index``
+(pick, place) and the changes of the gripper command ``action[6]``.
+
 ``observation.state`` is the environment's ``state`` observation: ``[0:3]`` robosuite's
 ``robot0_eef_pos`` (the grip site, world frame, metres); ``[3:6]`` robosuite's
 ``robot0_eef_quat`` (the hand body) through robosuite's ``quat2axisangle`` with no sign
@@ -45,10 +59,21 @@ MAX_BLOCKS = 5
 ROBOT_TYPE = "panda"
 
 
-def dataset_features(image_size: int = 256, video: bool = True) -> dict:
+LABEL_FEATURES = {
+    "label.block_pos": {"dtype": "float32", "shape": (3 * MAX_BLOCKS,),
+                        "names": [f"block{i}_{ax}" for i in range(1, MAX_BLOCKS + 1) for ax in "xyz"]},
+    "label.block_present": {"dtype": "int64", "shape": (MAX_BLOCKS,),
+                            "names": [f"block{i}" for i in range(1, MAX_BLOCKS + 1)]},
+    "label.block_grasped": {"dtype": "int64", "shape": (MAX_BLOCKS,),
+                            "names": [f"block{i}" for i in range(1, MAX_BLOCKS + 1)]},
+}
+
+
+def dataset_features(image_size: int = 256, video: bool = True, labels: bool = False) -> dict:
+    """The dataset's feature dict (with the ``label.*`` training labels when ``labels``)."""
     img = {"dtype": "video" if video else "image", "shape": (image_size, image_size, 3),
            "names": ["height", "width", "channels"]}
-    return {
+    features = {
         "observation.images.image": dict(img),
         "observation.images.wrist_image": dict(img),
         "observation.state": {"dtype": "float32", "shape": (8,),
@@ -59,12 +84,16 @@ def dataset_features(image_size: int = 256, video: bool = True) -> dict:
         "observation.symbolic_state": {"dtype": "int64", "shape": (MAX_BLOCKS,),
                                        "names": [f"block{i}" for i in range(1, MAX_BLOCKS + 1)]},
     }
+    if labels:
+        features.update({k: dict(v) for k, v in LABEL_FEATURES.items()})
+    return features
 
 
 class DatasetWriter:
     """Creates or reopens a LeRobot dataset and appends whole episodes."""
 
-    def __init__(self, root: Path, repo_id: str, image_size: int = 256, video: bool = True, resume: bool = False):
+    def __init__(self, root: Path, repo_id: str, image_size: int = 256, video: bool = True, resume: bool = False,
+                 labels: bool = False):
         try:
             from lerobot.datasets.lerobot_dataset import LeRobotDataset
         except ImportError as e:
@@ -76,13 +105,14 @@ class DatasetWriter:
         self._cls = LeRobotDataset
         self.root = Path(root)
         self.repo_id = repo_id
+        self.labels = labels
         if resume:
             self.dataset = LeRobotDataset(repo_id, root=self.root)
         else:
             self.dataset = LeRobotDataset.create(
                 repo_id=repo_id,
                 fps=CONTROL_FREQ,
-                features=dataset_features(image_size, video),
+                features=dataset_features(image_size, video, labels),
                 root=self.root,
                 robot_type=ROBOT_TYPE,
                 use_videos=video,
@@ -94,8 +124,11 @@ class DatasetWriter:
         return int(self.dataset.meta.total_episodes)
 
     def add_frame(self, obs: Mapping[str, np.ndarray], action: np.ndarray, task: str,
-                  subtask_index: int, move_index: int, symbolic_state: list[int]) -> None:
-        self.dataset.add_frame({
+                  subtask_index: int, move_index: int, symbolic_state: list[int],
+                  grasped: frozenset[int] | set[int] = frozenset()) -> None:
+        """Buffer one frame; ``obs`` is a state-mode observation with both images (its
+        privileged block poses become the ``label.*`` columns when the dataset has them)."""
+        frame = {
             "observation.images.image": obs["agentview_image"],
             "observation.images.wrist_image": obs["wrist_image"],
             "observation.state": np.asarray(obs["state"], dtype=np.float32),
@@ -104,7 +137,13 @@ class DatasetWriter:
             "move_index": np.array([move_index], dtype=np.int64),
             "observation.symbolic_state": np.asarray(symbolic_state, dtype=np.int64),
             "task": task,
-        })
+        }
+        if self.labels:
+            frame["label.block_pos"] = np.asarray(obs["block_pos"], dtype=np.float32).reshape(3 * MAX_BLOCKS)
+            frame["label.block_present"] = np.asarray(obs["blocks_present"], dtype=np.int64)
+            frame["label.block_grasped"] = np.array(
+                [int(b in grasped) for b in range(1, MAX_BLOCKS + 1)], dtype=np.int64)
+        self.dataset.add_frame(frame)
 
     def discard_episode(self) -> None:
         """Drop the frames of the episode in progress (a failed demonstration)."""
