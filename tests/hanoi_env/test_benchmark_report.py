@@ -9,6 +9,7 @@ import pytest
 from scipy import stats as scipy_stats
 
 from hanoi_env.benchmark.errors import ResultsFormatError
+from hanoi_env.benchmark.protocols import get_protocol
 from hanoi_env.benchmark.report import (
     group_stats,
     load_groups,
@@ -52,7 +53,7 @@ def write(path, agent, setting, rows, episodes=None, segments=(), privileged=Fal
         setting={"name": setting, "n_blocks": 3, "task": "hanoi" if setting != "move" else "move",
                  "title": {"move": "Individual Move", "hanoi3": "3-Block Hanoi"}[setting], "start": "tower"},
         key=setting, env={"obs_mode": "rgb", "no_progress_limit": 750}, limits={"max_steps": None, "max_seconds": None},
-        base_seed=0, specs=specs)
+        base_seed=0, specs=specs, protocol=get_protocol("paper").to_dict())
     with ResultsWriter(path, header) as w:
         for r in rows:
             w.write(r)

@@ -10,6 +10,7 @@ from hanoi_env.benchmark.errors import (
     ResultsVersionError,
     ResumeMismatchError,
 )
+from hanoi_env.benchmark.protocols import get_protocol
 from hanoi_env.benchmark.results import FORMAT, VERSION, ResultsWriter, make_header, read_results
 from hanoi_env.benchmark.settings import episode_specs
 
@@ -21,6 +22,7 @@ def header(setting="hanoi3", episodes=3, seed=0, agent="random"):
                "privileged": False, "cameras": [], "planner_guided": False},
         setting={"name": setting, "start": "tower"}, key=setting, env={"obs_mode": "rgb"},
         limits={"max_steps": None, "max_seconds": None}, base_seed=seed, specs=specs,
+        protocol=get_protocol("paper").to_dict(),
     )
 
 

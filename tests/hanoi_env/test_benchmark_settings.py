@@ -27,14 +27,15 @@ def test_tower_games_have_the_paper_subtask_counts():
 
 
 def test_move_setting_cycles_through_the_3_block_solution():
-    specs = episode_specs("move", "tower", 14)
-    plan = solve_tower(3)
-    for spec in specs:
-        assert spec.optimal_moves == 1
-        move = plan[spec.index % 7]
-        start = Configuration.from_mapping(spec.initial)
-        assert start.apply(move) == Configuration.from_mapping(spec.goal)
-    assert specs[0].first_command() == "Pick the blue block."
+    for protocol in ("paper", "strict"):  # paper: over the 3 blocks drawn for each episode
+        specs = episode_specs("move", "tower", 14, protocol=protocol)
+        for spec in specs:
+            assert spec.optimal_moves == 1
+            move = solve_tower(list(spec.blocks))[spec.index % 7]
+            start = Configuration.from_mapping(spec.initial)
+            assert start.apply(move) == Configuration.from_mapping(spec.goal)
+    assert episode_specs("move", "tower", 1, protocol="strict")[0].first_command() == "Pick the blue block."
+    assert episode_specs("move", "tower", 1)[0].first_command() == "Pick the red block."  # blocks 2, 3, 4
 
 
 def test_random_starts_are_valid_reproducible_and_not_the_goal():

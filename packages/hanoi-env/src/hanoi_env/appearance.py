@@ -17,9 +17,13 @@ look like the one in the paper's images (``FACTS.md``, "The paper's released env
   (:data:`hanoi_env.task.BLOCKS`) and the block's number on it. The face images are small
   PNGs shipped in ``hanoi_env/assets/textures`` (``block_<id>.png``), written by
   ``packages/hanoi-env/scripts/make_block_textures.py`` from :func:`block_face_image`; one
-  image serves all six faces (MuJoCo's single-file cube texture). Texture lookups cost
-  next to nothing in Mesa's software rasteriser (triangle count dominates there, see
-  :mod:`hanoi_env.meshes`), and the four rim boxes add 48 triangles per area.
+  image serves all six faces (MuJoCo's single-file cube texture, as the paper's fork uses:
+  the digit comes out rotated on some faces, never mirrored).
+
+Cost in Mesa's software rasteriser (256x256 agentview + wrist frame, measured on 2 cores):
+the textures nothing measurable; the frames about 1.5-2 ms per frame pair, nearly all of
+it alpha blending of the walls' pixels (opaque walls cost nothing measurable; the 48
+triangles per frame are nothing next to the robot's, see :mod:`hanoi_env.meshes`).
 
 :func:`build_block` changes only the look of robosuite's :class:`BoxObject`: every physical
 argument (density, friction, solref, ...) is passed through untouched, and robosuite's

@@ -205,11 +205,8 @@ class HanoiTableEnv(ManipulationEnv):
             arena.merge_assets(frame)
             self.areas[area] = frame
         for b in BLOCKS:
-            self.blocks[b] = build_block(
-                b,
-                friction=[1.0, 0.005, 0.0001],
-                density=500.0,
-            )
+            # robosuite's default density (1000 kg/m^3), as in the paper's environment
+            self.blocks[b] = build_block(b, friction=[1.0, 0.005, 0.0001])
         self.placement_initializer = StackPlacementSampler(self.blocks, self.position_noise_std, self.rng)
         self.model = ManipulationTask(
             mujoco_arena=arena,

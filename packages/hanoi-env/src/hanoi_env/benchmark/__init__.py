@@ -11,6 +11,8 @@ Modules, one job each:
   (``hanoi_env.agents``), the ``scripted`` (privileged) and ``random`` agents;
 - :mod:`~hanoi_env.benchmark.settings`: ``move``/``hanoi3``/``hanoi4``/``hanoi5`` and
   their fixed, seeded episode lists;
+- :mod:`~hanoi_env.benchmark.protocols`: the evaluation protocols (``--protocol``:
+  ``paper``, the default, the paper's runner; ``strict``);
 - :mod:`~hanoi_env.benchmark.runner`: the episode loop (the harness keeps the detector);
 - :mod:`~hanoi_env.benchmark.results`: the JSONL results format (schema there), resume;
 - :mod:`~hanoi_env.benchmark.parallel`: this process, ``--workers`` processes, ``--ray``;
@@ -32,6 +34,6 @@ Python use::
 
     with open_energy() as energy:
         energy.measure_idle(10)
-        summary = run_benchmark(RunOptions(agent="nsm", setting="hanoi3", episodes=50), energy)
+        summary = run_benchmark(RunOptions(agent="nsm", setting="hanoi3", episodes=50, protocol="paper"), energy)
     write_report([summary.path], "report/")
 """

@@ -10,9 +10,16 @@ Commands::
     hanoi-bench demo                            make demo: best agent, hanoi3, 3 episodes, a video, report
     hanoi-bench reproduce                       make reproduce: everything, 50 episodes -> docs/RESULTS.md
 
-Exit status: 0 on success, 2 on bad input (unknown agent or setting, mismatched results
-file on ``--resume``, a results file of another version, a malformed plans file), 130
-when interrupted (finished episodes are kept; ``--resume`` continues).
+``run``, ``demo`` and ``reproduce`` take ``--protocol paper`` (the default: the paper's
+runner, illegal moves do not end an episode, 7050-step cap, 3 of blocks 1-4 per episode in
+the 3-block settings) or ``--protocol strict`` (an illegal move ends the episode, blocks
+1..n); see :mod:`hanoi_env.benchmark.protocols`. The protocol is recorded in every
+results file and named in every report.
+
+Exit status: 0 on success, 2 on bad input (unknown agent, setting or protocol, mismatched
+results file on ``--resume`` (another protocol included), a results file of another
+version, a malformed plans file), 130 when interrupted (finished episodes are kept;
+``--resume`` continues).
 """
 
 from __future__ import annotations
@@ -67,7 +74,17 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _add_protocol_option(p: argparse.ArgumentParser) -> None:
+    from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, PROTOCOLS
+
+    p.add_argument("--protocol", choices=list(PROTOCOLS), default=DEFAULT_PROTOCOL,
+                   help="evaluation protocol: paper (the paper's runner: illegal moves do not end an episode, "
+                        "7050-step cap, a random 3 of blocks 1-4 in the 3-block settings) or strict (an illegal "
+                        "move ends the episode, blocks 1..n); default %(default)s")
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
+    _add_protocol_option(p)
     p.add_argument("--start", choices=["tower", "random"], default="tower", help="initial configurations (default tower)")
     p.add_argument("--episodes", type=int_at_least(1), default=50, help="episodes per setting (default 50)")
     p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed: episode i uses seed+i (default 0)")
@@ -86,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sub.add_parser("agents", help="list installed agents").add_argument("--json", action="store_true")
-    sub.add_parser("settings", help="list the settings")
+    _add_protocol_option(sub.add_parser("settings", help="list the settings"))
 
     p = sub.add_parser("run", help="run an agent on settings")
     p.add_argument("--agent", required=True, help="an installed agent name, or package.module:Class")
@@ -100,8 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera-size", type=int_at_least(1), default=256, help="camera images, pixels square (default 256)")
     p.add_argument("--max-steps", type=int_at_least(1), help="end an episode after this many steps (time_limit)")
     p.add_argument("--max-seconds", type=_positive_float, help="end an episode after this many wall seconds (time_limit)")
-    p.add_argument("--no-progress-limit", type=int_at_least(1), default=750,
-                   help="steps without a sub-task before an episode fails (the protocol's 750; recorded in the header)")
+    p.add_argument("--no-progress-limit", type=int_at_least(1),
+                   help="steps without a sub-task before an episode fails (default: the protocol's, 750; "
+                        "recorded in the header)")
     _add_run_options(p)
 
     p = sub.add_parser("report", help="tables and plots from results files")
@@ -130,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="idle baseline before the run, in seconds (default %(default)g; 0 skips)")
     p.add_argument("--no-energy", action="store_true", help="do not measure energy")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_protocol_option(p)
 
     p = sub.add_parser("reproduce", help="make reproduce: every agent and setting, 50 episodes -> docs/RESULTS.md")
     p.add_argument("--out", type=Path, default=Path("docs/RESULTS.md"), help="report to write (default %(default)s)")
@@ -173,13 +192,16 @@ def _cmd_agents(args) -> int:
 
 
 def _cmd_settings(args) -> int:
+    from hanoi_env.benchmark.protocols import get_protocol
     from hanoi_env.benchmark.settings import SETTINGS, episode_specs
 
+    protocol = get_protocol(args.protocol)
     for s in SETTINGS.values():
-        spec = episode_specs(s, "tower", 1)[0]
+        spec = episode_specs(s, "tower", 1, protocol=protocol)[0]
         print(f"{s.name:<8} {s.title:<16} {s.n_blocks} blocks, task={s.task}; tower start, episode 0: "
               f"{spec.initial} -> {spec.goal} ({spec.optimal_moves} moves, {2 * spec.optimal_moves} sub-tasks)")
     print("starts: tower (default) or random (--start random); episode i uses seed base+i")
+    print(f"evaluation {protocol.describe()} (--protocol)")
     return 0
 
 
@@ -218,7 +240,7 @@ def _cmd_run(args) -> int:
                 seed=args.seed, out=args.out, resume=args.resume, overwrite=args.overwrite, workers=args.workers,
                 ray=args.ray, video=args.video, camera_size=args.camera_size, max_steps=args.max_steps,
                 max_seconds=args.max_seconds, no_progress_limit=args.no_progress_limit,
-                progress=not args.no_progress), session))
+                progress=not args.no_progress, protocol=args.protocol), session))
     for s in summaries:
         print(f"{s.path}: {s.episodes} episodes ({s.new} new), {s.successes} successes", file=sys.stderr)
     table, _ = table2(load_groups([s.path for s in summaries]))
@@ -274,7 +296,8 @@ def _cmd_demo(args) -> int:
     from hanoi_env.benchmark.workflows import demo
 
     demo(args.out, agent=args.agent, setting=args.setting, episodes=args.episodes, video=args.video,
-         idle_seconds=args.idle_seconds, seed=args.seed, energy=not args.no_energy, progress=not args.no_progress)
+         idle_seconds=args.idle_seconds, seed=args.seed, energy=not args.no_energy, progress=not args.no_progress,
+         protocol=args.protocol)
     return 0
 
 
@@ -286,7 +309,7 @@ def _cmd_reproduce(args, argv: Sequence[str]) -> int:
     reproduce(args.out, results_dir=args.results, agents=agents, settings=_settings(args.setting), start=args.start,
               episodes=args.episodes, seed=args.seed, workers=args.workers, ray=args.ray, video=args.video,
               idle_seconds=args.idle_seconds, training=parse_training_args(args.training), plans=args.plans,
-              energy=not args.no_energy, progress=not args.no_progress,
+              energy=not args.no_energy, progress=not args.no_progress, protocol=args.protocol,
               command="hanoi-bench " + " ".join(shlex.quote(a) for a in argv))
     return 0
 

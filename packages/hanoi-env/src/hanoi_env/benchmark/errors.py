@@ -1,8 +1,9 @@
 """Typed errors of the benchmark harness.
 
-Every error a user can cause (bad agent name, bad setting, a results file that does not
-match, a malformed plans file) is a :class:`BenchmarkError`; ``hanoi-bench`` prints its
-message and exits with status 2. Anything else is a bug and keeps its traceback.
+Every error a user can cause (bad agent name, bad setting or protocol, a results file
+that does not match, results of two evaluation protocols mixed, a malformed plans file)
+is a :class:`BenchmarkError`; ``hanoi-bench`` prints its message and exits with status 2.
+Anything else is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -13,11 +14,13 @@ __all__ = [
     "AgentUnavailableError",
     "BenchmarkError",
     "PlanFileError",
+    "ProtocolMismatchError",
     "ResultsExistError",
     "ResultsFormatError",
     "ResultsVersionError",
     "ResumeMismatchError",
     "UnknownAgentError",
+    "UnknownProtocolError",
     "UnknownSettingError",
     "UsageError",
 ]
@@ -53,6 +56,10 @@ class UnknownSettingError(BenchmarkError):
     """No benchmark setting (or start mode) has this name."""
 
 
+class UnknownProtocolError(BenchmarkError):
+    """No evaluation protocol has this name (the message lists them)."""
+
+
 class ResultsFormatError(BenchmarkError):
     """A file is not a hanoi-bench results file, or is malformed."""
 
@@ -67,6 +74,10 @@ class ResultsExistError(BenchmarkError):
 
 class ResumeMismatchError(BenchmarkError):
     """``--resume`` on a results file recorded with different agent, setting, seeds or env."""
+
+
+class ProtocolMismatchError(BenchmarkError):
+    """Results of one evaluation protocol resumed or reported together with another's."""
 
 
 class PlanFileError(BenchmarkError):

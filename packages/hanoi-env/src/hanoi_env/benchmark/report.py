@@ -12,7 +12,9 @@
 - ``report.md``: all of it, with the plots of :mod:`hanoi_env.benchmark.plots`.
 
 Files of the same agent and setting are merged (e.g. shards run on several machines)
-when their headers agree; an episode index present twice is an error.
+when their headers agree; an episode index present twice is an error. All files of one
+report must share one evaluation protocol (:mod:`hanoi_env.benchmark.protocols`); Table
+II names it in its title and notes.
 """
 
 from __future__ import annotations
@@ -24,12 +26,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hanoi_env.benchmark.errors import ResultsFormatError, UsageError
+from hanoi_env.benchmark.errors import ProtocolMismatchError, ResultsFormatError, UsageError
 from hanoi_env.benchmark.paper import PAPER_AGENTS, PAPER_TABLE2, PAPER_TRAINING
+from hanoi_env.benchmark.protocols import describe_protocol
 from hanoi_env.benchmark.results import (
     ResultsFile,
     header_differences,
     iter_result_paths,
+    protocol_name,
     read_results,
 )
 from hanoi_env.benchmark.runner import TERMINATIONS
@@ -72,6 +76,11 @@ class Group:
     def segments(self) -> list[dict[str, Any]]:
         return [s for f in self.files for s in f.segments]
 
+    @property
+    def protocol(self) -> dict[str, Any]:
+        """The evaluation protocol the group's episodes ran under (header ``protocol``)."""
+        return self.files[0].header["protocol"]
+
 
 def _setting_order(key: str) -> tuple[int, str]:
     name, _, start = key.partition("-")
@@ -79,15 +88,30 @@ def _setting_order(key: str) -> tuple[int, str]:
     return (names.index(name) if name in names else len(names), start)
 
 
+def check_one_protocol(files: Sequence[ResultsFile]) -> None:
+    """Refuse results of different evaluation protocols in one report (names each protocol's files)."""
+    by_name: dict[str, list[str]] = {}
+    for rf in files:
+        by_name.setdefault(protocol_name(rf.header), []).append(str(rf.path))
+    if len(by_name) > 1:
+        listing = "; ".join(f"{name!r}: {', '.join(paths[:3])}{' ...' if len(paths) > 3 else ''}"
+                            for name, paths in by_name.items())
+        raise ProtocolMismatchError(
+            f"results of different evaluation protocols cannot share a report ({listing}); "
+            "report each protocol separately"
+        )
+
+
 def load_groups(paths: Iterable[Path | str]) -> list[Group]:
     """Read results files (and ``*.jsonl`` in folders) and group them by agent and setting."""
-    files = iter_result_paths(paths)
-    if not files:
+    found = iter_result_paths(paths)
+    if not found:
         raise UsageError("no results files given (pass .jsonl files or folders holding them)")
+    files = [read_results(p) for p in found]
+    check_one_protocol(files)
     groups: dict[tuple[str, str], Group] = {}
-    for path in files:
-        rf = read_results(path)
-        h = rf.header
+    for rf in files:
+        path, h = rf.path, rf.header
         k = (h["agent"]["label"], h["key"])
         if k not in groups:
             groups[k] = Group(k[0], h["agent"]["name"], bool(h["agent"].get("privileged")), h["key"],
@@ -291,6 +315,18 @@ def _columns(groups: Sequence[Group]) -> list[str]:
     return list(dict.fromkeys(g.label for g in groups))
 
 
+def _protocols(groups: Sequence[Group]) -> list[dict[str, Any]]:
+    unique: dict[str, dict[str, Any]] = {}
+    for g in groups:
+        unique.setdefault(json.dumps(g.protocol, sort_keys=True), g.protocol)
+    return list(unique.values())
+
+
+def _protocol_title(groups: Sequence[Group]) -> str:
+    names = list(dict.fromkeys(str(p.get("name")) for p in _protocols(groups)))
+    return f"{' / '.join(names)} protocol" if names else "no results"
+
+
 def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[dict[str, Any]]]:
     """Table II (and its CSV records) for ``groups``."""
     agents = _columns(groups)
@@ -326,15 +362,18 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
             records += _records(a, key, stats[a], g.privileged)
             h = g.files[0].header
             deviations = []
-            if h.get("env", {}).get("no_progress_limit", 750) != 750:
-                deviations.append(f"no-progress limit {h['env']['no_progress_limit']} steps (the protocol's is 750)")
+            protocol_limit = g.protocol.get("no_progress_limit", 750)
+            if h.get("env", {}).get("no_progress_limit", protocol_limit) != protocol_limit:
+                deviations.append(f"no-progress limit {h['env']['no_progress_limit']} steps "
+                                  f"(the protocol's is {protocol_limit})")
             if h.get("env", {}).get("cameras") and h["env"].get("camera_size", 256) != 256:
                 deviations.append(f"{h['env']['camera_size']}x{h['env']['camera_size']} cameras (the protocol's are 256)")
             for limit, unit in (("max_steps", "steps"), ("max_seconds", "s")):
                 if (h.get("limits") or {}).get(limit) is not None:
                     deviations.append(f"episodes cut at {h['limits'][limit]} {unit} (time_limit)")
             if deviations:
-                notes.append(f"{a} on {key}: not the paper's protocol: " + ", ".join(deviations))
+                notes.append(f"{a} on {key}: deviates from the {g.protocol.get('name')} protocol: "
+                             + ", ".join(deviations))
             if stats[a].n < g.expected:
                 notes.append(f"{a} on {key}: {stats[a].n} of {g.expected} episodes (an unfinished run)")
             if stats[a].videos:
@@ -350,6 +389,7 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
             rows.append((m, cells + paper_cells(key, m)))
         blocks.append((title, rows))
     legend = [
+        *(f"Evaluation {describe_protocol(p)}." for p in _protocols(groups)),
         "Mean [95 % CI] over episodes: Wilson interval for success, Student t for means.",
         "Duration: wall-clock seconds of the agent's reset and all control steps on this machine "
         "(simulated time, steps / 20 Hz, is in the CSV).",
@@ -363,7 +403,7 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
                       "not comparable to agents that see only images and proprioception.")
     if paper:
         legend.append("(paper): the paper's published figures (RTX 4090, its agents), for comparison only.")
-    table = Table("Table II: power, energy and task performance", columns, blocks,
+    table = Table(f"Table II: power, energy and task performance ({_protocol_title(groups)})", columns, blocks,
                   legend + list(dict.fromkeys(notes)))
     return table, records
 

@@ -1,43 +1,51 @@
 """Results files: JSON Lines, one file per agent and setting, streamed and resumable.
 
-Format ``hanoi-bench-results``, version 1. Each line is one JSON object with a ``type``.
+Format ``hanoi-bench-results``, version 2. Each line is one JSON object with a ``type``.
 Line 1 is the header; then one ``episode`` line per finished episode, written (and
 fsync'ed) as the episode ends, in completion order; then one ``segment`` line per
 invocation that ran episodes (a resumed file has several). A reader sorts episodes by
 ``episode``. A last line without its newline (the writer was killed mid-line) is
 dropped by readers and removed by ``--resume``. No value is NaN or infinite.
 
+Versions: 2 added the evaluation protocol (header ``protocol``), which changes what a row
+means (whether an illegal move ends the episode, the step cap, which blocks are used).
+Readers accept version 2 only: a version-1 file (all written before the protocols, with
+``strict`` semantics) raises :class:`~hanoi_env.benchmark.errors.ResultsVersionError`
+saying to re-run its episodes; it is never mixed with newer rows.
+
 ## header
 
 | key | meaning |
 |---|---|
-| ``type``, ``format``, ``version`` | ``"header"``, ``"hanoi-bench-results"``, ``1`` |
+| ``type``, ``format``, ``version`` | ``"header"``, ``"hanoi-bench-results"``, ``2`` |
 | ``hanoi_env_version`` | version of hanoi-env that wrote the file |
 | ``created_at`` | UTC, ISO 8601 |
 | ``agent`` | ``name``, ``target`` (``module:attr``), ``options`` (keyword arguments), ``distribution`` (``"pkg version"`` or null), ``label`` (report name, "(privileged)" included), ``privileged``, ``cameras``, ``planner_guided`` |
 | ``setting`` | ``name`` (``move``/``hanoi3``/``hanoi4``/``hanoi5``), ``n_blocks``, ``task``, ``title``, ``start`` (``tower``/``random``) |
 | ``key`` | ``name`` for tower starts, ``name-random`` otherwise |
-| ``env`` | the env's arguments: ``n_blocks``, ``task``, ``obs_mode``, ``cameras``, ``camera_size``, ``no_progress_limit``, ``illegal_move`` |
+| ``protocol`` | the evaluation protocol (:mod:`hanoi_env.benchmark.protocols`): ``name`` (``paper``/``strict``), ``illegal_move`` (``allow``/``fail``), ``max_episode_steps`` (7050 or null), ``no_progress_limit`` (750), ``block_pool`` (``[1, 2, 3, 4]``: 3-block settings draw 3 per episode seed; null: blocks 1..n) |
+| ``env`` | the env's arguments: ``n_blocks``, ``task``, ``obs_mode``, ``cameras``, ``camera_size``, ``no_progress_limit``, ``illegal_move``, and the harness's ``max_episode_steps`` cap (from the protocol) |
 | ``limits`` | ``max_steps``, ``max_seconds`` (null: none) |
 | ``base_seed``, ``episodes``, ``seeds`` | N and the reset seed of each episode index |
 | ``specs_sha256`` | digest of every episode's seed, initial and goal configuration |
 | ``host``, ``python`` | where the file was created |
 
 ``--resume`` requires every key except ``created_at``, ``host``, ``python``,
-``agent.distribution`` and ``agent.label`` to match.
+``agent.distribution`` and ``agent.label`` to match; a file of another protocol is
+refused with :class:`~hanoi_env.benchmark.errors.ProtocolMismatchError` naming both.
 
 ## episode
 
 | key | meaning |
 |---|---|
 | ``episode``, ``seed`` | index (0..N-1) and reset seed |
-| ``initial``, ``goal`` | configurations, area -> block ids bottom to top |
+| ``initial``, ``goal`` | configurations, area -> block ids bottom to top (the episode's blocks: under ``paper``, 3 of 1-4 in the 3-block settings) |
 | ``start`` | ``sha256`` (16 hex digits of the rounded physics state after reset) and ``block_pos`` (block id -> x, y, z): equal for every agent on the same spec |
 | ``optimal_moves`` | optimal plan length; ``subtasks_total`` = 2 x that |
 | ``success`` | goal reached (detector) |
 | ``subtasks_completed``, ``subtasks_total``, ``advancement`` | detector's high-water mark, total, their ratio |
-| ``termination`` | ``success``, ``illegal_move``, ``no_progress`` (750 steps without a sub-task), ``time_limit`` (``--max-steps``/``--max-seconds``), ``agent_error`` |
-| ``violation`` | the detector's illegal-move message, or null |
+| ``termination`` | ``success``, ``illegal_move`` (``strict`` protocol only), ``no_progress`` (750 steps without a sub-task), ``time_limit`` (the protocol's cap, ``paper``: 7050 steps, or ``--max-steps``/``--max-seconds``), ``agent_error`` |
+| ``violation`` | the detector's illegal-move message (under ``paper`` the episode went on; under ``strict`` it ended there), or null |
 | ``error`` | ``{"message", "traceback"}`` for ``agent_error``, else null |
 | ``steps``, ``sim_time_s`` | control steps and steps / 20 Hz |
 | ``wall_time_s`` | wall-clock duration: agent reset + all steps (env reset excluded) |
@@ -72,6 +80,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from hanoi_env.benchmark.errors import (
+    ProtocolMismatchError,
     ResultsExistError,
     ResultsFormatError,
     ResultsVersionError,
@@ -85,12 +94,13 @@ __all__ = [
     "ResultsFile",
     "ResultsWriter",
     "make_header",
+    "protocol_name",
     "read_results",
     "specs_digest",
 ]
 
 FORMAT = "hanoi-bench-results"
-VERSION = 1
+VERSION = 2  # 2: the evaluation protocol (header ``protocol``)
 EPISODE_KEYS = ("episode", "seed", "success", "subtasks_completed", "subtasks_total", "advancement",
                 "termination", "steps", "wall_time_s")
 _IGNORED_ON_RESUME = {"created_at", "host", "python", "type"}
@@ -107,13 +117,15 @@ def specs_digest(specs: Sequence[EpisodeSpec]) -> str:
 
 
 def make_header(*, agent: Mapping[str, Any], setting: Mapping[str, Any], key: str, env: Mapping[str, Any],
-                limits: Mapping[str, Any], base_seed: int, specs: Sequence[EpisodeSpec]) -> dict[str, Any]:
+                limits: Mapping[str, Any], base_seed: int, specs: Sequence[EpisodeSpec],
+                protocol: Mapping[str, Any]) -> dict[str, Any]:
     """The header line of a new results file (see the module docstring)."""
     from hanoi_env import __version__
 
     return {
         "type": "header", "format": FORMAT, "version": VERSION, "hanoi_env_version": __version__,
-        "created_at": now(), "agent": dict(agent), "setting": dict(setting), "key": key, "env": dict(env),
+        "created_at": now(), "agent": dict(agent), "setting": dict(setting), "key": key,
+        "protocol": dict(protocol), "env": dict(env),
         "limits": dict(limits), "base_seed": base_seed, "episodes": len(specs),
         "seeds": [s.seed for s in specs], "specs_sha256": specs_digest(specs),
         "host": socket.gethostname(), "python": platform.python_version(),
@@ -147,17 +159,32 @@ class ResultsFile:
         return len(self.episodes) == self.header["episodes"]
 
 
+def protocol_name(header: Mapping[str, Any]) -> str:
+    """The name of the evaluation protocol a results header was recorded under."""
+    return str((header.get("protocol") or {}).get("name"))
+
+
+def _version_error(header: Mapping[str, Any], where: str) -> ResultsVersionError:
+    version = header.get("version")
+    why = ""
+    if isinstance(version, int) and version < 2:
+        why = (" (version 2 records the evaluation protocol, --protocol, which changes what an episode row "
+               "means; this file predates it)")
+    return ResultsVersionError(
+        f"{where}: written in {FORMAT} version {version!r} (by hanoi-env "
+        f"{header.get('hanoi_env_version', '?')}); this hanoi-env reads version {VERSION} only{why}. "
+        "Re-run the episodes with this hanoi-env: delete the file (or pass --overwrite to hanoi-bench run) "
+        "and run them again; or report it with the hanoi-env version that wrote it."
+    )
+
+
 def check_header(header: Any, where: str) -> dict[str, Any]:
     if not isinstance(header, dict) or header.get("type") != "header" or header.get("format") != FORMAT:
         found = header.get("format", header.get("type")) if isinstance(header, dict) else type(header).__name__
         raise ResultsFormatError(f"{where}: not a {FORMAT} file (first line has format {found!r})")
     if header.get("version") != VERSION:
-        raise ResultsVersionError(
-            f"{where}: written in {FORMAT} version {header.get('version')!r} (by hanoi-env "
-            f"{header.get('hanoi_env_version', '?')}); this hanoi-env reads version {VERSION} only. "
-            "Re-run the episodes with this version, or report it with the version that wrote it."
-        )
-    for key in ("agent", "setting", "key", "episodes", "seeds"):
+        raise _version_error(header, where)
+    for key in ("agent", "setting", "key", "protocol", "episodes", "seeds"):
         if key not in header:
             raise ResultsFormatError(f"{where}: header lacks {key!r}")
     return header
@@ -231,6 +258,16 @@ def header_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[s
     return diffs
 
 
+def _check_same_protocol(path: Path, old: Mapping[str, Any], new: Mapping[str, Any]) -> None:
+    theirs, ours = protocol_name(old), protocol_name(new)
+    if theirs != ours:
+        raise ProtocolMismatchError(
+            f"cannot resume {path}: it was recorded under the {theirs!r} evaluation protocol, this run uses "
+            f"{ours!r}; one file never mixes protocols. Pass --protocol {theirs} to continue it, or run the "
+            f"{ours!r} protocol into another --out (or --overwrite this file)."
+        )
+
+
 class ResultsWriter:
     """Appends records to a results file, one fsync'ed line each.
 
@@ -256,6 +293,7 @@ class ResultsWriter:
                 existing = read_results(self.path)
             except ResultsVersionError as err:
                 raise ResultsVersionError(f"cannot resume: {err}") from err
+            _check_same_protocol(self.path, existing.header, self.header)
             diffs = header_differences(existing.header, self.header)
             if diffs:
                 raise ResumeMismatchError(

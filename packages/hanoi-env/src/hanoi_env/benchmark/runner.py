@@ -3,9 +3,12 @@
 The harness, not the agent, reads the step info (the evaluation detector). Per step it
 calls the agent (with the observation keys the agent declared, and the current command
 for planner-guided agents), checks the action, steps the env, and stops on the first of:
-success or illegal move (env ``terminated``), no progress for ``no_progress_limit`` steps
-(env ``truncated``), the optional step or wall-time limit (``time_limit``), or an
+success, or an illegal move under the ``strict`` protocol (env ``terminated``), no
+progress for ``no_progress_limit`` steps (env ``truncated``), the protocol's episode cap
+(``paper``: 7050 steps) or the optional step or wall-time limit (``time_limit``), or an
 exception raised by the agent or an invalid action (``agent_error``, with the message).
+:meth:`EnvConfig.for_agent` turns a protocol (:mod:`hanoi_env.benchmark.protocols`)
+into the env's ``illegal_move`` and the cap.
 
 The row's fields are documented in :mod:`hanoi_env.benchmark.results`.
 """
@@ -29,6 +32,7 @@ import numpy as np
 
 from hanoi_env.benchmark.agents import AgentRef, AgentRequirements
 from hanoi_env.benchmark.errors import UsageError
+from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
 from hanoi_env.benchmark.settings import EpisodeSpec, Setting
 from hanoi_env.benchmark.video import VIDEO_CAMERAS, EpisodeVideo
 from hanoi_env.task import Configuration
@@ -59,15 +63,24 @@ class EnvConfig:
     camera_size: int = 256
     no_progress_limit: int = 750
     illegal_move: str = "fail"
+    max_episode_steps: int | None = None  # the protocol's episode cap (``time_limit``); None: none
 
     @classmethod
     def for_agent(cls, setting: Setting, req: AgentRequirements, camera_size: int = 256,
-                  no_progress_limit: int = 750) -> EnvConfig:
+                  no_progress_limit: int | None = None, protocol: str | Protocol = DEFAULT_PROTOCOL) -> EnvConfig:
+        """The env of ``setting`` for an agent under ``protocol``.
+
+        ``no_progress_limit`` None takes the protocol's (750); another value is a recorded deviation.
+        """
+        p = get_protocol(protocol)
+        if no_progress_limit is None:
+            no_progress_limit = p.no_progress_limit
         if isinstance(camera_size, bool) or not isinstance(camera_size, int) or not 16 <= camera_size <= 2048:
             raise UsageError(f"camera size must be an integer from 16 to 2048, got {camera_size!r}")
         if isinstance(no_progress_limit, bool) or not isinstance(no_progress_limit, int) or no_progress_limit < 1:
             raise UsageError(f"no-progress limit must be a positive integer, got {no_progress_limit!r}")
-        return cls(setting.n_blocks, setting.task, req.obs_mode, req.cameras, camera_size, no_progress_limit)
+        return cls(setting.n_blocks, setting.task, req.obs_mode, req.cameras, camera_size, no_progress_limit,
+                   p.illegal_move, p.max_episode_steps)
 
     def make(self, cameras: tuple[str, ...] | None = None):
         import gymnasium as gym
@@ -84,12 +97,17 @@ class EnvConfig:
     def to_dict(self) -> dict[str, Any]:
         return {"n_blocks": self.n_blocks, "task": self.task, "obs_mode": self.obs_mode,
                 "cameras": list(self.cameras), "camera_size": self.camera_size,
-                "no_progress_limit": self.no_progress_limit, "illegal_move": self.illegal_move}
+                "no_progress_limit": self.no_progress_limit, "illegal_move": self.illegal_move,
+                "max_episode_steps": self.max_episode_steps}
 
 
 @dataclass(frozen=True)
 class EpisodeLimits:
-    """Optional limits on top of the env's no-progress rule (``None``: no limit)."""
+    """Optional limits on top of the env's no-progress rule (``None``: no limit).
+
+    The user's ``--max-steps``/``--max-seconds``; the protocol's cap is
+    :attr:`EnvConfig.max_episode_steps`, applied by :class:`EpisodeRunner`.
+    """
 
     max_steps: int | None = None
     max_seconds: float | None = None
@@ -99,6 +117,12 @@ class EpisodeLimits:
             raise UsageError(f"max steps must be a positive integer, got {self.max_steps!r}")
         if self.max_seconds is not None and not (isinstance(self.max_seconds, int | float) and math.isfinite(self.max_seconds) and self.max_seconds > 0):
             raise UsageError(f"max seconds must be a positive number, got {self.max_seconds!r}")
+
+    def capped(self, steps: int | None) -> EpisodeLimits:
+        """These limits with at most ``steps`` control steps (None: unchanged)."""
+        if steps is None or (self.max_steps is not None and self.max_steps <= steps):
+            return self
+        return EpisodeLimits(steps, self.max_seconds)
 
     def to_dict(self) -> dict[str, Any]:
         return {"max_steps": self.max_steps, "max_seconds": self.max_seconds}
@@ -271,8 +295,9 @@ class EpisodeRunner:
     def run(self, spec: EpisodeSpec, energy=None) -> dict[str, Any]:
         path = self.video_path(spec)
         video = EpisodeVideo(path) if path is not None else None
+        limits = self.config.limits.capped(self.config.env.max_episode_steps)
         return run_episode(self._env(video is not None), self.agent, self.requirements, spec,
-                           limits=self.config.limits, energy=energy, video=video)
+                           limits=limits, energy=energy, video=video)
 
     def close(self) -> None:
         for env in self._envs.values():

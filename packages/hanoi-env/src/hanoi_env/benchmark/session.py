@@ -1,10 +1,11 @@
 """One benchmark run: an agent on a setting, N fixed episodes, streamed to a results file.
 
-:func:`run_benchmark` resolves the agent, computes the episode list, opens (or resumes)
-the results file ``OUT/<agent>_<setting>.jsonl``, runs the episodes not yet in it through
-the chosen executor, writes each row the moment it arrives, and finally writes a
-``segment`` record (with the run's energy and power trace). Ctrl-C keeps every finished
-episode; ``--resume`` continues from there.
+:func:`run_benchmark` resolves the agent, computes the episode list under the evaluation
+protocol (``RunOptions.protocol``, default ``paper``: :mod:`hanoi_env.benchmark.protocols`),
+opens (or resumes) the results file ``OUT/<agent>_<setting>.jsonl``, runs the episodes
+not yet in it through the chosen executor, writes each row the moment it arrives, and
+finally writes a ``segment`` record (with the run's energy and power trace). Ctrl-C keeps
+every finished episode; ``--resume`` continues from there (under the same protocol only).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from hanoi_env.benchmark.agents import resolve_agent
 from hanoi_env.benchmark.energy import EnergySession, energy_unavailable, summarise_window
 from hanoi_env.benchmark.errors import AgentUnavailableError, UsageError
 from hanoi_env.benchmark.parallel import make_executor
+from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
 from hanoi_env.benchmark.results import ResultsWriter, make_header, now
 from hanoi_env.benchmark.runner import EnvConfig, EpisodeLimits, WorkerConfig
 from hanoi_env.benchmark.settings import check_start, episode_specs, get_setting, setting_key
@@ -46,10 +48,12 @@ class RunOptions:
     camera_size: int = 256
     max_steps: int | None = None
     max_seconds: float | None = None
-    no_progress_limit: int = 750  # the paper's; lower only to test the harness quickly
+    no_progress_limit: int | None = None  # None: the protocol's (750); lower only to test the harness quickly
     progress: bool = True
+    protocol: str | Protocol = DEFAULT_PROTOCOL
 
     def __post_init__(self) -> None:
+        get_protocol(self.protocol)  # an unknown name fails here, before any work
         if self.resume and self.overwrite:
             raise UsageError("--resume and --overwrite exclude each other")
         if isinstance(self.video, bool) or not isinstance(self.video, int) or self.video < 0:
@@ -96,14 +100,15 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
     setting = get_setting(opts.setting)
     start = check_start(opts.start)
     key = setting_key(setting.name, start)
-    specs = episode_specs(setting, start, opts.episodes, opts.seed)
-    env_cfg = EnvConfig.for_agent(setting, req, opts.camera_size, opts.no_progress_limit)
+    protocol = get_protocol(opts.protocol)
+    specs = episode_specs(setting, start, opts.episodes, opts.seed, protocol)
+    env_cfg = EnvConfig.for_agent(setting, req, opts.camera_size, opts.no_progress_limit, protocol)
     limits = EpisodeLimits(opts.max_steps, opts.max_seconds)
     label = ref.label()
     header = make_header(
         agent={**ref.to_dict(), "label": label, **req.to_dict()},
         setting={**setting.to_dict(), "start": start}, key=key, env=env_cfg.to_dict(),
-        limits=limits.to_dict(), base_seed=opts.seed, specs=specs,
+        limits=limits.to_dict(), base_seed=opts.seed, specs=specs, protocol=protocol.to_dict(),
     )
     path = results_path(opts.out, ref.name, key)
     writer = ResultsWriter(path, header, resume=opts.resume, overwrite=opts.overwrite)

@@ -1,7 +1,8 @@
 """Benchmark settings and the fixed episode list of each.
 
 A setting is a task family; a start mode (``tower`` or ``random``) says where episodes
-begin. :func:`episode_specs` turns (setting, start, N, base seed) into N
+begin; an evaluation protocol (:mod:`hanoi_env.benchmark.protocols`) says which blocks
+they use. :func:`episode_specs` turns (setting, start, N, base seed, protocol) into N
 :class:`EpisodeSpec` — each an explicit initial and goal configuration plus the seed
 passed to ``env.reset`` (which draws the block position noise) — so every agent run with
 the same arguments sees exactly the same initial states, in any process. The specs are
@@ -9,10 +10,14 @@ computed here, in pure Python, and recorded in every results row.
 
 | setting | blocks | episode |
 |---|---|---|
-| ``move`` | 3 | one pick-and-place of the optimal 3-block solution (the paper's Individual Move); tower start: move ``i mod 7`` of the standard game (so N=50 covers all seven about equally); random start: the first optimal move from a random valid configuration toward the right-hand tower |
+| ``move`` | 3 | one pick-and-place of the optimal 3-block solution (the paper's Individual Move); tower start: move ``i mod 7`` of the standard game over the episode's blocks (so N=50 covers all seven about equally); random start: the first optimal move from a random valid configuration toward the right-hand tower |
 | ``hanoi3`` | 3 | a full game to the tower on the right area |
 | ``hanoi4`` | 4 | the same with 4 blocks (not in the paper's training data) |
 | ``hanoi5`` | 5 | the same with 5 blocks (ours; the paper stops at 4) |
+
+Blocks: under the ``paper`` protocol (the default) the 3-block settings use a random 3
+of blocks 1-4, drawn from the episode seed; under ``strict`` blocks 1-3. ``hanoi4`` uses
+blocks 1-4, ``hanoi5`` blocks 1-5 under both.
 
 Seeds: episode ``i`` uses ``base_seed + i``. Random starts draw the configuration from
 ``random.Random(f"{setting}:{seed}")``, never the goal itself.
@@ -26,6 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from hanoi_env.benchmark.errors import UnknownSettingError, UsageError
+from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
 from hanoi_env.task import Configuration, optimal_distance, sample_configuration, solve, solve_tower
 
 __all__ = ["SETTINGS", "STARTS", "EpisodeSpec", "Setting", "episode_specs", "get_setting", "setting_key"]
@@ -44,6 +50,7 @@ class Setting:
 
     @property
     def block_ids(self) -> tuple[int, ...]:
+        """Blocks 1..n (the ``strict`` protocol's; see :meth:`Protocol.block_ids` for ``paper``)."""
         return tuple(range(1, self.n_blocks + 1))
 
     def to_dict(self) -> dict[str, Any]:
@@ -91,6 +98,11 @@ class EpisodeSpec:
     initial: Mapping[str, list[int]]
     goal: Mapping[str, list[int]]
 
+    @property
+    def blocks(self) -> tuple[int, ...]:
+        """The episode's block ids, ascending."""
+        return Configuration.from_mapping(self.initial).blocks
+
     def reset_options(self) -> dict[str, Any]:
         return {"initial": {a: list(s) for a, s in self.initial.items()},
                 "goal": {a: list(s) for a, s in self.goal.items()}}
@@ -112,8 +124,8 @@ class EpisodeSpec:
         return cls(int(doc["index"]), int(doc["seed"]), dict(doc["initial"]), dict(doc["goal"]))
 
 
-def _spec(setting: Setting, start: str, index: int, seed: int) -> EpisodeSpec:
-    ids = setting.block_ids
+def _spec(setting: Setting, start: str, index: int, seed: int, protocol: Protocol) -> EpisodeSpec:
+    ids = protocol.block_ids(setting.n_blocks, seed)
     tower_goal = Configuration.tower(ids, "right")
     if setting.task == "move":
         if start == "tower":
@@ -135,12 +147,14 @@ def _spec(setting: Setting, start: str, index: int, seed: int) -> EpisodeSpec:
     return EpisodeSpec(index, seed, initial.to_mapping(), goal.to_mapping())
 
 
-def episode_specs(setting: str | Setting, start: str = "tower", episodes: int = 50, base_seed: int = 0) -> list[EpisodeSpec]:
-    """The fixed episode list of a setting (see the module docstring)."""
+def episode_specs(setting: str | Setting, start: str = "tower", episodes: int = 50, base_seed: int = 0,
+                  protocol: str | Protocol = DEFAULT_PROTOCOL) -> list[EpisodeSpec]:
+    """The fixed episode list of a setting under ``protocol`` (see the module docstring)."""
     s = setting if isinstance(setting, Setting) else get_setting(setting)
+    p = get_protocol(protocol)
     check_start(start)
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise UsageError(f"episodes must be a positive integer, got {episodes!r}")
     if isinstance(base_seed, bool) or not isinstance(base_seed, int) or base_seed < 0:
         raise UsageError(f"seed must be an integer >= 0, got {base_seed!r}")
-    return [_spec(s, start, i, base_seed + i) for i in range(episodes)]
+    return [_spec(s, start, i, base_seed + i, p) for i in range(episodes)]

@@ -9,6 +9,9 @@ and writes the report. Fetches nothing.
 run here on every setting, 50 episodes each, resumable (re-running continues), then
 ``docs/RESULTS.md`` with Table II, how episodes ended, Tables I/III/IV when training
 energy or plans files are given, and the plots.
+
+Both take the evaluation protocol (``protocol``, default ``paper``;
+:mod:`hanoi_env.benchmark.protocols`) and name it in what they print and write.
 """
 
 from __future__ import annotations
@@ -24,9 +27,10 @@ from pathlib import Path
 from hanoi_env.benchmark.agents import installed_agents, resolve_agent
 from hanoi_env.benchmark.energy import open_energy
 from hanoi_env.benchmark.errors import BenchmarkError, UnknownAgentError
+from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, get_protocol
 from hanoi_env.benchmark.report import write_report
 from hanoi_env.benchmark.session import RunOptions, RunSummary, run_benchmark
-from hanoi_env.benchmark.settings import SETTINGS, get_setting
+from hanoi_env.benchmark.settings import SETTINGS, episode_specs, get_setting
 from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
 
 __all__ = ["DEMO_PREFERENCE", "best_agent", "demo", "reproduce"]
@@ -64,17 +68,16 @@ def machine_description() -> str:
     return f"{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} {platform.release()}, Python {platform.python_version()}"
 
 
-def save_start_frames(out: Path, setting: str, seed: int) -> list[Path]:
+def save_start_frames(out: Path, setting: str, seed: int, protocol: str = DEFAULT_PROTOCOL) -> list[Path]:
     """PNGs of the agentview and wrist cameras at the start of the setting's first episode."""
     import cv2
     import gymnasium as gym
 
-    from hanoi_env.benchmark.settings import get_setting
-
-    spec = get_setting(setting)
-    env = gym.make("HanoiRobosuite-v0", n_blocks=spec.n_blocks, task=spec.task)
+    s = get_setting(setting)
+    (spec,) = episode_specs(s, "tower", 1, seed, protocol)
+    env = gym.make("HanoiRobosuite-v0", n_blocks=s.n_blocks, task=s.task)
     try:
-        obs, _ = env.reset(seed=seed)
+        obs, _ = env.reset(seed=spec.seed, options=spec.reset_options())
     finally:
         env.close()
     out.mkdir(parents=True, exist_ok=True)
@@ -86,15 +89,18 @@ def save_start_frames(out: Path, setting: str, seed: int) -> list[Path]:
 
 
 def demo(out: Path, *, agent: str | None = None, setting: str = "hanoi3", episodes: int = 3, video: int = 1,
-         idle_seconds: float = 5.0, seed: int = 0, energy: bool = True, progress: bool = True) -> list[RunSummary]:
+         idle_seconds: float = 5.0, seed: int = 0, energy: bool = True, progress: bool = True,
+         protocol: str = DEFAULT_PROTOCOL) -> list[RunSummary]:
     """See the module docstring; returns the run summary."""
     t0 = time.perf_counter()
+    get_protocol(protocol)  # an unknown name fails before any work
     if agent is None:
         agent, skipped = best_agent()
         for s in skipped:
             print(f"(skipped {s})")
-    print(f"hanoi-bench demo: agent {agent!r} on {setting}, {episodes} episode(s), {video} recorded")
-    for path in save_start_frames(out, setting, seed):
+    print(f"hanoi-bench demo: agent {agent!r} on {setting}, {episodes} episode(s), {video} recorded, "
+          f"{protocol} protocol")
+    for path in save_start_frames(out, setting, seed, protocol):
         print(f"start frame: {path}")
     with open_energy(energy) as session:
         if session.available:
@@ -104,8 +110,9 @@ def demo(out: Path, *, agent: str | None = None, setting: str = "hanoi3", episod
             print(f"energy: {session.reason}")
         summary = run_benchmark(RunOptions(agent=agent, setting=setting, episodes=episodes, seed=seed,
                                            out=out / "results", overwrite=True, video=video,
-                                           progress=progress), session)
-    rep = write_report([summary.path], out / "report", title=f"hanoi-bench demo: {summary.label} on {setting}")
+                                           progress=progress, protocol=protocol), session)
+    rep = write_report([summary.path], out / "report",
+                       title=f"hanoi-bench demo: {summary.label} on {setting} ({protocol} protocol)")
     print()
     print(rep.table2_markdown)
     videos = sorted((out / "results" / "videos").glob("*.mp4"))
@@ -123,8 +130,9 @@ def reproduce(out_md: Path, *, results_dir: Path, agents: Sequence[str] | None =
               settings: Sequence[str] | None = None, start: str = "tower", episodes: int = 50, seed: int = 0,
               workers: int = 1, ray: str | None = None, video: int = 0, idle_seconds: float = 30.0,
               training: Sequence[tuple[str, Path]] = (), plans: Sequence[Path] = (), energy: bool = True,
-              progress: bool = True, command: str | None = None) -> Path:
+              progress: bool = True, command: str | None = None, protocol: str = DEFAULT_PROTOCOL) -> Path:
     """Run the full protocol (resuming what exists) and write ``out_md``; see the module docstring."""
+    chosen_protocol = get_protocol(protocol)
     names = list(agents) if agents else list(installed_agents())
     chosen, skipped = [], []
     for name in names:
@@ -145,7 +153,8 @@ def reproduce(out_md: Path, *, results_dir: Path, agents: Sequence[str] | None =
             for s in setting_names:
                 summaries.append(run_benchmark(RunOptions(
                     agent=name, setting=s, start=start, episodes=episodes, seed=seed, out=results_dir,
-                    resume=True, workers=workers, ray=ray, video=video, progress=progress), session))
+                    resume=True, workers=workers, ray=ray, video=video, progress=progress,
+                    protocol=chosen_protocol), session))
     files_dir = out_md.parent / f"{out_md.stem}_files"
     rep = write_report([s.path for s in summaries], files_dir, training=training, paper=True,
                        title="hanoi-bench results")
@@ -155,7 +164,8 @@ def reproduce(out_md: Path, *, results_dir: Path, agents: Sequence[str] | None =
         f"Generated by `{command or 'hanoi-bench reproduce'}` on {machine_description()}, "
         f"{started.isoformat(timespec='minutes')} to {datetime.now(UTC).isoformat(timespec='minutes')}. "
         f"{episodes} episodes per setting ({start} start, seeds {seed}..{seed + episodes - 1}), "
-        f"agents: {', '.join(f'`{n}`' for n in chosen)}. Energy: "
+        f"agents: {', '.join(f'`{n}`' for n in chosen)}. Evaluation {chosen_protocol.describe()} "
+        f"(`--protocol {chosen_protocol.name}`). Energy: "
         + ("energy-meter." if session.available else f"not measured ({session.reason})."),
         "",
     ]
