@@ -75,6 +75,10 @@ class FastOSCUpdate:
         self._base_jacp = np.zeros((3, nv))
         self._base_jacr = np.zeros((3, nv))
         self._full_mass = np.zeros((nv, nv))
+        # A base welded to the world has zero velocity and, between resets, a constant pose:
+        # robosuite's base-velocity terms are then exact zeros and need no Jacobian.
+        self.base_is_fixed = int(m.body_weldid[m.site_bodyid[self.base_site]]) == 0
+        self._zeros3 = np.zeros(3)
 
     def apply(self) -> np.ndarray:
         """Compute the arm torques for the current state (after ``mj_step1``) and write ``ctrl``."""
@@ -83,35 +87,35 @@ class FastOSCUpdate:
         mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.eef_site)
         jacp, jacr = self._jacp, self._jacr
         qvel = d.qvel
-        ref_pos = np.array(d.site_xpos[self.eef_site])
-        ref_ori_mat = np.array(d.site_xmat[self.eef_site].reshape([3, 3]))
+        ref_pos = d.site_xpos[self.eef_site]
+        ref_ori_mat = d.site_xmat[self.eef_site].reshape(3, 3)
         ref_pos_vel = np.dot(jacp, qvel)
         ref_ori_vel = np.dot(jacr, qvel)
-        J_pos = np.array(jacp[:, self.qvel_index])
-        J_ori = np.array(jacr[:, self.qvel_index])
+        J_pos = jacp[:, self.qvel_index]  # fancy indexing: already copies
+        J_ori = jacr[:, self.qvel_index]
         J_full = np.vstack([J_pos, J_ori])
-        joint_pos = np.array(d.qpos[self.qpos_index])
-        joint_vel = np.array(d.qvel[self.qvel_index])
+        joint_pos = d.qpos[self.qpos_index]
+        joint_vel = qvel[self.qvel_index]
         mujoco.mj_fullM(m, self._full_mass, d.qM)
         mass_matrix = self._full_mass[self.mass_index]
-        origin_pos = np.array(d.site_xpos[self.base_site])
-        origin_ori = np.array(d.site_xmat[self.base_site].reshape([3, 3]))
-        mujoco.mj_jacSite(m, d, self._base_jacp, self._base_jacr, self.base_site)
-        base_pos_vel = np.dot(self._base_jacp, qvel)
-        base_ori_vel = np.dot(self._base_jacr, qvel)
+        origin_pos = d.site_xpos[self.base_site]
+        origin_ori = d.site_xmat[self.base_site].reshape(3, 3)
+        if self.base_is_fixed:
+            base_pos_vel = base_ori_vel = self._zeros3
+        else:
+            mujoco.mj_jacSite(m, d, self._base_jacp, self._base_jacr, self.base_site)
+            base_pos_vel = np.dot(self._base_jacp, qvel)
+            base_ori_vel = np.dot(self._base_jacr, qvel)
 
         desired_world_pos = origin_pos + np.dot(origin_ori, c.goal_pos)
         desired_world_ori = np.dot(origin_ori, c.goal_ori)
         ori_error = orientation_error(desired_world_ori, ref_ori_mat)
         position_error = desired_world_pos - ref_pos
         vel_pos_error = -(ref_pos_vel - base_pos_vel)
-        desired_force = np.multiply(np.array(position_error), np.array(c.kp[0:3])) + np.multiply(
-            vel_pos_error, c.kd[0:3]
-        )
+        kp, kd = c.kp, c.kd
+        desired_force = np.multiply(position_error, kp[0:3]) + np.multiply(vel_pos_error, kd[0:3])
         vel_ori_error = -(ref_ori_vel - base_ori_vel)
-        desired_torque = np.multiply(np.array(ori_error), np.array(c.kp[3:6])) + np.multiply(
-            vel_ori_error, c.kd[3:6]
-        )
+        desired_torque = np.multiply(ori_error, kp[3:6]) + np.multiply(vel_ori_error, kd[3:6])
         _, lambda_pos, lambda_ori, nullspace_matrix = opspace_matrices(mass_matrix, J_full, J_pos, J_ori)
         decoupled_wrench = np.concatenate([np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)])
         torques = np.dot(J_full.T, decoupled_wrench) + d.qfrc_bias[self.qvel_index]

@@ -32,6 +32,7 @@ import numpy as np
 
 from hanoi_env.benchmark.agents import AgentRef, AgentRequirements
 from hanoi_env.benchmark.errors import UsageError
+from hanoi_env.benchmark.interrupts import raise_if_interrupted
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
 from hanoi_env.benchmark.settings import EpisodeSpec, Setting
 from hanoi_env.benchmark.video import VIDEO_CAMERAS, EpisodeVideo
@@ -208,6 +209,7 @@ def run_episode(env, agent, req: AgentRequirements, spec: EpisodeSpec, *, limits
             agent_time += time.perf_counter() - ta
             obs, _, terminated, truncated, step_info = env.step(action)
             steps += 1
+            raise_if_interrupted()  # a deferred Ctrl-C lands here, between steps
             if guided and step_info["current_command"] != command:
                 command = step_info["current_command"]
                 commands.append(command)  # type: ignore[union-attr]

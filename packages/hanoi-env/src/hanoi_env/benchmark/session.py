@@ -13,6 +13,7 @@ from __future__ import annotations
 import re
 import time
 from collections.abc import Mapping
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ from typing import Any
 from hanoi_env.benchmark.agents import resolve_agent
 from hanoi_env.benchmark.energy import EnergySession, energy_unavailable, summarise_window
 from hanoi_env.benchmark.errors import AgentUnavailableError, UsageError
+from hanoi_env.benchmark.interrupts import deferred_sigint, raise_if_interrupted
 from hanoi_env.benchmark.parallel import make_executor
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
 from hanoi_env.benchmark.results import ResultsWriter, make_header, now
@@ -136,7 +138,9 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
     ran: list[int] = []
     status = "failed"
     try:
-        with executor:
+        # Serial runs step the simulator in this process: defer Ctrl-C to a safe point. With
+        # workers the main thread only waits for rows, and Ctrl-C must stop that wait at once.
+        with deferred_sigint() if executor.mode == "serial" else nullcontext(), executor:
             for row in executor.run(todo):
                 if "energy" not in row:
                     row["energy"] = energy_unavailable(per_episode_reason)
@@ -145,6 +149,7 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
                 successes += bool(row["success"])
                 bar.update(1)
                 bar.set_postfix(success=f"{successes}/{len(done) + len(ran)}")
+                raise_if_interrupted()  # after the row and its bookkeeping, never inside them
         status = "completed"
     except KeyboardInterrupt:
         status = "interrupted"
