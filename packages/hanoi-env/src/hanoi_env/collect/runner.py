@@ -3,7 +3,8 @@
 Layout of an output directory::
 
     DIR/                       the LeRobot dataset root (data/, meta/, videos/)
-    DIR/hanoi_collection.json  what is being collected (preset, seed, sizes); checked on --resume
+    DIR/hanoi_collection.json  what is being collected (preset, seed, sizes, the block catalogue:
+                               id, name, colour, half size); checked on --resume
     DIR/hanoi_episodes.jsonl   one line per saved episode: its spec, result and move records
     DIR/node_transitions.json  (nsm presets) the node-transition file, rewritten after each episode
 
@@ -67,9 +68,14 @@ class CollectionSummary:
 
 def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str | None, video: bool) -> dict:
     from hanoi_env import __version__
+    from hanoi_env.task import BLOCKS
 
     return {"format": FORMAT, "version": VERSION, "generator": f"hanoi-env {__version__}", "preset": preset,
-            "episodes": episodes, "seed": seed, "n_blocks": n_blocks, "prompt": prompt, "video": video}
+            "episodes": episodes, "seed": seed, "n_blocks": n_blocks, "prompt": prompt, "video": video,
+            # the block catalogue (the same entries as an episode's reset info), for readers
+            # that must not import hanoi-env (perception training in nsm-agent)
+            "blocks": [{"id": b.id, "name": b.name, "colour": b.colour, "half_size": b.half_size}
+                       for b in BLOCKS.values()]}
 
 
 def read_manifest(root: Path) -> dict | None:
