@@ -23,7 +23,7 @@ PYTEST_ARGS ?=
 
 # Which extras the all-in-one dev environment installs per package.
 EXTRAS_hanoi-env := test,plots,datasets,ray
-EXTRAS_nsm-agent := test,fast-downward
+EXTRAS_nsm-agent := test,fast-downward,train
 EXTRAS_vla-agent := test
 EXTRAS_energy-meter := test,gym,plot
 # Extras each package is tested with when installed alone (the CI matrix).

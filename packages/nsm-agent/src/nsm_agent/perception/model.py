@@ -1,0 +1,149 @@
+"""3-D block positions from the two cameras and proprioception (the paper's perception).
+
+:class:`BlockPerception` segments each block by colour in both images
+(:mod:`~nsm_agent.perception.segmentation`) and maps the blob features plus the
+end-effector state to the block centre with one scikit-learn
+``HistGradientBoostingRegressor`` per axis (the paper's choice and hyperparameters: 500
+iterations, depth 8, learning rate 0.05), trained on the ``label.block_pos`` columns of an
+NSM collection. A block that neither camera shows is reported missing, never guessed.
+
+Saved as ``perception.joblib`` plus ``perception.json`` (scikit-learn version, features,
+training summary); loading refuses another scikit-learn version, since pickled estimators
+are only guaranteed to load in the version that wrote them.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nsm_agent.perception.dataset import EpisodeFrames
+from nsm_agent.perception.features import FEATURE_NAMES, block_features
+from nsm_agent.perception.segmentation import find_blob, hsv
+
+__all__ = ["BlockPerception", "ModelFileError", "PerceivedBlock", "episode_samples"]
+
+HGB_PARAMS = {"max_iter": 500, "max_depth": 8, "learning_rate": 0.05}
+MODEL_FILE = "perception.joblib"
+META_FILE = "perception.json"
+
+
+class ModelFileError(ValueError):
+    """A perception model directory that is missing files or was written by another version."""
+
+
+@dataclass(frozen=True)
+class PerceivedBlock:
+    """One block as perceived: position (world frame, metres) and which cameras saw it."""
+
+    id: int
+    position: np.ndarray | None
+    seen_by: tuple[str, ...]
+
+    @property
+    def found(self) -> bool:
+        return self.position is not None
+
+
+def _frame_blobs(agent_rgb: np.ndarray, wrist_rgb: np.ndarray, colours: Iterable[str]):
+    ha, hw = hsv(agent_rgb), hsv(wrist_rgb)
+    return {c: (find_blob(ha, c), find_blob(hw, c)) for c in colours}
+
+
+def episode_samples(ep: EpisodeFrames, blocks: Mapping[int, Mapping[str, Any]], size: int = 256):
+    """Features, targets and (block id, grasped, frame) of every present block in every frame."""
+    X, Y, meta = [], [], []
+    ids = [b for b in range(1, 6) if ep.present[0, b - 1]]
+    colours = [blocks[b]["colour"] for b in ids]
+    for t in range(len(ep.state)):
+        blobs = _frame_blobs(ep.agentview[t], ep.wrist[t], colours)
+        for b, c in zip(ids, colours, strict=True):
+            agent, wrist = blobs[c]
+            if agent is None and wrist is None:
+                continue
+            X.append(block_features(agent, wrist, ep.state[t], float(blocks[b]["half_size"]), size))
+            Y.append(ep.block_pos[t, b - 1])
+            meta.append((b, bool(ep.grasped[t, b - 1]), t))
+    return np.array(X), np.array(Y), meta
+
+
+@dataclass
+class BlockPerception:
+    """Per-axis gradient-boosted regressors from blob features to block centres."""
+
+    regressors: list = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    def fit(self, X: np.ndarray, Y: np.ndarray, seed: int = 0, **hgb_params: Any) -> BlockPerception:
+        """Fit the three regressors (``hgb_params`` override :data:`HGB_PARAMS`)."""
+        from sklearn.ensemble import HistGradientBoostingRegressor
+
+        params = {**HGB_PARAMS, **hgb_params}
+        self.regressors = [
+            HistGradientBoostingRegressor(**params, random_state=seed).fit(X, Y[:, axis]) for axis in range(3)
+        ]
+        self.summary = {"samples": len(X), "seed": seed, **params}
+        return self
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        if not self.regressors:
+            raise RuntimeError("BlockPerception.predict() before fit() or load()")
+        return np.stack([r.predict(X) for r in self.regressors], axis=1)
+
+    def perceive(self, agent_rgb: np.ndarray, wrist_rgb: np.ndarray, state: np.ndarray,
+                 blocks: Iterable[Mapping[str, Any]]) -> dict[int, PerceivedBlock]:
+        """Positions of ``blocks`` (the reset info's entries: id, colour, half_size) in one frame."""
+        blocks = list(blocks)
+        blobs = _frame_blobs(agent_rgb, wrist_rgb, [b["colour"] for b in blocks])
+        rows, ids, out = [], [], {}
+        size = agent_rgb.shape[0]
+        for b in blocks:
+            agent, wrist = blobs[b["colour"]]
+            seen = tuple(n for n, blob in (("agentview", agent), ("wrist", wrist)) if blob is not None)
+            if not seen:
+                out[int(b["id"])] = PerceivedBlock(int(b["id"]), None, ())
+                continue
+            rows.append(block_features(agent, wrist, state, float(b["half_size"]), size))
+            ids.append((int(b["id"]), seen))
+        if rows:
+            for (bid, seen), pos in zip(ids, self.predict(np.array(rows)), strict=True):
+                out[bid] = PerceivedBlock(bid, pos, seen)
+        return out
+
+    # -- files -------------------------------------------------------------------------------
+    def save(self, directory: str | Path) -> None:
+        import joblib
+        import sklearn
+
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        joblib.dump(self.regressors, d / MODEL_FILE)
+        meta = {"format": "nsm-perception", "version": 1, "sklearn": sklearn.__version__,
+                "features": FEATURE_NAMES, "summary": self.summary}
+        (d / META_FILE).write_text(json.dumps(meta, indent=1))
+
+    @classmethod
+    def load(cls, directory: str | Path) -> BlockPerception:
+        import joblib
+        import sklearn
+
+        d = Path(directory)
+        missing = [f for f in (MODEL_FILE, META_FILE) if not (d / f).exists()]
+        if missing:
+            raise ModelFileError(f"{d}: missing perception file(s) {missing}; train it with nsm-agent")
+        meta = json.loads((d / META_FILE).read_text())
+        if meta.get("format") != "nsm-perception" or meta.get("version") != 1:
+            raise ModelFileError(f"{d / META_FILE}: not an nsm-perception version 1 file")
+        if meta.get("sklearn") != sklearn.__version__:
+            raise ModelFileError(
+                f"{d}: written with scikit-learn {meta.get('sklearn')}, this is {sklearn.__version__}; "
+                "retrain the perception (pickled estimators load only in the version that wrote them)"
+            )
+        if meta.get("features") != FEATURE_NAMES:
+            raise ModelFileError(f"{d}: trained on other features than this nsm-agent computes; retrain it")
+        return cls(joblib.load(d / MODEL_FILE), meta.get("summary", {}))

@@ -1,0 +1,128 @@
+"""nsm_agent.perception: segmentation, regression, model files, dataset checks."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from nsm_agent.perception import (
+    BlockPerception,
+    DatasetError,
+    ModelFileError,
+    NSMDataset,
+    UnknownColourError,
+    find_blob,
+)
+from nsm_agent.perception.features import FEATURE_NAMES, block_features
+from nsm_agent.perception.segmentation import hsv
+
+# rendered disc colours of hanoi-env's blocks (textures: a coloured disc on a black face)
+DISCS = {"blue": (26, 64, 230), "red": (230, 26, 26), "green": (26, 191, 38), "yellow": (242, 217, 26),
+         "purple": (140, 38, 191)}
+
+
+def _scene(discs: dict[str, tuple[int, int, int]]) -> np.ndarray:
+    """A light table with a wood-coloured strip, black block faces and coloured discs."""
+    img = np.full((256, 256, 3), 235, np.uint8)
+    img[:40] = (150, 110, 80)  # floor: orange-brown, low saturation
+    for colour, (x, y, r) in discs.items():
+        cv2.rectangle(img, (x - r - 3, y - r - 3), (x + r + 3, y + r + 3), (5, 5, 5), -1)
+        cv2.circle(img, (x, y), r, DISCS[colour], -1)
+    return img
+
+
+def test_each_colour_is_found_at_its_disc():
+    spots = {"blue": (40, 200, 6), "red": (90, 150, 5), "green": (140, 100, 7), "yellow": (190, 150, 6),
+             "purple": (220, 210, 5)}
+    h = hsv(_scene(spots))
+    for colour, (x, y, _) in spots.items():
+        blob = find_blob(h, colour)
+        assert blob is not None, colour
+        assert abs(blob.cx - x) < 0.6 and abs(blob.cy - y) < 0.6, (colour, blob)
+
+
+def test_absent_colours_and_the_background_give_nothing():
+    h = hsv(_scene({"red": (90, 150, 5)}))
+    for colour in ("blue", "green", "yellow", "purple"):
+        assert find_blob(h, colour) is None, colour
+    with pytest.raises(UnknownColourError, match="known"):
+        find_blob(h, "orange")
+
+
+def test_regressor_learns_a_smooth_map_and_round_trips(tmp_path):
+    rng = np.random.default_rng(0)
+    n = 1500
+    X = rng.uniform(0, 1, size=(n, len(FEATURE_NAMES)))
+    Y = np.stack([0.2 * X[:, 1] - 0.1, 0.4 * X[:, 2] - 0.2, 0.8 + 0.1 * X[:, 4]], axis=1)
+    model = BlockPerception().fit(X[:1200], Y[:1200], seed=0, max_iter=100)
+    err = np.linalg.norm(model.predict(X[1200:]) - Y[1200:], axis=1)
+    assert np.median(err) < 0.005
+    model.save(tmp_path / "m")
+    again = BlockPerception.load(tmp_path / "m")
+    np.testing.assert_array_equal(again.predict(X[1200:]), model.predict(X[1200:]))
+    assert again.summary["samples"] == 1200
+
+
+def test_model_files_are_checked_on_load(tmp_path):
+    with pytest.raises(ModelFileError, match="missing"):
+        BlockPerception.load(tmp_path)
+    rng = np.random.default_rng(1)
+    X = rng.uniform(size=(200, len(FEATURE_NAMES)))
+    BlockPerception().fit(X, rng.uniform(size=(200, 3)), max_iter=5).save(tmp_path)
+    meta = json.loads((tmp_path / "perception.json").read_text())
+    meta["sklearn"] = "0.0.1"
+    (tmp_path / "perception.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match=r"scikit-learn 0\.0\.1"):
+        BlockPerception.load(tmp_path)
+
+
+def test_perceive_reports_unseen_blocks_missing():
+    rng = np.random.default_rng(2)
+    X = rng.uniform(size=(300, len(FEATURE_NAMES)))
+    model = BlockPerception().fit(X, rng.uniform(size=(300, 3)), max_iter=5)
+    img = _scene({"red": (90, 150, 5)})
+    state = np.array([0.0, 0.0, 1.0, 3.14, 0.0, 0.2, 0.04, -0.04])
+    blocks = [{"id": 2, "colour": "red", "half_size": 0.0225}, {"id": 3, "colour": "green", "half_size": 0.025}]
+    out = model.perceive(img, img, state, blocks)
+    assert out[2].found and out[2].seen_by == ("agentview", "wrist") and out[2].position.shape == (3,)
+    assert not out[3].found and out[3].position is None
+
+
+def test_features_have_the_documented_length():
+    f = block_features(None, None, np.zeros(8), 0.02)
+    assert len(f) == len(FEATURE_NAMES) and f[0] == 0.0
+
+
+def test_a_dataset_without_labels_is_refused(tmp_path):
+    (tmp_path / "meta").mkdir()
+    (tmp_path / "meta" / "info.json").write_text(json.dumps({"features": {"observation.state": {}}}))
+    with pytest.raises(DatasetError, match="nsm-50"):
+        NSMDataset(tmp_path)
+    with pytest.raises(DatasetError, match="not a LeRobot dataset"):
+        NSMDataset(tmp_path / "nothing")
+
+
+NSM_DATA = Path(os.environ.get("NSM_DATASET", "data/nsm-50"))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (NSM_DATA / "meta" / "info.json").exists(), reason="needs an nsm-50 collection (NSM_DATASET)")
+def test_held_out_error_on_the_real_collection():
+    """Trained on 40 episodes of nsm-50, tested on the other 10: median error at rest <= 5 mm."""
+    from nsm_agent.perception import episode_samples
+
+    ds = NSMDataset(NSM_DATA)
+    parts = {True: ([], [], []), False: ([], [], [])}
+    for i in range(len(ds)):
+        X, Y, meta = episode_samples(ds.episode(i), ds.blocks)
+        p = parts[i >= len(ds) - 10]
+        p[0].append(X), p[1].append(Y), p[2].extend(meta)
+    model = BlockPerception().fit(np.concatenate(parts[False][0]), np.concatenate(parts[False][1]))
+    err = np.linalg.norm(model.predict(np.concatenate(parts[True][0])) - np.concatenate(parts[True][1]), axis=1)
+    rest = ~np.array([m[1] for m in parts[True][2]])
+    assert np.median(err[rest]) <= 0.005
