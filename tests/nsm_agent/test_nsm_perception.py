@@ -54,14 +54,32 @@ def test_absent_colours_and_the_background_give_nothing():
         find_blob(h, "orange")
 
 
-def test_regressor_learns_a_smooth_map_and_round_trips(tmp_path):
-    rng = np.random.default_rng(0)
-    n = 1500
-    X = rng.uniform(0, 1, size=(n, len(FEATURE_NAMES)))
-    Y = np.stack([0.2 * X[:, 1] - 0.1, 0.4 * X[:, 2] - 0.2, 0.8 + 0.1 * X[:, 4]], axis=1)
+def _pinhole_samples(n: int, seed: int):
+    """Blocks resting on a table seen by a known pinhole camera: features and true centres."""
+    from nsm_agent.perception.segmentation import Blob
+
+    rng = np.random.default_rng(seed)
+    K = np.array([[300.0, 0, 128], [0, 300.0, 128], [0, 0, 1]])
+    R = np.array([[0.0, 1, 0], [-0.6, 0, -0.8], [-0.8, 0, 0.6]])  # looking down at the table
+    t = -R @ np.array([0.9, 0.0, 1.5])
+    P = K @ np.c_[R, t]
+    half = rng.choice([0.02, 0.0225, 0.025, 0.0275], size=n)
+    Y = np.c_[rng.uniform(-0.1, 0.1, n), rng.uniform(-0.25, 0.25, n), 0.8 + half]
+    uvw = (P @ np.c_[Y, np.ones(n)].T).T
+    u, v = uvw[:, 0] / uvw[:, 2], uvw[:, 1] / uvw[:, 2]
+    X = np.array([block_features(Blob(u[i], v[i], 10, 10, 60), None, np.r_[rng.uniform(-0.2, 0.2, 3), 3.1, 0, 0.2,
+                                 0.04, -0.04], half[i]) for i in range(n)])
+    return X, Y
+
+
+def test_camera_prior_and_regressors_recover_positions_and_round_trip(tmp_path):
+    X, Y = _pinhole_samples(1500, 0)
     model = BlockPerception().fit(X[:1200], Y[:1200], seed=0, max_iter=100)
+    prior_err = np.linalg.norm(model.prior.transform(X[1200:]) - Y[1200:], axis=1)
+    assert np.max(prior_err) < 1e-6  # the fitted camera model is the true one
+    assert abs(model.prior.z0 - 0.8) < 1e-9
     err = np.linalg.norm(model.predict(X[1200:]) - Y[1200:], axis=1)
-    assert np.median(err) < 0.005
+    assert np.median(err) < 0.002
     model.save(tmp_path / "m")
     again = BlockPerception.load(tmp_path / "m")
     np.testing.assert_array_equal(again.predict(X[1200:]), model.predict(X[1200:]))
@@ -71,9 +89,8 @@ def test_regressor_learns_a_smooth_map_and_round_trips(tmp_path):
 def test_model_files_are_checked_on_load(tmp_path):
     with pytest.raises(ModelFileError, match="missing"):
         BlockPerception.load(tmp_path)
-    rng = np.random.default_rng(1)
-    X = rng.uniform(size=(200, len(FEATURE_NAMES)))
-    BlockPerception().fit(X, rng.uniform(size=(200, 3)), max_iter=5).save(tmp_path)
+    X, Y = _pinhole_samples(200, 1)
+    BlockPerception().fit(X, Y, max_iter=5).save(tmp_path)
     meta = json.loads((tmp_path / "perception.json").read_text())
     meta["sklearn"] = "0.0.1"
     (tmp_path / "perception.json").write_text(json.dumps(meta))
@@ -82,9 +99,8 @@ def test_model_files_are_checked_on_load(tmp_path):
 
 
 def test_perceive_reports_unseen_blocks_missing():
-    rng = np.random.default_rng(2)
-    X = rng.uniform(size=(300, len(FEATURE_NAMES)))
-    model = BlockPerception().fit(X, rng.uniform(size=(300, 3)), max_iter=5)
+    X, Y = _pinhole_samples(300, 2)
+    model = BlockPerception().fit(X, Y, max_iter=5)
     img = _scene({"red": (90, 150, 5)})
     state = np.array([0.0, 0.0, 1.0, 3.14, 0.0, 0.2, 0.04, -0.04])
     blocks = [{"id": 2, "colour": "red", "half_size": 0.0225}, {"id": 3, "colour": "green", "half_size": 0.025}]
@@ -113,7 +129,7 @@ NSM_DATA = Path(os.environ.get("NSM_DATASET", "data/nsm-50"))
 @pytest.mark.slow
 @pytest.mark.skipif(not (NSM_DATA / "meta" / "info.json").exists(), reason="needs an nsm-50 collection (NSM_DATASET)")
 def test_held_out_error_on_the_real_collection():
-    """Trained on 40 episodes of nsm-50, tested on the other 10: median error at rest <= 5 mm."""
+    """Trained on 40 episodes of nsm-50, tested on the other 10: at rest median <= 5 mm, p95 <= 10 mm."""
     from nsm_agent.perception import episode_samples
 
     ds = NSMDataset(NSM_DATA)
@@ -126,3 +142,4 @@ def test_held_out_error_on_the_real_collection():
     err = np.linalg.norm(model.predict(np.concatenate(parts[True][0])) - np.concatenate(parts[True][1]), axis=1)
     rest = ~np.array([m[1] for m in parts[True][2]])
     assert np.median(err[rest]) <= 0.005
+    assert np.percentile(err[rest], 95) <= 0.010

@@ -5,7 +5,8 @@
 end-effector state to the block centre with one scikit-learn
 ``HistGradientBoostingRegressor`` per axis (the paper's choice and hyperparameters: 500
 iterations, depth 8, learning rate 0.05), trained on the ``label.block_pos`` columns of an
-NSM collection. A block that neither camera shows is reported missing, never guessed.
+NSM collection, with a learned camera model's estimate as three more inputs
+(:mod:`~nsm_agent.perception.geometry`). A block that neither camera shows is reported missing, never guessed.
 
 Saved as ``perception.joblib`` plus ``perception.json`` (scikit-learn version, features,
 training summary); loading refuses another scikit-learn version, since pickled estimators
@@ -23,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from nsm_agent.perception.dataset import EpisodeFrames
-from nsm_agent.perception.features import FEATURE_NAMES, block_features
+from nsm_agent.perception.features import FEATURE_NAMES, block_features, column_context
+from nsm_agent.perception.geometry import GeometricPrior
 from nsm_agent.perception.segmentation import find_blob, hsv
 
 __all__ = ["BlockPerception", "ModelFileError", "PerceivedBlock", "episode_samples"]
@@ -60,13 +62,15 @@ def episode_samples(ep: EpisodeFrames, blocks: Mapping[int, Mapping[str, Any]], 
     X, Y, meta = [], [], []
     ids = [b for b in range(1, 6) if ep.present[0, b - 1]]
     colours = [blocks[b]["colour"] for b in ids]
+    halves = {b: float(blocks[b]["half_size"]) for b in ids}
     for t in range(len(ep.state)):
         blobs = _frame_blobs(ep.agentview[t], ep.wrist[t], colours)
+        columns = column_context({b: blobs[c][0] for b, c in zip(ids, colours, strict=True)}, halves)
         for b, c in zip(ids, colours, strict=True):
             agent, wrist = blobs[c]
             if agent is None and wrist is None:
                 continue
-            X.append(block_features(agent, wrist, ep.state[t], float(blocks[b]["half_size"]), size))
+            X.append(block_features(agent, wrist, ep.state[t], halves[b], size, columns[b]))
             Y.append(ep.block_pos[t, b - 1])
             meta.append((b, bool(ep.grasped[t, b - 1]), t))
     return np.array(X), np.array(Y), meta
@@ -78,14 +82,26 @@ class BlockPerception:
 
     regressors: list = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
+    prior: GeometricPrior | None = None
+
+    def _inputs(self, X: np.ndarray) -> np.ndarray:
+        """Features plus the geometric prior's position (:mod:`~nsm_agent.perception.geometry`)."""
+        assert self.prior is not None
+        return np.hstack([X, self.prior.transform(X)])
 
     def fit(self, X: np.ndarray, Y: np.ndarray, seed: int = 0, **hgb_params: Any) -> BlockPerception:
         """Fit the three regressors (``hgb_params`` override :data:`HGB_PARAMS`)."""
         from sklearn.ensemble import HistGradientBoostingRegressor
 
         params = {**HGB_PARAMS, **hgb_params}
+        self.prior = GeometricPrior.fit(X, Y)
+        Z, base = self._inputs(X), self._base(X)
+        # regress the correction to the base estimate (the camera prior where agentview sees
+        # the block, the end effector otherwise): trees then interpolate a small correction
+        # instead of a position they could only have seen nearby in training
+        target = Y - base
         self.regressors = [
-            HistGradientBoostingRegressor(**params, random_state=seed).fit(X, Y[:, axis]) for axis in range(3)
+            HistGradientBoostingRegressor(**params, random_state=seed).fit(Z, target[:, axis]) for axis in range(3)
         ]
         self.summary = {"samples": len(X), "seed": seed, **params}
         return self
@@ -93,13 +109,23 @@ class BlockPerception:
     def predict(self, X: np.ndarray) -> np.ndarray:
         if not self.regressors:
             raise RuntimeError("BlockPerception.predict() before fit() or load()")
-        return np.stack([r.predict(X) for r in self.regressors], axis=1)
+        Z = self._inputs(X)
+        return self._base(X) + np.stack([r.predict(Z) for r in self.regressors], axis=1)
+
+    def _base(self, X: np.ndarray) -> np.ndarray:
+        """The camera prior's position, or the end effector's where agentview misses the block."""
+        assert self.prior is not None
+        prior = self.prior.transform(X)
+        eef = X[:, [FEATURE_NAMES.index(k) for k in ("eef_x", "eef_y", "eef_z")]]
+        return np.where(np.isnan(prior), eef, prior)
 
     def perceive(self, agent_rgb: np.ndarray, wrist_rgb: np.ndarray, state: np.ndarray,
                  blocks: Iterable[Mapping[str, Any]]) -> dict[int, PerceivedBlock]:
         """Positions of ``blocks`` (the reset info's entries: id, colour, half_size) in one frame."""
         blocks = list(blocks)
         blobs = _frame_blobs(agent_rgb, wrist_rgb, [b["colour"] for b in blocks])
+        columns = column_context({int(b["id"]): blobs[b["colour"]][0] for b in blocks},
+                                 {int(b["id"]): float(b["half_size"]) for b in blocks})
         rows, ids, out = [], [], {}
         size = agent_rgb.shape[0]
         for b in blocks:
@@ -108,7 +134,7 @@ class BlockPerception:
             if not seen:
                 out[int(b["id"])] = PerceivedBlock(int(b["id"]), None, ())
                 continue
-            rows.append(block_features(agent, wrist, state, float(b["half_size"]), size))
+            rows.append(block_features(agent, wrist, state, float(b["half_size"]), size, columns[int(b["id"])]))
             ids.append((int(b["id"]), seen))
         if rows:
             for (bid, seen), pos in zip(ids, self.predict(np.array(rows)), strict=True):
@@ -124,7 +150,8 @@ class BlockPerception:
         d.mkdir(parents=True, exist_ok=True)
         joblib.dump(self.regressors, d / MODEL_FILE)
         meta = {"format": "nsm-perception", "version": 1, "sklearn": sklearn.__version__,
-                "features": FEATURE_NAMES, "summary": self.summary}
+                "features": FEATURE_NAMES, "summary": self.summary,
+                "prior": self.prior.to_json() if self.prior is not None else None}
         (d / META_FILE).write_text(json.dumps(meta, indent=1))
 
     @classmethod
@@ -146,4 +173,6 @@ class BlockPerception:
             )
         if meta.get("features") != FEATURE_NAMES:
             raise ModelFileError(f"{d}: trained on other features than this nsm-agent computes; retrain it")
-        return cls(joblib.load(d / MODEL_FILE), meta.get("summary", {}))
+        if not meta.get("prior"):
+            raise ModelFileError(f"{d / META_FILE}: no geometric prior; retrain it")
+        return cls(joblib.load(d / MODEL_FILE), meta.get("summary", {}), GeometricPrior.from_json(meta["prior"]))
