@@ -27,25 +27,36 @@ FEATURE_NAMES = (
 
 
 def column_context(agent_blobs: dict[int, Blob | None], half_sizes: dict[int, float]) -> dict[int, list[float]]:
-    """Per block id: [blobs directly below in agentview, their half sizes summed, blobs above]."""
-    out: dict[int, list[float]] = {}
-    for b, blob in agent_blobs.items():
-        if blob is None:
-            out[b] = [0.0, 0.0, 0.0]
-            continue
-        below = above = 0
-        below_sum = 0.0
-        for o, other in agent_blobs.items():
-            if o == b or other is None:
-                continue
-            if abs(other.cx - blob.cx) > 0.5 * max(blob.width, other.width):
-                continue
-            if other.cy > blob.cy:
-                below += 1
-                below_sum += half_sizes[o]
-            else:
-                above += 1
-        out[b] = [float(below), below_sum, float(above)]
+    """Per block id: [blocks beneath it in agentview, their half sizes summed, blocks above it].
+
+    Stacks are followed link by link (the nearest blob below whose centre lies within half a
+    blob width), so a tall tower that leans in the image through perspective still counts
+    whole.
+    """
+    seen = {b: blob for b, blob in agent_blobs.items() if blob is not None}
+
+    def beneath(b: int) -> int | None:
+        blob = seen[b]
+        best = None
+        for o, other in seen.items():
+            stacked = o != b and other.cy > blob.cy and abs(other.cx - blob.cx) <= 0.5 * max(blob.width, other.width)
+            if stacked and (best is None or other.cy < seen[best].cy):
+                best = o
+        return best
+
+    link = {b: beneath(b) for b in seen}
+    above = {b: 0 for b in seen}
+    out: dict[int, list[float]] = {b: [0.0, 0.0, 0.0] for b in agent_blobs}
+    for b in seen:
+        count, total, o = 0, 0.0, link[b]
+        while o is not None and count < len(seen):
+            count += 1
+            total += half_sizes[o]
+            above[o] += 1
+            o = link[o]
+        out[b][0], out[b][1] = float(count), total
+    for b in seen:
+        out[b][2] = float(above[b])
     return out
 
 
