@@ -64,6 +64,7 @@ from hanoi_env.benchmark.errors import (
     AgentLoadError,
     AgentProtocolError,
     AgentUnavailableError,
+    BenchmarkError,
     UnknownAgentError,
 )
 
@@ -213,9 +214,12 @@ class AgentRef:
             raise AgentUnavailableError(f"agent {self.name!r} cannot run here: {reason}")
         try:
             agent = factory(**dict(self.options))
-        except TypeError as err:
+        except BenchmarkError:
+            raise
+        except Exception as err:  # the agent's own __init__ failed: name it and the exception
             raise AgentLoadError(
-                f"cannot build agent {self.name!r} with options {dict(self.options)}: {err}"
+                f"cannot build agent {self.name!r} ({self.target}) with options {dict(self.options)}: "
+                f"{type(err).__name__}: {err}"
             ) from err
         check_agent(agent, self.name)
         declared = AgentRequirements.of(factory)

@@ -16,10 +16,13 @@ the 3-block settings) or ``--protocol strict`` (an illegal move ends the episode
 1..n); see :mod:`hanoi_env.benchmark.protocols`. The protocol is recorded in every
 results file and named in every report.
 
-Exit status: 0 on success, 2 on bad input (unknown agent, setting or protocol, mismatched
+Exit status: 0 on success; 1 when ``run`` ran episodes and every one of them (the new
+episodes of this invocation, all settings together) ended in ``agent_error`` (the first
+error's message is printed; the rows are kept); 2 on bad input (unknown agent, setting or
+protocol, an agent that cannot be built, an ``--out`` that is an existing file, mismatched
 results file on ``--resume`` (another protocol included), a results file of another
-version, a malformed plans file), 130 when interrupted (finished episodes are kept;
-``--resume`` continues).
+version or with a malformed row, a malformed plans file), 130 when interrupted (finished
+episodes are kept; ``--resume`` continues).
 """
 
 from __future__ import annotations
@@ -36,6 +39,12 @@ from hanoi_env.argtypes import float_at_least, int_at_least
 from hanoi_env.benchmark.errors import BenchmarkError, UsageError
 
 __all__ = ["main"]
+
+EPILOG = """exit status:
+  0    success
+  1    `run` ran episodes and every new one ended in agent_error (the first error is printed)
+  2    bad input (one line 'hanoi-bench: error: ...')
+  130  interrupted (finished episodes are kept; --resume continues)"""
 
 
 def _agent_options(items: Sequence[str]) -> dict[str, Any]:
@@ -98,14 +107,15 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hanoi-bench", description=__doc__.splitlines()[0],
+    parser = argparse.ArgumentParser(prog="hanoi-bench", description=__doc__.splitlines()[0], epilog=EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sub.add_parser("agents", help="list installed agents").add_argument("--json", action="store_true")
     _add_protocol_option(sub.add_parser("settings", help="list the settings"))
 
-    p = sub.add_parser("run", help="run an agent on settings")
+    p = sub.add_parser("run", help="run an agent on settings", epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--agent", required=True, help="an installed agent name, or package.module:Class")
     p.add_argument("--agent-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="keyword argument for the agent (VALUE parsed as JSON when it is JSON)")
@@ -219,10 +229,11 @@ def _open_session(args):
 
 def _cmd_run(args) -> int:
     from hanoi_env.benchmark.report import load_groups, table2
-    from hanoi_env.benchmark.session import RunOptions, run_benchmark
+    from hanoi_env.benchmark.session import RunOptions, check_out_dir, run_benchmark
     from hanoi_env.benchmark.tables import to_markdown
 
     settings = _settings(args.setting)
+    check_out_dir(args.out)
     options = _agent_options(args.agent_opt)
     from hanoi_env.benchmark.agents import resolve_agent
 
@@ -242,15 +253,26 @@ def _cmd_run(args) -> int:
                 max_seconds=args.max_seconds, no_progress_limit=args.no_progress_limit,
                 progress=not args.no_progress, protocol=args.protocol), session))
     for s in summaries:
-        print(f"{s.path}: {s.episodes} episodes ({s.new} new), {s.successes} successes", file=sys.stderr)
+        ends = ", ".join(f"{t} {n}" for t, n in sorted(s.terminations.items())) or "none"
+        print(f"{s.path}: {s.episodes} episodes ({s.new} new), {s.successes} successes; terminations: {ends}",
+              file=sys.stderr)
+        if s.first_error is not None:
+            print(f"  first agent error: {s.first_error}", file=sys.stderr)
     table, _ = table2(load_groups([s.path for s in summaries]))
     print(to_markdown(table))
+    new = sum(s.new for s in summaries)
+    if new and all(s.new_agent_errors == s.new for s in summaries):
+        print(f"hanoi-bench: all {new} new episode(s) ended in agent_error; see the first error above "
+              "(exit status 1)", file=sys.stderr)
+        return 1
     return 0
 
 
 def _cmd_report(args) -> int:
     from hanoi_env.benchmark.report import parse_training_args, write_report
+    from hanoi_env.benchmark.session import check_out_dir
 
+    check_out_dir(args.out)
     rep = write_report(args.results, args.out, training=parse_training_args(args.training), paper=args.paper,
                        plots=not args.no_plots)
     print(rep.table2_markdown)
@@ -262,8 +284,11 @@ def _cmd_report(args) -> int:
 
 def _cmd_plans(args) -> int:
     from hanoi_env.benchmark.plans import cost_table, evaluate, load_plans, quality_table
+    from hanoi_env.benchmark.session import check_out_dir
     from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
 
+    if args.out:
+        check_out_dir(args.out)
     records = load_plans(args.plans)
     verdicts = evaluate(records)
     t3, t3_records = quality_table(verdicts, args.paper)

@@ -37,6 +37,7 @@ is present) and, with ``--out``, writes them as Markdown, LaTeX and CSV plus
 from __future__ import annotations
 
 import json
+import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -186,6 +187,51 @@ def optimal_plan_text(initial: Configuration | Mapping[str, Sequence[int]], goal
 # -- files and tables ------------------------------------------------------------------------
 
 
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _check_figure(doc: Any, where: str, field: str) -> None:
+    """``doc`` is null or an object whose ``value`` is a finite number or null."""
+    if doc is None:
+        return
+    if not isinstance(doc, dict):
+        raise PlanFileError(f"{where}: {field!r} must be an object with a 'value', got {json.dumps(doc)}")
+    value = doc.get("value")
+    if value is not None and not (_number(value) and math.isfinite(value)):
+        raise PlanFileError(f"{where}: {field}.value must be a finite number or null, got {json.dumps(value)}")
+
+
+def _object(doc: Any, where: str, field: str) -> dict[str, Any]:
+    if doc is None:
+        return {}
+    if not isinstance(doc, dict):
+        raise PlanFileError(f"{where}: {field!r} must be an object, got {json.dumps(doc)}")
+    return doc
+
+
+def _check_plan_fields(rec: Mapping[str, Any], where: str) -> None:
+    """Raise :class:`PlanFileError` for a ``planner``, ``latency_s`` or ``energy`` the tables cannot read."""
+    if not isinstance(rec["planner"], str) or not rec["planner"].strip():
+        raise PlanFileError(f"{where}: 'planner' must be a non-empty string, got {json.dumps(rec['planner'])}")
+    latency = rec.get("latency_s")
+    if latency is not None and not (_number(latency) and math.isfinite(latency) and latency >= 0):
+        raise PlanFileError(f"{where}: 'latency_s' must be a finite number of seconds >= 0 (or null), "
+                            f"got {json.dumps(latency)}")
+    energy = rec.get("energy")
+    if not energy:
+        return
+    energy = _object(energy, where, "energy")
+    totals = _object(energy.get("totals"), where, "energy.totals")
+    for kind in ("gpu", "cpu", "all"):
+        figures = _object(totals.get(kind), where, f"energy.totals.{kind}")
+        for key in ("mean_power_w", "energy_j"):
+            _check_figure(figures.get(key), where, f"energy.totals.{kind}.{key}")
+    for key, figure in _object(energy.get("utilization"), where, "energy.utilization").items():
+        if key.startswith(("gpu:", "cpu:")):
+            _check_figure(figure, where, f"energy.utilization.{key}")
+
+
 def load_plans(paths: Iterable[Path | str]) -> list[dict[str, Any]]:
     """Plans-file records (see the module docstring), each with ``source`` ("file:line")."""
     records = []
@@ -208,6 +254,7 @@ def load_plans(paths: Iterable[Path | str]) -> list[dict[str, Any]]:
                 raise PlanFileError(f"{path}:{n}: missing {missing} (needs planner, initial, goal, plan)")
             if not isinstance(rec["plan"], str | list):
                 raise PlanFileError(f"{path}:{n}: 'plan' must be text or a list of lines")
+            _check_plan_fields(rec, f"{path}:{n}")
             try:
                 initial, goal = Configuration.coerce(rec["initial"]), Configuration.coerce(rec["goal"])
                 optimal_distance(initial, goal)

@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import platform
 import socket
@@ -190,6 +191,55 @@ def check_header(header: Any, where: str) -> dict[str, Any]:
     return header
 
 
+_TERMINATIONS = ("success", "illegal_move", "no_progress", "time_limit", "agent_error")
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def non_finite_field(value: Any, field: str = "") -> str | None:
+    """The dotted key path of the first NaN or infinite number in ``value``, or None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return field or "value"
+    if isinstance(value, dict):
+        items: Iterable[tuple[Any, Any]] = value.items()
+    elif isinstance(value, list):
+        items = enumerate(value)
+    else:
+        return None
+    for key, sub in items:
+        if (found := non_finite_field(sub, f"{field}.{key}" if field else str(key))) is not None:
+            return found
+    return None
+
+
+def _episode_problem(rec: Mapping[str, Any]) -> str | None:
+    """Why an episode row cannot be reported (a field and what it must be), or None."""
+    if (where := non_finite_field(rec)) is not None:
+        return f"field {where!r} is NaN or infinite (results files hold finite numbers only)"
+    checks: list[tuple[str, bool, str]] = [
+        ("success", isinstance(rec["success"], bool), "true or false"),
+        ("subtasks_completed", _count(rec["subtasks_completed"]), "an integer >= 0"),
+        ("subtasks_total", _count(rec["subtasks_total"]), "an integer >= 0"),
+        ("advancement", _number(rec["advancement"]) and 0 <= rec["advancement"] <= 1, "a number in [0, 1]"),
+        ("termination", rec["termination"] in _TERMINATIONS, f"one of {', '.join(_TERMINATIONS)}"),
+        ("steps", _count(rec["steps"]), "an integer >= 0"),
+        ("wall_time_s", _number(rec["wall_time_s"]) and rec["wall_time_s"] >= 0, "a number of seconds >= 0"),
+    ]
+    for key in ("agent_time_s", "sim_time_s"):
+        if rec.get(key) is not None:
+            checks.append((key, _number(rec[key]) and rec[key] >= 0, "a number of seconds >= 0 or null"))
+    for key, ok, must in checks:
+        if not ok:
+            return f"field {key!r} must be {must}, got {json.dumps(rec[key])}"
+    return None
+
+
 def read_results(path: Path | str) -> ResultsFile:
     """Parse a results file; raises :class:`ResultsFormatError` (or ``ResultsVersionError``)."""
     path = Path(path)
@@ -231,6 +281,9 @@ def read_results(path: Path | str) -> ResultsFile:
                 raise ResultsFormatError(
                     f"{path}:{n}: episode {i} has seed {rec['seed']}, the header says {header['seeds'][i]}"
                 )
+            if (problem := _episode_problem(rec)) is not None:
+                raise ResultsFormatError(f"{path}:{n}: episode {i}: {problem}; fix or delete the line "
+                                         "(hanoi-bench run --resume then runs that episode again)")
             seen[i] = n
             rf.episodes.append(rec)
         elif kind == "segment":

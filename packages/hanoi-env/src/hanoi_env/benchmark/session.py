@@ -28,7 +28,7 @@ from hanoi_env.benchmark.results import ResultsWriter, make_header, now
 from hanoi_env.benchmark.runner import EnvConfig, EpisodeLimits, WorkerConfig
 from hanoi_env.benchmark.settings import check_start, episode_specs, get_setting, setting_key
 
-__all__ = ["RunOptions", "RunSummary", "results_path", "run_benchmark"]
+__all__ = ["RunOptions", "RunSummary", "check_out_dir", "results_path", "run_benchmark"]
 
 
 @dataclass
@@ -60,10 +60,13 @@ class RunOptions:
             raise UsageError("--resume and --overwrite exclude each other")
         if isinstance(self.video, bool) or not isinstance(self.video, int) or self.video < 0:
             raise UsageError(f"--video must be an integer >= 0, got {self.video!r}")
+        check_out_dir(self.out)
 
 
 @dataclass
 class RunSummary:
+    """What one run left in its results file, and what this call added."""
+
     path: Path
     label: str
     key: str
@@ -71,6 +74,39 @@ class RunSummary:
     new: int  # run by this call
     successes: int
     status: str
+    terminations: dict[str, int] = field(default_factory=dict)  # termination -> count, episodes in the file
+    new_agent_errors: int = 0  # episodes of this call that ended in agent_error
+    first_error: str | None = None  # message of the first agent_error of this call (else of the file)
+
+    @property
+    def all_new_failed(self) -> bool:
+        """True when this call ran episodes and every one ended in ``agent_error``."""
+        return self.new > 0 and self.new_agent_errors == self.new
+
+
+def check_out_dir(path: Path | str, option: str = "--out") -> Path:
+    """``path`` as a folder to write into: raise :class:`UsageError` when it, or a parent, is a file."""
+    path = Path(path)
+    for p in (path, *path.parents):
+        if p.exists() or p.is_symlink():
+            if not p.is_dir():
+                what = "is an existing file" if p == path else f"is inside {p}, an existing file"
+                raise UsageError(f"{option} {path} {what}; {option} must name a folder")
+            break
+    return path
+
+
+def _count(rows: list[dict[str, Any]], terminations: dict[str, int]) -> None:
+    for r in rows:
+        t = str(r.get("termination"))
+        terminations[t] = terminations.get(t, 0) + 1
+
+
+def _error_message(row: Mapping[str, Any]) -> str | None:
+    err = row.get("error")
+    if row.get("termination") != "agent_error":
+        return None
+    return str(err.get("message")) if isinstance(err, dict) and err.get("message") else "agent error (no message)"
 
 
 def _safe(name: str) -> str:
@@ -116,14 +152,18 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
     writer = ResultsWriter(path, header, resume=opts.resume, overwrite=opts.overwrite)
     done = writer.done
     todo = [s for s in specs if s.index not in done]
-    successes = sum(bool(r["success"]) for r in writer.existing.episodes) if writer.existing else 0
+    old_rows = writer.existing.episodes if writer.existing else []
+    successes = sum(bool(r["success"]) for r in old_rows)
+    terminations: dict[str, int] = {}
+    _count(old_rows, terminations)
+    old_error = next((m for r in old_rows if (m := _error_message(r))), None)
     worker_cfg = WorkerConfig(
         ref, env_cfg, limits, video_dir=str(Path(opts.out) / "videos"),
         video_episodes=frozenset(range(min(opts.video, len(specs)))), video_prefix=f"{_safe(ref.name)}_{key}_ep",
     )
     if not todo:
         writer.close()
-        return RunSummary(path, label, key, len(done), 0, successes, "completed")
+        return RunSummary(path, label, key, len(done), 0, successes, "completed", terminations, 0, old_error)
 
     executor = make_executor(worker_cfg, workers=opts.workers, ray_address=opts.ray,
                              energy=energy if energy.available else None)
@@ -136,6 +176,7 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
     energy.begin(segment_window)
     started_at, t0 = now(), time.perf_counter()
     ran: list[int] = []
+    new_errors: list[str] = []
     status = "failed"
     try:
         # Serial runs step the simulator in this process: defer Ctrl-C to a safe point. With
@@ -147,6 +188,9 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
                 writer.write(row)
                 ran.append(row["episode"])
                 successes += bool(row["success"])
+                _count([row], terminations)
+                if (message := _error_message(row)) is not None:
+                    new_errors.append(message)
                 bar.update(1)
                 bar.set_postfix(success=f"{successes}/{len(done) + len(ran)}")
                 raise_if_interrupted()  # after the row and its bookkeeping, never inside them
@@ -169,4 +213,5 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
         writer.close()
         if not ran and status == "failed" and writer.created:
             path.unlink(missing_ok=True)  # nothing ran (e.g. the agent failed to build): leave no file
-    return RunSummary(path, label, key, len(done) + len(ran), len(ran), successes, status)
+    return RunSummary(path, label, key, len(done) + len(ran), len(ran), successes, status, terminations,
+                      len(new_errors), new_errors[0] if new_errors else old_error)
