@@ -23,7 +23,7 @@ PYTEST_ARGS ?=
 
 # Which extras the all-in-one dev environment installs per package.
 EXTRAS_hanoi-env := test,plots,datasets,ray
-EXTRAS_nsm-agent := test,fast-downward,train
+EXTRAS_nsm-agent := test,fast-downward,train,skills
 EXTRAS_vla-agent := test
 EXTRAS_energy-meter := test,gym,plot
 # Extras each package is tested with when installed alone (the CI matrix).
@@ -37,7 +37,7 @@ TESTS_nsm-agent := tests/nsm_agent
 TESTS_vla-agent := tests/vla_agent
 TESTS_energy-meter := tests/energy_meter
 # Packages whose alone-venv needs torch (and may take the CPU build).
-NEEDS_TORCH := hanoi-env
+NEEDS_TORCH := hanoi-env nsm-agent
 
 .PHONY: help setup test test-slow lint demo bench reproduce clean $(addprefix test-,$(PACKAGES))
 

@@ -1,0 +1,136 @@
+"""A diffusion policy for one action-step sub-policy (reach-pick, grasp, reach-place, release).
+
+Diffusion Policy (Chi et al., RSS 2023) in the configuration the paper's research code used:
+DDPM with 100 training steps and the ``squaredcos_cap_v2`` schedule, a few DDIM steps at
+inference (7), an action horizon of 16 predicted from 4 observation steps, of which 8 are
+executed; the noise predictor is a small transformer (4 layers, 4 heads, 256 dimensions)
+over the noisy action sequence, conditioned on the observation history and the diffusion
+step. The schedulers are diffusers' (``DDPMScheduler`` for training, ``DDIMScheduler`` for
+sampling), not rewritten here. Observations and actions are normalised to [-1, 1] with
+ranges fitted on the training data and stored with the weights.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = ["DiffusionConfig", "DiffusionPolicy"]
+
+
+@dataclass(frozen=True)
+class DiffusionConfig:
+    """Sizes and schedule of a :class:`DiffusionPolicy` (defaults: the paper's research config)."""
+
+    obs_dim: int
+    action_dim: int
+    n_obs_steps: int = 4
+    horizon: int = 16
+    n_action_steps: int = 8
+    train_steps: int = 100
+    inference_steps: int = 7
+    layers: int = 4
+    heads: int = 4
+    width: int = 256
+    beta_schedule: str = "squaredcos_cap_v2"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class _StepEmbedding(nn.Module):
+    def __init__(self, width: int):
+        super().__init__()
+        self.width = width
+        self.mlp = nn.Sequential(nn.Linear(width, width), nn.SiLU(), nn.Linear(width, width))
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        half = self.width // 2
+        freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32, device=t.device) / half)
+        args = t.float()[:, None] * freqs[None]
+        return self.mlp(torch.cat([torch.sin(args), torch.cos(args)], dim=-1))
+
+
+class NoisePredictor(nn.Module):
+    """Transformer encoder over [step token, observation tokens, noisy action tokens]."""
+
+    def __init__(self, cfg: DiffusionConfig):
+        super().__init__()
+        w = cfg.width
+        self.cfg = cfg
+        self.obs_in = nn.Linear(cfg.obs_dim, w)
+        self.act_in = nn.Linear(cfg.action_dim, w)
+        self.step = _StepEmbedding(w)
+        self.pos = nn.Parameter(torch.zeros(1, 1 + cfg.n_obs_steps + cfg.horizon, w))
+        layer = nn.TransformerEncoderLayer(w, cfg.heads, 4 * w, dropout=0.0, batch_first=True, norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
+        self.out = nn.Sequential(nn.LayerNorm(w), nn.Linear(w, cfg.action_dim))
+
+    def forward(self, noisy_actions: torch.Tensor, t: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        tokens = torch.cat([self.step(t)[:, None], self.obs_in(obs), self.act_in(noisy_actions)], dim=1) + self.pos
+        h = self.encoder(tokens)
+        return self.out(h[:, -self.cfg.horizon:])
+
+
+class DiffusionPolicy(nn.Module):
+    """Observation history (B, n_obs_steps, obs_dim) -> action sequence (B, horizon, action_dim)."""
+
+    def __init__(self, cfg: DiffusionConfig):
+        super().__init__()
+        from diffusers import DDIMScheduler, DDPMScheduler
+
+        self.cfg = cfg
+        self.model = NoisePredictor(cfg)
+        kw = {"num_train_timesteps": cfg.train_steps, "beta_schedule": cfg.beta_schedule, "clip_sample": True,
+              "prediction_type": "epsilon"}
+        self.train_scheduler = DDPMScheduler(**kw)
+        self.sample_scheduler = DDIMScheduler(**kw)
+        self.register_buffer("obs_low", -torch.ones(cfg.obs_dim))
+        self.register_buffer("obs_high", torch.ones(cfg.obs_dim))
+        self.register_buffer("act_low", -torch.ones(cfg.action_dim))
+        self.register_buffer("act_high", torch.ones(cfg.action_dim))
+
+    # -- normalisation ------------------------------------------------------------------------
+    def fit_normalisation(self, obs: np.ndarray, actions: np.ndarray) -> None:
+        """Ranges of the training data (obs (N, obs_dim), actions (N, action_dim))."""
+        for low, high, x in ((self.obs_low, self.obs_high, obs), (self.act_low, self.act_high, actions)):
+            lo, hi = np.min(x, axis=0).astype(np.float64), np.max(x, axis=0).astype(np.float64)
+            constant = hi - lo < 1e-4  # e.g. a gripper command that never changes: map it to 0
+            pad = np.where(constant, 1.0, 0.02 * (hi - lo))
+            low.copy_(torch.as_tensor(lo - pad, dtype=torch.float32))
+            high.copy_(torch.as_tensor(hi + pad, dtype=torch.float32))
+
+    @staticmethod
+    def _to_unit(x, low, high):
+        return 2 * (x - low) / (high - low) - 1
+
+    @staticmethod
+    def _from_unit(x, low, high):
+        return (x + 1) / 2 * (high - low) + low
+
+    # -- training -----------------------------------------------------------------------------
+    def loss(self, obs: torch.Tensor, actions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """DDPM noise-prediction loss for a batch (obs (B, n_obs, obs_dim), actions (B, horizon, action_dim))."""
+        x0 = self._to_unit(actions, self.act_low, self.act_high)
+        o = self._to_unit(obs, self.obs_low, self.obs_high)
+        noise = torch.randn(x0.shape, generator=generator, device=x0.device)
+        t = torch.randint(0, self.cfg.train_steps, (x0.shape[0],), generator=generator, device=x0.device)
+        noisy = self.train_scheduler.add_noise(x0, noise, t)
+        return nn.functional.mse_loss(self.model(noisy, t, o), noise)
+
+    # -- inference ----------------------------------------------------------------------------
+    @torch.no_grad()
+    def sample(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Actions (B, horizon, action_dim) in the data's units, by DDIM with ``inference_steps`` steps."""
+        o = self._to_unit(obs, self.obs_low, self.obs_high)
+        x = torch.randn((obs.shape[0], self.cfg.horizon, self.cfg.action_dim), generator=generator, device=obs.device)
+        sched = self.sample_scheduler
+        sched.set_timesteps(self.cfg.inference_steps)
+        for t in sched.timesteps:
+            eps = self.model(x, t.expand(x.shape[0]), o)
+            x = sched.step(eps, t, x, generator=generator).prev_sample
+        return self._from_unit(x.clamp(-1, 1), self.act_low, self.act_high)
