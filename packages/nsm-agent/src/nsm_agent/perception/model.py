@@ -31,6 +31,7 @@ from nsm_agent.perception.segmentation import find_blob, hsv
 __all__ = ["BlockPerception", "ModelFileError", "PerceivedBlock", "episode_samples"]
 
 HGB_PARAMS = {"max_iter": 500, "max_depth": 8, "learning_rate": 0.05}
+SMALL_BATCH = 64  # rows up to which prediction runs single-threaded
 MODEL_FILE = "perception.joblib"
 META_FILE = "perception.json"
 
@@ -110,7 +111,14 @@ class BlockPerception:
         if not self.regressors:
             raise RuntimeError("BlockPerception.predict() before fit() or load()")
         Z = self._inputs(X)
-        return self._base(X) + np.stack([r.predict(Z) for r in self.regressors], axis=1)
+        if len(Z) > SMALL_BATCH:
+            return self._base(X) + np.stack([r.predict(Z) for r in self.regressors], axis=1)
+        # a frame's few blocks: OpenMP's thread start-up costs more than the trees (7.5 ms
+        # with 2 threads against 2.8 ms with one, here)
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="openmp"):
+            return self._base(X) + np.stack([r.predict(Z) for r in self.regressors], axis=1)
 
     def _base(self, X: np.ndarray) -> np.ndarray:
         """The camera prior's position, or the end effector's where agentview misses the block."""
