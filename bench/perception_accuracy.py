@@ -40,6 +40,10 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--write", action="store_true", help="append the table to docs/BENCHMARKS.md")
     args = p.parse_args()
+    if not (args.dataset / "meta" / "info.json").exists():
+        print(f"skipped: no NSM collection at {args.dataset}; make one with "
+              f"`hanoi-env collect --preset nsm-50 --out {args.dataset}` (about 10 min here)")
+        return
 
     ds = NSMDataset(args.dataset)
     n = len(ds)

@@ -39,6 +39,10 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--write", action="store_true")
     args = p.parse_args()
+    if not (args.dataset / "meta" / "info.json").exists():
+        print(f"skipped: no NSM collection at {args.dataset}; make one with "
+              f"`hanoi-env collect --preset nsm-50 --out {args.dataset}` (about 10 min here)")
+        return
 
     ds = NSMDataset(args.dataset)
     Xs, Ys = [], []
