@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when run as a script
+from _nsm_data import nsm_collection_missing
 
 
 def _stats(err_mm: np.ndarray) -> str:
@@ -40,9 +41,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--write", action="store_true", help="append the table to docs/BENCHMARKS.md")
     args = p.parse_args()
-    if not (args.dataset / "meta" / "info.json").exists():
-        print(f"skipped: no NSM collection at {args.dataset}; make one with "
-              f"`hanoi-env collect --preset nsm-50 --out {args.dataset}` (about 10 min here)")
+    if nsm_collection_missing(args.dataset):
         return
 
     ds = NSMDataset(args.dataset)

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when run as a script
+from _nsm_data import nsm_collection_missing
 
 
 def main() -> None:
@@ -30,7 +31,7 @@ def main() -> None:
     from tqdm import tqdm
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.perception import BlockPerception, NSMDataset, episode_samples
+    from nsm_agent.perception import BlockPerception, NSMDataset, dataset_samples
     from nsm_agent.symbolic.learned_domain import learn_domain
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -39,17 +40,12 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--write", action="store_true")
     args = p.parse_args()
-    if not (args.dataset / "meta" / "info.json").exists():
-        print(f"skipped: no NSM collection at {args.dataset}; make one with "
-              f"`hanoi-env collect --preset nsm-50 --out {args.dataset}` (about 10 min here)")
+    if nsm_collection_missing(args.dataset):
         return
 
     ds = NSMDataset(args.dataset)
-    Xs, Ys = [], []
-    for i in tqdm(range(len(ds)), desc="perception data", unit="ep"):
-        X, Y, _ = episode_samples(ds.episode(i), ds.blocks)
-        Xs.append(X), Ys.append(Y)
-    model = BlockPerception().fit(np.concatenate(Xs), np.concatenate(Ys))
+    X, Y, _ = dataset_samples(ds, tqdm(range(len(ds)), desc="perception data", unit="ep"))
+    model = BlockPerception().fit(X, Y)
     node_file = args.dataset / "node_transitions.json"
     learned = learn_domain(node_file)
     nodes = json.loads(node_file.read_text())

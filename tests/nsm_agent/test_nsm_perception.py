@@ -130,16 +130,14 @@ NSM_DATA = Path(os.environ.get("NSM_DATASET", "data/nsm-50"))
 @pytest.mark.skipif(not (NSM_DATA / "meta" / "info.json").exists(), reason="needs an nsm-50 collection (NSM_DATASET)")
 def test_held_out_error_on_the_real_collection():
     """Trained on 40 episodes of nsm-50, tested on the other 10: at rest median <= 5 mm, p95 <= 10 mm."""
-    from nsm_agent.perception import episode_samples
+    from nsm_agent.perception import dataset_samples
 
     ds = NSMDataset(NSM_DATA)
-    parts = {True: ([], [], []), False: ([], [], [])}
-    for i in range(len(ds)):
-        X, Y, meta = episode_samples(ds.episode(i), ds.blocks)
-        p = parts[i >= len(ds) - 10]
-        p[0].append(X), p[1].append(Y), p[2].extend(meta)
-    model = BlockPerception().fit(np.concatenate(parts[False][0]), np.concatenate(parts[False][1]))
-    err = np.linalg.norm(model.predict(np.concatenate(parts[True][0])) - np.concatenate(parts[True][1]), axis=1)
-    rest = ~np.array([m[1] for m in parts[True][2]])
+    n = len(ds)
+    X, Y, _ = dataset_samples(ds, range(n - 10))
+    Xt, Yt, meta = dataset_samples(ds, range(n - 10, n))
+    model = BlockPerception().fit(X, Y)
+    err = np.linalg.norm(model.predict(Xt) - Yt, axis=1)
+    rest = ~np.array([m[1] for m in meta])
     assert np.median(err[rest]) <= 0.005
     assert np.percentile(err[rest], 95) <= 0.010

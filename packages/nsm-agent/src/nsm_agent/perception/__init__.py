@@ -10,6 +10,7 @@ from nsm_agent.perception.model import (
     BlockPerception,
     ModelFileError,
     PerceivedBlock,
+    dataset_samples,
     episode_samples,
 )
 from nsm_agent.perception.segmentation import COLOUR_HUES, Blob, UnknownColourError, find_blob
@@ -24,6 +25,7 @@ __all__ = [
     "NSMDataset",
     "PerceivedBlock",
     "UnknownColourError",
+    "dataset_samples",
     "episode_samples",
     "find_blob",
 ]

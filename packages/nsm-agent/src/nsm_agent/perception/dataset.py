@@ -12,7 +12,6 @@ Layout (``hanoi_env/collect/writer.py``'s docstring): ``data/*/*.parquet`` rows 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -114,7 +113,3 @@ class NSMDataset:
             present=np.stack(rows["label.block_present"].to_numpy()).astype(bool),
             grasped=np.stack(rows["label.block_grasped"].to_numpy()).astype(bool),
         )
-
-    def iter_episodes(self, indices=None) -> Iterator[EpisodeFrames]:
-        for i in range(len(self)) if indices is None else indices:
-            yield self.episode(i)

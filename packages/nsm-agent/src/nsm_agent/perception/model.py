@@ -17,18 +17,19 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable, Mapping
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from nsm_agent.perception.dataset import EpisodeFrames
+from nsm_agent.perception.dataset import EpisodeFrames, NSMDataset
 from nsm_agent.perception.features import FEATURE_NAMES, block_features, column_context
 from nsm_agent.perception.geometry import GeometricPrior
 from nsm_agent.perception.segmentation import find_blob, hsv
 
-__all__ = ["BlockPerception", "ModelFileError", "PerceivedBlock", "episode_samples"]
+__all__ = ["BlockPerception", "ModelFileError", "PerceivedBlock", "dataset_samples", "episode_samples"]
 
 HGB_PARAMS = {"max_iter": 500, "max_depth": 8, "learning_rate": 0.05}
 SMALL_BATCH = 64  # rows up to which prediction runs single-threaded
@@ -77,6 +78,15 @@ def episode_samples(ep: EpisodeFrames, blocks: Mapping[int, Mapping[str, Any]], 
     return np.array(X), np.array(Y), meta
 
 
+def dataset_samples(dataset: NSMDataset, episodes: Iterable[int] | None = None):
+    """:func:`episode_samples` of several episodes of ``dataset`` (all by default), concatenated."""
+    Xs, Ys, meta = [], [], []
+    for i in range(len(dataset)) if episodes is None else episodes:
+        X, Y, m = episode_samples(dataset.episode(i), dataset.blocks)
+        Xs.append(X), Ys.append(Y), meta.extend(m)
+    return np.concatenate(Xs), np.concatenate(Ys), meta
+
+
 @dataclass
 class BlockPerception:
     """Per-axis gradient-boosted regressors from blob features to block centres."""
@@ -85,10 +95,16 @@ class BlockPerception:
     summary: dict[str, Any] = field(default_factory=dict)
     prior: GeometricPrior | None = None
 
-    def _inputs(self, X: np.ndarray) -> np.ndarray:
-        """Features plus the geometric prior's position (:mod:`~nsm_agent.perception.geometry`)."""
+    def _inputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Regressor inputs (features plus the camera prior's position) and the base estimate.
+
+        The base is the prior where agentview sees the block, the end effector otherwise
+        (:mod:`~nsm_agent.perception.geometry`); the prior is computed once for both.
+        """
         assert self.prior is not None
-        return np.hstack([X, self.prior.transform(X)])
+        prior = self.prior.transform(X)
+        eef = X[:, [FEATURE_NAMES.index(k) for k in ("eef_x", "eef_y", "eef_z")]]
+        return np.hstack([X, prior]), np.where(np.isnan(prior), eef, prior)
 
     def fit(self, X: np.ndarray, Y: np.ndarray, seed: int = 0, **hgb_params: Any) -> BlockPerception:
         """Fit the three regressors (``hgb_params`` override :data:`HGB_PARAMS`)."""
@@ -96,10 +112,9 @@ class BlockPerception:
 
         params = {**HGB_PARAMS, **hgb_params}
         self.prior = GeometricPrior.fit(X, Y)
-        Z, base = self._inputs(X), self._base(X)
-        # regress the correction to the base estimate (the camera prior where agentview sees
-        # the block, the end effector otherwise): trees then interpolate a small correction
-        # instead of a position they could only have seen nearby in training
+        Z, base = self._inputs(X)
+        # regress the correction to the base estimate: trees then interpolate a small
+        # correction instead of a position they could only have seen nearby in training
         target = Y - base
         self.regressors = [
             HistGradientBoostingRegressor(**params, random_state=seed).fit(Z, target[:, axis]) for axis in range(3)
@@ -110,22 +125,13 @@ class BlockPerception:
     def predict(self, X: np.ndarray) -> np.ndarray:
         if not self.regressors:
             raise RuntimeError("BlockPerception.predict() before fit() or load()")
-        Z = self._inputs(X)
-        if len(Z) > SMALL_BATCH:
-            return self._base(X) + np.stack([r.predict(Z) for r in self.regressors], axis=1)
+        Z, base = self._inputs(X)
         # a frame's few blocks: OpenMP's thread start-up costs more than the trees (7.5 ms
         # with 2 threads against 2.8 ms with one, here)
         from threadpoolctl import threadpool_limits
 
-        with threadpool_limits(limits=1, user_api="openmp"):
-            return self._base(X) + np.stack([r.predict(Z) for r in self.regressors], axis=1)
-
-    def _base(self, X: np.ndarray) -> np.ndarray:
-        """The camera prior's position, or the end effector's where agentview misses the block."""
-        assert self.prior is not None
-        prior = self.prior.transform(X)
-        eef = X[:, [FEATURE_NAMES.index(k) for k in ("eef_x", "eef_y", "eef_z")]]
-        return np.where(np.isnan(prior), eef, prior)
+        with threadpool_limits(limits=1, user_api="openmp") if len(Z) <= SMALL_BATCH else nullcontext():
+            return base + np.stack([r.predict(Z) for r in self.regressors], axis=1)
 
     def perceive(self, agent_rgb: np.ndarray, wrist_rgb: np.ndarray, state: np.ndarray,
                  blocks: Iterable[Mapping[str, Any]]) -> dict[int, PerceivedBlock]:
