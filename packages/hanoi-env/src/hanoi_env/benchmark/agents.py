@@ -31,7 +31,11 @@ Optional class (or instance) attributes declare what an agent needs:
 - ``label``: display name in reports (default: the registered name).
 - ``availability()`` (a classmethod or staticmethod): ``None`` when the agent can run
   here, else the reason it cannot (e.g. "no trained artifacts; run `nsm-agent train`").
+  ``--agent-opt`` options whose names it takes as parameters are passed to it (so an
+  agent can check the ``model`` directory it was given).
 - ``close()``: called once when the harness is done with the agent.
+- ``episode_record()``: called after each episode; a JSON-serialisable value stored as
+  the episode row's ``agent_record`` (e.g. the NSM agent's plans and replans).
 
 One agent object plays all episodes of a run in its process (``reset`` starts each), so
 load models in ``__init__``. An exception from ``reset``/``act``, or an action that is not
@@ -47,6 +51,9 @@ Agent packages register a class or factory in the ``hanoi_env.agents`` entry-poi
 
 ``hanoi-bench run --agent nsm`` then builds it with the ``--agent-opt KEY=VALUE``
 options as keyword arguments. ``--agent package.module:Class`` runs an unregistered one.
+A name registered by several packages is never silently taken by one of them: the
+built-in ``scripted``/``random`` keep their names and the others become
+``<package>/<name>``; see :func:`installed_agents` (``hanoi-bench agents`` says so).
 """
 
 from __future__ import annotations
@@ -157,12 +164,18 @@ class AgentRequirements:
         return {"privileged": self.privileged, "cameras": list(self.cameras), "planner_guided": self.planner_guided}
 
 
-def _availability(factory: Any) -> str | None:
+def _availability(factory: Any, options: Mapping[str, Any] | None = None) -> str | None:
+    """``factory.availability()``; options it names as parameters (e.g. ``model``) are passed on."""
     check = getattr(factory, "availability", None)
     if check is None:
         return None
     try:
-        reason = check()
+        try:
+            params = inspect.signature(check).parameters
+        except (TypeError, ValueError):
+            params = {}
+        kwargs = {k: v for k, v in dict(options or {}).items() if k in params}
+        reason = check(**kwargs)
     except Exception as err:  # an availability check that crashes means "cannot run"
         return f"availability check failed: {type(err).__name__}: {err}"
     return None if reason is None else str(reason)
@@ -204,12 +217,12 @@ class AgentRef:
         return f"{base} (privileged)" if AgentRequirements.of(factory).privileged else base
 
     def availability(self) -> str | None:
-        return _availability(self.load_factory())
+        return _availability(self.load_factory(), self.options)
 
     def build(self) -> Any:
         """Build the agent and check it follows the protocol."""
         factory = self.load_factory()
-        reason = _availability(factory)
+        reason = _availability(factory, self.options)
         if reason is not None:
             raise AgentUnavailableError(f"agent {self.name!r} cannot run here: {reason}")
         try:
@@ -256,23 +269,58 @@ def check_agent(agent: Any, name: str) -> None:
 
 @dataclass(frozen=True)
 class InstalledAgent:
-    """One entry of the ``hanoi_env.agents`` group."""
+    """One entry of the ``hanoi_env.agents`` group.
+
+    ``note`` says when another package registered the same name (see :func:`installed_agents`).
+    """
 
     name: str
     target: str
     distribution: str | None
+    note: str | None = None
 
     def ref(self, options: Mapping[str, Any] | None = None) -> AgentRef:
         return AgentRef(self.name, self.target, dict(options or {}), self.distribution)
 
 
+BUILTIN_PREFIX = "hanoi_env.benchmark.agents:"  # targets of the agents hanoi-env ships
+
+
+def _package(entry: InstalledAgent) -> str:
+    return (entry.distribution or "unknown").split(" ", 1)[0].lower()
+
+
 def installed_agents() -> dict[str, InstalledAgent]:
-    """Agents registered in the ``hanoi_env.agents`` entry-point group, by name."""
-    found: dict[str, InstalledAgent] = {}
+    """Agents registered in the ``hanoi_env.agents`` entry-point group, by name.
+
+    A name registered by more than one package never silently picks one: a built-in agent
+    (``scripted``, ``random``) keeps its name and the others are listed as
+    ``<package>/<name>`` (e.g. ``evil-agents/random``); without a built-in, every one of
+    them is qualified so and the bare name is refused (:func:`resolve_agent` lists them).
+    Each such entry's ``note`` says so, and ``hanoi-bench agents`` prints it.
+    """
+    by_name: dict[str, list[InstalledAgent]] = {}
     for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
         dist = getattr(ep, "dist", None)
         label = f"{dist.name} {dist.version}" if dist is not None else None
-        found.setdefault(ep.name, InstalledAgent(ep.name, ep.value, label))
+        entries = by_name.setdefault(ep.name, [])
+        if not any(e.target == ep.value and e.distribution == label for e in entries):  # the same one twice
+            entries.append(InstalledAgent(ep.name, ep.value, label))
+    found: dict[str, InstalledAgent] = {}
+    for name, entries in by_name.items():
+        if len(entries) == 1:
+            found[name] = entries[0]
+            continue
+        keep = next((e for e in entries if e.target.startswith(BUILTIN_PREFIX)), None)
+        qualified = [f"{_package(e)}/{name}" for e in entries if e is not keep]
+        for e, q in zip([e for e in entries if e is not keep], qualified, strict=True):
+            owner = "the built-in agent" if keep is not None else "another package"
+            found[q] = InstalledAgent(q, e.target, e.distribution,
+                                      f"registers the name {name!r}, which {owner} also uses: run it as {q!r}")
+        if keep is not None:
+            found[name] = InstalledAgent(name, keep.target, keep.distribution,
+                                         f"{', '.join(qualified)} also register(s) {name!r}; the built-in keeps "
+                                         "the name")
     return dict(sorted(found.items()))
 
 
@@ -285,6 +333,12 @@ def resolve_agent(spec: str, options: Mapping[str, Any] | None = None) -> AgentR
         ref = AgentRef(spec, spec, dict(options or {}), None)
         ref.load_factory()  # fail now, with the import error
         return ref
+    claims = [n for n in agents if n.endswith(f"/{spec}")]
+    if claims:
+        raise UnknownAgentError(
+            f"agent name {spec!r} is registered by several packages ({ENTRY_POINT_GROUP} entry points): "
+            f"pass one of {', '.join(claims)}"
+        )
     listing = ", ".join(agents) or "none"
     raise UnknownAgentError(
         f"unknown agent {spec!r}; installed agents ({ENTRY_POINT_GROUP} entry points): {listing}. "

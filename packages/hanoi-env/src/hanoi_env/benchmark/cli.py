@@ -4,8 +4,8 @@ Commands::
 
     hanoi-bench agents                          installed agents (entry points) and whether they can run
     hanoi-bench settings                        the settings and their episodes
-    hanoi-bench run --agent NAME --setting S    N episodes (default 50) -> OUT/<agent>_<setting>.jsonl
-    hanoi-bench report RESULTS... --out DIR     Table II (+ Table I with --training), plots
+    hanoi-bench run --agent NAME --setting S    N episodes (default 50) -> OUT/<agent>_<setting>.jsonl, OUT/summary.json
+    hanoi-bench report RESULTS... --out DIR     Table II (+ Table I with --training), plots, summary.json
     hanoi-bench plans PLANS.jsonl...            Table III (+ Table IV) of text plans
     hanoi-bench demo                            make demo: best agent, hanoi3, 3 episodes, a video, report
     hanoi-bench reproduce                       make reproduce: everything, 50 episodes -> docs/RESULTS.md
@@ -15,6 +15,13 @@ runner, illegal moves do not end an episode, 7050-step cap, 3 of blocks 1-4 per 
 the 3-block settings) or ``--protocol strict`` (an illegal move ends the episode, blocks
 1..n); see :mod:`hanoi_env.benchmark.protocols`. The protocol is recorded in every
 results file and named in every report.
+
+Before the first episode (and the idle-power wait) every input is checked: each
+setting's agent and results file (``--resume`` compatibility included), ``reproduce``'s
+``--training`` and ``--plans`` files and outputs, a ``--ray`` address (``--ray-timeout``).
+``run --resume`` with a larger ``--episodes`` extends a run; ``--episode-range A:B`` runs a
+shard of the episode list (``report`` merges shards). ``--no-bars`` hides the progress
+bars (old name ``--no-progress``); ``--no-progress-limit`` is the 750-step rule.
 
 Exit status: 0 on success; 1 when ``run`` ran episodes and every one of them (the new
 episodes of this invocation, all settings together) ended in ``agent_error`` (the first
@@ -29,13 +36,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from hanoi_env.argtypes import float_at_least, int_at_least
 from hanoi_env.benchmark.errors import BenchmarkError, UsageError
 
 __all__ = ["main"]
@@ -73,6 +80,38 @@ def _settings(value: str) -> list[str]:
     return names
 
 
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse ``type``: integers >= ``minimum`` ("expected an integer >= 1, got 0")."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
+        return value
+
+    parse.__name__ = f"int >= {minimum}"
+    return parse
+
+
+def float_at_least(minimum: float) -> Callable[[str], float]:
+    """An argparse ``type``: finite numbers >= ``minimum``."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value) or value < minimum:
+            raise argparse.ArgumentTypeError(f"expected a finite number >= {minimum:g}, got {text}")
+        return value
+
+    parse.__name__ = f"number >= {minimum:g}"
+    return parse
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -97,13 +136,23 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", choices=["tower", "random"], default="tower", help="initial configurations (default tower)")
     p.add_argument("--episodes", type=int_at_least(1), default=50, help="episodes per setting (default 50)")
     p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed: episode i uses seed+i (default 0)")
-    p.add_argument("--workers", type=int_at_least(1), default=1, help="local processes (default 1: this process)")
+    p.add_argument("--workers", type=int_at_least(1), default=1,
+                   help="local processes (default 1: this process); with more, durations include waiting for "
+                        "shared cores and reports flag them")
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: an address for ray.init (e.g. auto), or 'local'")
+    p.add_argument("--ray-timeout", type=_positive_float, default=30.0, metavar="SECONDS",
+                   help="give up connecting to --ray ADDRESS after this many seconds (default %(default)g)")
     p.add_argument("--video", type=int_at_least(0), default=0, metavar="K", help="record the first K episodes per setting to MP4")
     p.add_argument("--no-energy", action="store_true", help="do not measure energy")
     p.add_argument("--idle-seconds", type=float_at_least(0), default=10.0,
                    help="idle baseline before the run, in seconds (default %(default)g; 0 skips)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_bars_option(p)
+
+
+def _add_bars_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-bars", "--no-progress", dest="no_bars", action="store_true",
+                   help="no progress bars (--no-progress is the old name of this option; the 750-step "
+                        "no-progress rule is --no-progress-limit)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -122,14 +171,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--setting", required=True, help="move, hanoi3, hanoi4, hanoi5, a comma list, or all")
     p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default results/)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help="continue existing results files")
+    g.add_argument("--resume", action="store_true",
+                   help="continue existing results files (same options; a larger --episodes extends them)")
     g.add_argument("--overwrite", action="store_true", help="replace existing results files")
     p.add_argument("--camera-size", type=int_at_least(1), default=256, help="camera images, pixels square (default 256)")
     p.add_argument("--max-steps", type=int_at_least(1), help="end an episode after this many steps (time_limit)")
     p.add_argument("--max-seconds", type=_positive_float, help="end an episode after this many wall seconds (time_limit)")
-    p.add_argument("--no-progress-limit", type=int_at_least(1),
-                   help="steps without a sub-task before an episode fails (default: the protocol's, 750; "
-                        "recorded in the header)")
+    p.add_argument("--no-progress-limit", type=int_at_least(1), metavar="STEPS",
+                   help="the no-progress rule: steps without a sub-task before an episode ends as no_progress "
+                        "(default: the protocol's, 750; a deviation, recorded in the header; not about bars: "
+                        "--no-bars)")
+    p.add_argument("--episode-range", metavar="A:B",
+                   help="run only episodes A to B-1 of the setting's --episodes list (a shard, e.g. one cluster "
+                        "job each); writes OUT/<agent>_<setting>_epA-B.jsonl; `report` merges the shards")
     _add_run_options(p)
 
     p = sub.add_parser("report", help="tables and plots from results files")
@@ -157,13 +211,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--idle-seconds", type=float_at_least(0), default=5.0,
                    help="idle baseline before the run, in seconds (default %(default)g; 0 skips)")
     p.add_argument("--no-energy", action="store_true", help="do not measure energy")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_bars_option(p)
     _add_protocol_option(p)
 
     p = sub.add_parser("reproduce", help="make reproduce: every agent and setting, 50 episodes -> docs/RESULTS.md")
     p.add_argument("--out", type=Path, default=Path("docs/RESULTS.md"), help="report to write (default %(default)s)")
-    p.add_argument("--results", type=Path, default=Path("results/reproduce"),
-                   help="results folder, resumed when it exists (default %(default)s)")
+    p.add_argument("--results", type=Path,
+                   help="results folder, resumed when it exists (default: results/ beside --out, so "
+                        "docs/results for docs/RESULTS.md, as `make reproduce`)")
     p.add_argument("--agents", help="comma list (default: every installed agent that can run here)")
     p.add_argument("--setting", default="all", help="comma list or all (default all)")
     p.add_argument("--training", action="append", default=[], metavar="LABEL=FILE",
@@ -186,9 +241,11 @@ def _cmd_agents(args) -> int:
             req = AgentRequirements.of(factory)
             reason = ref.availability()
             status = "ready" if reason is None else f"unavailable: {reason}"
-            rows.append({"name": name, "target": ia.target, "package": ia.distribution, **req.to_dict(), "status": status})
+            rows.append({"name": name, "target": ia.target, "package": ia.distribution, **req.to_dict(), "status": status,
+                         "note": ia.note})
         except BenchmarkError as err:
-            rows.append({"name": name, "target": ia.target, "package": ia.distribution, "status": f"broken: {err}"})
+            rows.append({"name": name, "target": ia.target, "package": ia.distribution, "status": f"broken: {err}",
+                         "note": ia.note})
     if args.json:
         print(json.dumps(rows, indent=1))
         return 0
@@ -198,6 +255,8 @@ def _cmd_agents(args) -> int:
         flags = [f for f, on in (("privileged", r.get("privileged")), ("planner-guided", r.get("planner_guided"))) if on]
         cams = ",".join(r.get("cameras", [])) or "no cameras"
         print(f"{r['name']:<12} {r['target']}  [{r['package'] or '?'}]  {cams}{'; ' + ', '.join(flags) if flags else ''}  -> {r['status']}")
+        if r.get("note"):
+            print(f"{'':<12} note: {r['note']}")
     return 0
 
 
@@ -228,38 +287,47 @@ def _open_session(args):
 
 
 def _cmd_run(args) -> int:
-    from hanoi_env.benchmark.report import load_groups, table2
-    from hanoi_env.benchmark.session import RunOptions, check_out_dir, run_benchmark
+    from hanoi_env.benchmark.report import load_groups, table2, write_summary
+    from hanoi_env.benchmark.session import (
+        RunOptions,
+        check_out_dir,
+        parse_episode_range,
+        prepare_run,
+        run_benchmark,
+    )
     from hanoi_env.benchmark.tables import to_markdown
 
     settings = _settings(args.setting)
     check_out_dir(args.out)
     options = _agent_options(args.agent_opt)
-    from hanoi_env.benchmark.agents import resolve_agent
+    shard = parse_episode_range(args.episode_range) if args.episode_range else None
+    # Every setting's agent, options and results file is checked before the idle wait and the first episode.
+    prepared = [prepare_run(RunOptions(
+        agent=args.agent, agent_options=options, setting=s, start=args.start, episodes=args.episodes,
+        seed=args.seed, out=args.out, resume=args.resume, overwrite=args.overwrite, workers=args.workers,
+        ray=args.ray, ray_timeout=args.ray_timeout, video=args.video, camera_size=args.camera_size,
+        max_steps=args.max_steps, max_seconds=args.max_seconds, no_progress_limit=args.no_progress_limit,
+        progress=not args.no_bars, protocol=args.protocol, episode_range=shard)) for s in settings]
+    if args.ray:
+        from hanoi_env.benchmark.parallel import check_ray_address
 
-    ref = resolve_agent(args.agent, options)  # fail fast, before the idle wait
-    reason = ref.availability()
-    if reason is not None:
-        from hanoi_env.benchmark.errors import AgentUnavailableError
-
-        raise AgentUnavailableError(f"agent {ref.name!r} cannot run here: {reason}")
+        check_ray_address(args.ray, args.ray_timeout)  # before the idle wait
     summaries = []
     with _open_session(args) as session:
-        for s in settings:
-            summaries.append(run_benchmark(RunOptions(
-                agent=args.agent, agent_options=options, setting=s, start=args.start, episodes=args.episodes,
-                seed=args.seed, out=args.out, resume=args.resume, overwrite=args.overwrite, workers=args.workers,
-                ray=args.ray, video=args.video, camera_size=args.camera_size, max_steps=args.max_steps,
-                max_seconds=args.max_seconds, no_progress_limit=args.no_progress_limit,
-                progress=not args.no_progress, protocol=args.protocol), session))
+        for prep in prepared:
+            summaries.append(run_benchmark(prep, session))
     for s in summaries:
         ends = ", ".join(f"{t} {n}" for t, n in sorted(s.terminations.items())) or "none"
         print(f"{s.path}: {s.episodes} episodes ({s.new} new), {s.successes} successes; terminations: {ends}",
               file=sys.stderr)
         if s.first_error is not None:
             print(f"  first agent error: {s.first_error}", file=sys.stderr)
-    table, _ = table2(load_groups([s.path for s in summaries]))
+    groups = load_groups([s.path for s in summaries])
+    table, _ = table2(groups)
     print(to_markdown(table))
+    summary = write_summary(groups, args.out / "summary.json")
+    print(f"summary: {summary} (this run's settings; `hanoi-bench report` writes one for any results)",
+          file=sys.stderr)
     new = sum(s.new for s in summaries)
     if new and all(s.new_agent_errors == s.new for s in summaries):
         print(f"hanoi-bench: all {new} new episode(s) ended in agent_error; see the first error above "
@@ -276,6 +344,8 @@ def _cmd_report(args) -> int:
     rep = write_report(args.results, args.out, training=parse_training_args(args.training), paper=args.paper,
                        plots=not args.no_plots)
     print(rep.table2_markdown)
+    for note in rep.skipped:
+        print(f"note: {note}", file=sys.stderr)
     print(f"wrote {len(rep.files)} files to {args.out}/ (report.md, table2.md/.tex/.csv, ...)", file=sys.stderr)
     if rep.plots_note:
         print(f"plots: {rep.plots_note}", file=sys.stderr)
@@ -298,8 +368,11 @@ def _cmd_plans(args) -> int:
         print(to_markdown(t4[0]))
     if args.details:
         for v in verdicts:
-            why = f" ({v['reason']}{', line ' + str(v['line']) if v['line'] else ''})" if v["reason"] else ""
-            print(f"{v['source']}: {v['planner']}: {v['verdict']}, {v['moves']} of {v['optimal_moves']} moves{why}")
+            if v["verdict"] == "invalid":
+                why = f" ({v['reason']}{', line ' + str(v['line']) if v['line'] else ''})" if v["reason"] else ""
+                print(f"{v['source']}: {v['planner']}: invalid{why}; the optimal plan has {v['optimal_moves']} moves")
+            else:
+                print(f"{v['source']}: {v['planner']}: {v['verdict']}, {v['moves']} of {v['optimal_moves']} moves")
     if args.out:
         out = args.out
         out.mkdir(parents=True, exist_ok=True)
@@ -321,7 +394,7 @@ def _cmd_demo(args) -> int:
     from hanoi_env.benchmark.workflows import demo
 
     demo(args.out, agent=args.agent, setting=args.setting, episodes=args.episodes, video=args.video,
-         idle_seconds=args.idle_seconds, seed=args.seed, energy=not args.no_energy, progress=not args.no_progress,
+         idle_seconds=args.idle_seconds, seed=args.seed, energy=not args.no_energy, progress=not args.no_bars,
          protocol=args.protocol)
     return 0
 
@@ -331,11 +404,12 @@ def _cmd_reproduce(args, argv: Sequence[str]) -> int:
     from hanoi_env.benchmark.workflows import reproduce
 
     agents = [a.strip() for a in args.agents.split(",") if a.strip()] if args.agents else None
-    reproduce(args.out, results_dir=args.results, agents=agents, settings=_settings(args.setting), start=args.start,
+    results = args.results if args.results is not None else args.out.parent / "results"
+    reproduce(args.out, results_dir=results, agents=agents, settings=_settings(args.setting), start=args.start,
               episodes=args.episodes, seed=args.seed, workers=args.workers, ray=args.ray, video=args.video,
               idle_seconds=args.idle_seconds, training=parse_training_args(args.training), plans=args.plans,
-              energy=not args.no_energy, progress=not args.no_progress, protocol=args.protocol,
-              command="hanoi-bench " + " ".join(shlex.quote(a) for a in argv))
+              energy=not args.no_energy, progress=not args.no_bars, protocol=args.protocol,
+              ray_timeout=args.ray_timeout, command="hanoi-bench " + " ".join(shlex.quote(a) for a in argv))
     return 0
 
 

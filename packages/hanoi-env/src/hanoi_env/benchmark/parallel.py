@@ -12,7 +12,9 @@ episodes, with its own renderer.
 - :class:`RayExecutor` (``--ray ADDRESS``): N actors on an existing cluster
   (``ADDRESS`` as for ``ray.init``, e.g. ``auto`` or ``ray://head:10001``), or on a
   Ray instance started here for the run with ``--ray local``. Every node needs
-  hanoi-env and the agent's package installed. Ray is the optional ``ray`` extra.
+  hanoi-env and the agent's package installed. Ray is the optional ``ray`` extra. An
+  address that accepts no connection within ``--ray-timeout`` seconds (default 30) is a
+  one-line error (:func:`check_ray_address`); ``ray.init`` alone would retry for minutes.
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ from hanoi_env.benchmark.errors import BenchmarkError, UsageError
 from hanoi_env.benchmark.runner import EpisodeRunner, WorkerConfig, quiet_robosuite
 from hanoi_env.benchmark.settings import EpisodeSpec
 
-__all__ = ["ProcessExecutor", "RayExecutor", "SerialExecutor", "make_executor"]
+__all__ = ["DEFAULT_RAY_TIMEOUT_S", "ProcessExecutor", "RayExecutor", "SerialExecutor", "check_ray_address",
+           "make_executor"]
 
 
 class SerialExecutor:
@@ -154,15 +157,66 @@ class _RayEpisodeWorker:
         self.runner.close()
 
 
+DEFAULT_RAY_TIMEOUT_S = 30.0
+
+
+def _ray_endpoint(address: str) -> tuple[str, int] | None:
+    """The ``host, port`` that ``ray.init(address)`` connects to (None: local, or left to Ray)."""
+    if address == "local":
+        return None
+    if address == "auto":
+        try:
+            from ray._private.services import canonicalize_bootstrap_address
+
+            address = canonicalize_bootstrap_address("auto") or ""
+        except Exception:  # no cluster recorded: ray.init says so at once
+            return None
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return None
+    return host.strip("[]"), int(port)
+
+
+def check_ray_address(address: str, timeout_s: float = DEFAULT_RAY_TIMEOUT_S) -> None:
+    """Raise :class:`UsageError` unless ``address``'s Ray head accepts a connection within ``timeout_s``.
+
+    ``ray.init`` itself retries an unreachable address for minutes; this bounds the wait.
+    """
+    import socket
+    import time
+
+    endpoint = _ray_endpoint(address)
+    if endpoint is None:
+        return
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        try:
+            with socket.create_connection(endpoint, timeout=max(0.1, min(left, 2.0))):
+                return
+        except OSError as err:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                why = err.strerror or type(err).__name__
+                raise UsageError(
+                    f"cannot connect to Ray at {address!r} within {timeout_s:g} s ({endpoint[0]}:{endpoint[1]}: "
+                    f"{why}); start a head there (`ray start --head`), pass --ray local to start Ray for this "
+                    "run, or a longer --ray-timeout"
+                ) from None
+            time.sleep(min(0.5, left))  # a head that is starting up gets until the deadline
+
+
 class RayExecutor:
     """``workers`` Ray actors (default: one per CPU of the cluster)."""
 
     mode = "ray"
 
-    def __init__(self, config: WorkerConfig, address: str, workers: int | None = None) -> None:
+    def __init__(self, config: WorkerConfig, address: str, workers: int | None = None,
+                 connect_timeout_s: float = DEFAULT_RAY_TIMEOUT_S) -> None:
         self.config = config
         self.address = address
         self.workers = workers
+        self.connect_timeout_s = connect_timeout_s
         self._ray: Any = None
         self._started_here = False
         self._actors: list[Any] = []
@@ -179,6 +233,7 @@ class RayExecutor:
                 kwargs["num_cpus"] = self.workers or None
             else:
                 kwargs["address"] = self.address
+                check_ray_address(self.address, self.connect_timeout_s)
             try:
                 ray.init(**kwargs)
             except Exception as err:
@@ -232,12 +287,13 @@ class RayExecutor:
             ray.shutdown()
 
 
-def make_executor(config: WorkerConfig, *, workers: int = 1, ray_address: str | None = None, energy=None):
+def make_executor(config: WorkerConfig, *, workers: int = 1, ray_address: str | None = None, energy=None,
+                  ray_timeout_s: float = DEFAULT_RAY_TIMEOUT_S):
     """The executor for ``--workers``/``--ray`` (serial for 1 worker and no Ray)."""
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise UsageError(f"--workers must be a positive integer, got {workers!r}")
     if ray_address is not None:
-        return RayExecutor(config, ray_address, workers if workers > 1 else None)
+        return RayExecutor(config, ray_address, workers if workers > 1 else None, ray_timeout_s)
     if workers == 1:
         return SerialExecutor(config, energy)
     return ProcessExecutor(config, workers)

@@ -7,6 +7,8 @@
   with a 95 % interval (:mod:`hanoi_env.benchmark.stats`), plus an "All settings" power
   block as in the paper;
 - ``terminations.md``/``.csv``: how episodes ended;
+- ``summary.json``: the figures as numbers, per setting and agent (:func:`summary_doc`,
+  shaped like ``lerobot-eval``'s ``eval_info.json``; ``docs/formats/summary.md``);
 - ``training.md``/``.tex``/``.csv`` (with ``--training``): Table I from energy-meter
   JSON documents (``energy-meter run`` output or a window document);
 - ``report.md``: all of it, with the plots of :mod:`hanoi_env.benchmark.plots`.
@@ -31,8 +33,9 @@ from hanoi_env.benchmark.paper import PAPER_AGENTS, PAPER_TABLE2, PAPER_TRAINING
 from hanoi_env.benchmark.protocols import describe_protocol
 from hanoi_env.benchmark.results import (
     ResultsFile,
+    find_result_paths,
     header_differences,
-    iter_result_paths,
+    now,
     protocol_name,
     read_results,
 )
@@ -45,11 +48,14 @@ __all__ = [
     "Group",
     "GroupStats",
     "ReportOutput",
+    "check_training",
     "group_stats",
     "load_groups",
+    "summary_doc",
     "table2",
     "training_table",
     "write_report",
+    "write_summary",
 ]
 
 _PROVENANCE_ORDER = ["counter", "integrated", "estimated", "unavailable"]
@@ -77,6 +83,24 @@ class Group:
         return [s for f in self.files for s in f.segments]
 
     @property
+    def shards(self) -> list[tuple[int, int]]:
+        """The episode ranges of the group's files that are shards (``--episode-range``), sorted."""
+        return sorted(f.episode_range for f in self.files if f.header.get("episode_range") is not None)
+
+    def merge_note(self) -> str | None:
+        """Says when the group's episodes come from several files or from shards, and which."""
+        if len(self.files) < 2 and not self.shards:
+            return None
+        parts = []
+        for f in sorted(self.files, key=lambda f: f.episode_range):
+            a, b = f.episode_range
+            what = f"episodes {a}-{b - 1}" if f.header.get("episode_range") is not None else "the whole list"
+            parts.append(f"{f.path.name} ({what}, {len(f.episodes)} run)")
+        if len(self.files) == 1:
+            return f"{self.label} on {self.key}: one shard of {self.expected} episodes: {parts[0]}"
+        return f"{self.label} on {self.key}: merged from {len(self.files)} results files: " + ", ".join(parts)
+
+    @property
     def protocol(self) -> dict[str, Any]:
         """The evaluation protocol the group's episodes ran under (header ``protocol``)."""
         return self.files[0].header["protocol"]
@@ -102,11 +126,17 @@ def check_one_protocol(files: Sequence[ResultsFile]) -> None:
         )
 
 
-def load_groups(paths: Iterable[Path | str]) -> list[Group]:
-    """Read results files (and ``*.jsonl`` in folders) and group them by agent and setting."""
-    found = iter_result_paths(paths)
+def load_groups(paths: Iterable[Path | str], skipped: list[str] | None = None) -> list[Group]:
+    """Read results files (and the results files among ``*.jsonl`` in folders) and group them by agent and setting.
+
+    Other ``*.jsonl`` files in folders are skipped; ``skipped``, when given, receives a note on each.
+    """
+    found, others = find_result_paths(paths)
+    if skipped is not None:
+        skipped.extend(others)
     if not found:
-        raise UsageError("no results files given (pass .jsonl files or folders holding them)")
+        extra = f" ({len(others)} other .jsonl file(s) skipped: {others[0]})" if others else ""
+        raise UsageError(f"no results files given (pass .jsonl files or folders holding them){extra}")
     files = [read_results(p) for p in found]
     check_one_protocol(files)
     groups: dict[tuple[str, str], Group] = {}
@@ -118,7 +148,7 @@ def load_groups(paths: Iterable[Path | str]) -> list[Group]:
                               h["setting"], h["episodes"])
         g = groups[k]
         if g.files:
-            diffs = header_differences(g.files[0].header, h)
+            diffs = header_differences(g.files[0].header, h, ignore=("episode_range",))  # shards merge
             if diffs:
                 raise ResultsFormatError(
                     f"{path} and {g.files[0].path} are both {k[0]} on {k[1]} but were run differently: "
@@ -147,7 +177,12 @@ class Measured:
     provenance: str | None = None  # weakest provenance of the parts, None when unavailable
     approximate: bool = False
     share: bool = False  # a per-episode share of a concurrent segment's energy
-    reason: str | None = None  # why unavailable
+    reason: str | None = None  # why unavailable (or, for a partial figure, why the other episodes lack it)
+
+    @property
+    def covers(self) -> int:
+        """Episodes the figure is computed over (``estimate.n``)."""
+        return self.estimate.n
 
 
 def _weakest(provs: Iterable[str]) -> str:
@@ -165,31 +200,44 @@ def _episode_figure(rows: Sequence[Mapping[str, Any]], key: str, scale: float) -
             approx = approx or bool(fig.get("approximate"))
         else:
             reasons.append((fig or {}).get("note") or e.get("reason") or "not measured")
+    why = "; ".join(dict.fromkeys(reasons)) or "not measured"
     if not values:
-        return Measured(Estimate(None, None, None, 0), reason="; ".join(dict.fromkeys(reasons)) or "not measured")
-    return Measured(mean_ci(values, lower=0.0), _weakest(provs), approx,
-                    reason=None if not reasons else f"{len(reasons)} episode(s) without it")
+        return Measured(Estimate(None, None, None, 0), reason=why)
+    return Measured(mean_ci(values, lower=0.0), _weakest(provs), approx, reason=why if reasons else None)
 
 
-def _segment_share(segments: Sequence[Mapping[str, Any]], key: str, per_episode: bool, scale: float) -> Measured | None:
+def _segment_share(rows: Sequence[Mapping[str, Any]], segments: Sequence[Mapping[str, Any]], key: str,
+                   per_episode: bool, scale: float) -> Measured | None:
     """Energy per episode (or mean power) of concurrent segments, when episodes have none."""
-    total, weight, provs, n = 0.0, 0.0, [], 0
+    total, weight, provs = 0.0, 0.0, []
+    wanted = {r["episode"] for r in rows}
+    covered: set[int] = set()
+    reasons: list[str] = []
     for s in segments:
         e = s.get("energy") or {}
-        eps = len(s.get("episodes") or [])
+        eps = [i for i in (s.get("episodes") or []) if i in wanted]
         fig = e.get(key) if e.get("available") else None
-        if not eps or not fig or fig.get("value") is None:
+        if not eps:
+            continue
+        if not fig or fig.get("value") is None:
+            reasons.append((fig or {}).get("note") or e.get("reason") or "not measured")
             continue
         if per_episode:
-            total, weight = total + fig["value"], weight + eps
+            total, weight = total + fig["value"], weight + len(eps)
         else:
             dur = float(e.get("duration_s") or s.get("wall_time_s") or 0.0)
             total, weight = total + fig["value"] * dur, weight + dur
         provs.append(fig["provenance"])
-        n += eps
+        covered.update(eps)
     if weight <= 0:
         return None
-    return Measured(Estimate(total / weight * scale, None, None, n), _weakest(provs), share=True)
+    if len(covered) < len(wanted):
+        missing = wanted - {i for s in segments for i in (s.get("episodes") or [])}
+        if missing:
+            reasons.append(f"{len(missing)} episode(s) in no run segment (the run was killed before it ended)")
+    why = "; ".join(dict.fromkeys(reasons)) or None
+    return Measured(Estimate(total / weight * scale, None, None, len(covered)), _weakest(provs), share=True,
+                    reason=why if len(covered) < len(wanted) else None)
 
 
 @dataclass
@@ -207,12 +255,38 @@ class GroupStats:
     total_w: Measured
     terminations: Counter
     videos: int
+    concurrency: Counter = field(default_factory=Counter)  # (mode, workers) -> episodes run with >1 worker
+
+    @property
+    def concurrent(self) -> int:
+        """Episodes that ran while other episodes ran (``--workers`` > 1 or Ray)."""
+        return sum(self.concurrency.values())
+
+
+def episode_concurrency(row: Mapping[str, Any], segments: Sequence[Mapping[str, Any]] = ()) -> dict[str, Any] | None:
+    """How an episode ran: its row's ``concurrency``, else its segment's ``mode``/``workers`` (older rows)."""
+    c = row.get("concurrency")
+    if isinstance(c, dict):
+        return c
+    for s in segments:
+        if row["episode"] in (s.get("episodes") or []):
+            return {"mode": s.get("mode"), "workers": s.get("workers")}
+    return None
+
+
+def _concurrency(rows: Sequence[Mapping[str, Any]], segments: Sequence[Mapping[str, Any]]) -> Counter:
+    out: Counter = Counter()
+    for r in rows:
+        c = episode_concurrency(r, segments)
+        if c and c.get("mode") not in (None, "serial") and (c.get("workers") is None or c["workers"] > 1):
+            out[(str(c["mode"]), c.get("workers"), c.get("cpus"))] += 1
+    return out
 
 
 def _energy_measure(rows, segments, key: str, scale: float, per_episode: bool) -> Measured:
     m = _episode_figure(rows, key, scale)
     if m.estimate.value is None:
-        share = _segment_share(segments, key, per_episode, scale)
+        share = _segment_share(rows, segments, key, per_episode, scale)
         if share is not None:
             return share
         seg_notes = [((s.get("energy") or {}).get(key) or {}).get("note") for s in segments
@@ -239,6 +313,7 @@ def group_stats(rows: Sequence[Mapping[str, Any]], segments: Sequence[Mapping[st
         total_w=_energy_measure(rows, segments, "total_power_w", 1.0, False),
         terminations=Counter(r["termination"] for r in rows),
         videos=sum(1 for r in rows if r.get("video")),
+        concurrency=_concurrency(rows, segments),
     )
 
 
@@ -258,7 +333,8 @@ def fmt_estimate(e: Estimate, digits: int = 1, scale: float = 1.0) -> str:
     return f"{_fmt(s.value, digits)} [{_fmt(s.low, digits)}, {_fmt(s.high, digits)}]"
 
 
-def fmt_measured(m: Measured, digits: int) -> str:
+def fmt_measured(m: Measured, digits: int, of: int | None = None) -> str:
+    """``m`` as a cell; ``of`` (the row's episodes) adds "(k of n)" when the figure covers fewer."""
     if m.estimate.value is None:
         return "n/a"
     text = fmt_estimate(m.estimate, digits)
@@ -267,25 +343,72 @@ def fmt_measured(m: Measured, digits: int) -> str:
     text += _PROVENANCE_TAG.get(m.provenance or "", "")
     if m.share:
         text += " (run share)"
+    if of is not None and m.covers < of:
+        text += f" ({m.covers} of {of})"
     return text
+
+
+def _concurrency_tag(st: GroupStats) -> str:
+    if not st.concurrent:
+        return ""
+    if st.concurrent < st.n:
+        return f" ({st.concurrent} of {st.n} concurrent)"
+    workers = {w for _, w, _ in st.concurrency}
+    return f" ({workers.pop()} workers)" if len(workers) == 1 and None not in workers else " (concurrent)"
 
 
 METRICS = ("Episodes", "Success (%)", "Advancement (%)", "Duration (s)", "Episode energy (kJ)",
            "GPU power (W)", "CPU power (W)", "Total power (W)")
 POWER_METRICS = ("GPU power (W)", "CPU power (W)", "Total power (W)")
+_ENERGY_FIELDS = (("Episode energy (kJ)", "energy_kj", 3), ("GPU power (W)", "gpu_w", 1),
+                  ("CPU power (W)", "cpu_w", 1), ("Total power (W)", "total_w", 1))
 
 
 def _cells(st: GroupStats) -> dict[str, str]:
-    return {
+    cells = {
         "Episodes": str(st.n) if st.n == st.expected else f"{st.n} of {st.expected}",
         "Success (%)": fmt_estimate(st.success, 1, 100.0),
         "Advancement (%)": fmt_estimate(st.advancement, 1, 100.0),
-        "Duration (s)": fmt_estimate(st.duration, 1),
-        "Episode energy (kJ)": fmt_measured(st.energy_kj, 3),
-        "GPU power (W)": fmt_measured(st.gpu_w, 1),
-        "CPU power (W)": fmt_measured(st.cpu_w, 1),
-        "Total power (W)": fmt_measured(st.total_w, 1),
+        "Duration (s)": fmt_estimate(st.duration, 1) + (_concurrency_tag(st) if st.n else ""),
     }
+    for metric, attr, digits in _ENERGY_FIELDS:
+        cells[metric] = fmt_measured(getattr(st, attr), digits, st.n)
+    return cells
+
+
+def coverage_notes(who: str, st: GroupStats, metrics: Sequence[str] = METRICS) -> list[str]:
+    """One note per reason for the energy/power figures of ``st`` that cover fewer episodes than the row."""
+    partial: dict[tuple[int, str], list[str]] = {}
+    for metric, attr, _ in _ENERGY_FIELDS:
+        m: Measured = getattr(st, attr)
+        if metric in metrics and m.estimate.value is not None and m.covers < st.n:
+            partial.setdefault((m.covers, m.reason or "not measured"), []).append(metric.split(" (")[0])
+    out = []
+    for (k, why), names in partial.items():
+        what = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+        out.append(f"{what} of {who} cover {k} of {st.n} episodes (the other {st.n - k}: {why})")
+    return out
+
+
+def concurrency_note(who: str, st: GroupStats) -> str | None:
+    """Says which durations were measured with concurrent workers and how their energy is attributed."""
+    if not st.concurrent:
+        return None
+    how = []
+    for (mode, workers, cpus), k in sorted(st.concurrency.items(), key=lambda x: str(x[0])):
+        where = (f"{workers} worker processes" + (f" on {cpus} CPUs" if cpus else "")) if mode == "processes" \
+            else f"{workers or 'several'} Ray actors"
+        how.append(f"{k} with {where}")
+    if st.energy_kj.share:
+        energy = ("per-episode energy cannot be separated then, so episode energy is each run segment's "
+                  "measured energy divided over its episodes and power the segment's mean (run share)")
+    elif st.energy_kj.estimate.value is not None:
+        energy = ("per-episode energy cannot be separated then, so those episodes carry none and the energy "
+                  "and power figures cover the others only")
+    else:
+        energy = "per-episode energy cannot be separated then"
+    return (f"{who}: {st.concurrent} of {st.n} episodes ran concurrently ({', '.join(how)}): their durations "
+            "include waiting for shared CPU cores and are not comparable with serial ones; " + energy)
 
 
 def _records(label: str, key: str, st: GroupStats, privileged: bool) -> list[dict[str, Any]]:
@@ -344,11 +467,13 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
         vals = PAPER_TABLE2.get((key, metric))
         return [f"{v:g}" for v in vals] if vals else ["" for _ in PAPER_AGENTS]
 
+    any_concurrent = False
     # All settings: mean power over every episode of each agent.
     all_stats = {}
     for a in agents:
         gs = [g for g in groups if g.label == a]
         all_stats[a] = group_stats([r for g in gs for r in g.episodes], [s for g in gs for s in g.segments])
+        notes += coverage_notes(f"{a} (all settings)", all_stats[a], POWER_METRICS)
     blocks.append(("All settings", [
         (m, [_cells(all_stats[a])[m] for a in agents] + paper_cells("all", m)) for m in POWER_METRICS
     ]))
@@ -359,6 +484,7 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
         stats = {}
         for a, g in by_key[key].items():
             stats[a] = group_stats(g.episodes, g.segments, g.expected)
+            any_concurrent = any_concurrent or bool(stats[a].concurrent)
             records += _records(a, key, stats[a], g.privileged)
             h = g.files[0].header
             deviations = []
@@ -374,8 +500,11 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
             if deviations:
                 notes.append(f"{a} on {key}: deviates from the {g.protocol.get('name')} protocol: "
                              + ", ".join(deviations))
+            if (merged := g.merge_note()) is not None:
+                notes.append(merged)
             if stats[a].n < g.expected:
-                notes.append(f"{a} on {key}: {stats[a].n} of {g.expected} episodes (an unfinished run)")
+                why = "shards missing or unfinished" if g.shards else "an unfinished run"
+                notes.append(f"{a} on {key}: {stats[a].n} of {g.expected} episodes ({why})")
             if stats[a].videos:
                 notes.append(f"{a} on {key}: {stats[a].videos} episode(s) recorded video; their duration and "
                              "energy include rendering and encoding both cameras")
@@ -383,6 +512,9 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
                 notes.append(f"energy of {a} on {key} unavailable: {stats[a].energy_kj.reason}")
             elif stats[a].gpu_w.estimate.value is None:
                 notes.append(f"GPU power of {a} on {key} unavailable: {stats[a].gpu_w.reason}")
+            notes += coverage_notes(f"{a} on {key}", stats[a])
+            if (note := concurrency_note(f"{a} on {key}", stats[a])) is not None:
+                notes.append(note)
         rows = []
         for m in METRICS:
             cells = [_cells(stats[a])[m] if a in stats else "" for a in agents]
@@ -398,6 +530,12 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
         "no tag = hardware energy counter, ~ = approximate (window short for the source), "
         "(run share) = a concurrent run's energy divided over its episodes.",
     ]
+    if any(" episodes (the other " in n for n in notes):
+        legend.append("(k of n) after an energy or power figure: it covers k of the row's n episodes "
+                      "(the notes say why).")
+    if any_concurrent:
+        legend.append("Duration (N workers) / (k of n concurrent): measured while N episodes ran at once "
+                      "(--workers or --ray), so not comparable with serial durations (the notes say more).")
     if any(g.privileged for g in groups):
         legend.append("(privileged): the agent reads true block poses from the simulator; a reference, "
                       "not comparable to agents that see only images and proprioception.")
@@ -417,6 +555,87 @@ def terminations_markdown(groups: Sequence[Group]) -> tuple[str, list[dict[str, 
         lines.append(f"| {g.label} | {g.key} | {len(g.episodes)} | " + " | ".join(str(c.get(t, 0)) for t in TERMINATIONS) + " |")
         recs.append({"agent": g.label, "setting": g.key, "episodes": len(g.episodes), **{t: c.get(t, 0) for t in TERMINATIONS}})
     return "\n".join(lines) + "\n", recs
+
+
+# -- summary.json ----------------------------------------------------------------------------
+
+SUMMARY_FORMAT = "hanoi-bench-summary"
+SUMMARY_VERSION = 1
+
+
+def _est(e: Estimate, scale: float = 1.0) -> dict[str, Any]:
+    s = e.scaled(scale)
+    return {"value": s.value, "ci_low": s.low, "ci_high": s.high, "n": s.n}
+
+
+def _measured(m: Measured, of: int) -> dict[str, Any]:
+    return {**_est(m.estimate), "covers": m.covers, "of": of, "provenance": m.provenance,
+            "approximate": m.approximate, "run_share": m.share, "reason": m.reason}
+
+
+def _eval_s(groups: Sequence[Group]) -> float:
+    """Wall seconds of the groups' run segments (else of their episodes)."""
+    segs = [s for g in groups for s in g.segments]
+    if segs:
+        return round(sum(float(s.get("wall_time_s") or 0.0) for s in segs), 3)
+    return round(sum(float(r["wall_time_s"]) for g in groups for r in g.episodes), 3)
+
+
+def _aggregate(groups: Sequence[Group]) -> dict[str, Any]:
+    rows = [r for g in groups for r in g.episodes]
+    n, eval_s = len(rows), _eval_s(groups)
+    return {"n_episodes": n, "pc_success": 100.0 * sum(bool(r["success"]) for r in rows) / n if n else None,
+            "eval_s": eval_s, "eval_ep_s": eval_s / n if n else None,
+            "video_paths": [r["video"] for r in rows if r.get("video")]}
+
+
+def summary_doc(groups: Sequence[Group]) -> dict[str, Any]:
+    """``summary.json``: per setting and agent, the Table II figures as numbers (docs/formats/summary.md).
+
+    Shaped like ``lerobot-eval``'s ``eval_info.json``: ``per_task`` (one entry per agent and
+    setting, ``task_group`` = the setting key, ``metrics`` with ``pc_success``,
+    ``n_episodes``, ``eval_s``, ``eval_ep_s``, ``video_paths`` and hanoi-bench's own
+    figures), ``per_group`` (setting key -> agent label -> the same metrics), ``per_agent``
+    (label -> every setting together) and ``overall`` (the single agent's, null with several).
+    """
+    from hanoi_env import __version__
+
+    per_task, per_group = [], {}
+    for g in groups:
+        st = group_stats(g.episodes, g.segments, g.expected)
+        metrics = {
+            **_aggregate([g]),
+            "expected_episodes": g.expected,
+            "success_rate": _est(st.success),
+            "avg_advancement": _est(st.advancement),
+            "duration_s": {**_est(st.duration), "concurrent_episodes": st.concurrent},
+            "sim_duration_s": _est(st.sim_duration),
+            "steps": _est(st.steps),
+            "energy_kj": _measured(st.energy_kj, st.n),
+            "gpu_power_w": _measured(st.gpu_w, st.n),
+            "cpu_power_w": _measured(st.cpu_w, st.n),
+            "total_power_w": _measured(st.total_w, st.n),
+            "terminations": {t: st.terminations.get(t, 0) for t in TERMINATIONS},
+        }
+        per_task.append({"task_group": g.key, "agent": g.label, "agent_name": g.agent, "privileged": g.privileged,
+                         "setting": g.setting, "results_files": [str(f.path) for f in g.files],
+                         "metrics": metrics})
+        per_group.setdefault(g.key, {})[g.label] = metrics
+    agents = _columns(groups)
+    per_agent = {a: _aggregate([g for g in groups if g.label == a]) for a in agents}
+    protocols = _protocols(groups)
+    return {"format": SUMMARY_FORMAT, "version": SUMMARY_VERSION, "hanoi_env_version": __version__,
+            "created_at": now(), "protocol": protocols[0] if protocols else None,
+            "per_task": per_task, "per_group": per_group, "per_agent": per_agent,
+            "overall": per_agent[agents[0]] if len(agents) == 1 else None}
+
+
+def write_summary(groups: Sequence[Group], path: Path | str) -> Path:
+    """Write :func:`summary_doc` of ``groups`` to ``path`` (JSON, no NaN)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(summary_doc(groups), indent=1, allow_nan=False) + "\n")
+    return path
 
 
 # -- training energy (Table I) ---------------------------------------------------------------
@@ -474,6 +693,12 @@ def parse_training_args(items: Sequence[str]) -> list[tuple[str, Path]]:
             raise UsageError(f"--training expects LABEL=FILE or FILE, got {item!r}")
         out.append((label, Path(path)))
     return out
+
+
+def check_training(entries: Sequence[tuple[str, Path]]) -> None:
+    """Raise :class:`ResultsFormatError` for a ``--training`` file that Table I could not read."""
+    for _, path in entries:
+        _load_energy_doc(Path(path))
 
 
 def training_table(entries: Sequence[tuple[str, Path]], paper: bool = False) -> tuple[Table, list[dict[str, Any]]]:
@@ -537,6 +762,7 @@ class ReportOutput:
     plots_note: str | None = None
     sections: list[str] = field(default_factory=list)  # Markdown sections of report.md, plots excluded
     images: list[Path] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)  # *.jsonl files in the folders given that are not results
 
 
 def write_report(results: Sequence[Path | str], out: Path | str, *, training: Sequence[tuple[str, Path]] = (),
@@ -544,7 +770,8 @@ def write_report(results: Sequence[Path | str], out: Path | str, *, training: Se
     """Write every table (md, tex, csv), the plots and ``report.md`` under ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    groups = load_groups(results)
+    skipped: list[str] = []
+    groups = load_groups(results, skipped)
     files: list[Path] = []
 
     def put(name: str, text: str) -> None:
@@ -559,6 +786,7 @@ def write_report(results: Sequence[Path | str], out: Path | str, *, training: Se
     term_md, term_records = terminations_markdown(groups)
     put("terminations.md", term_md)
     put("terminations.csv", write_csv(term_records))
+    files.append(write_summary(groups, out / "summary.json"))
     sections = [t2_md, term_md]
     if training:
         t1, t1_records = training_table(training, paper)
@@ -575,10 +803,13 @@ def write_report(results: Sequence[Path | str], out: Path | str, *, training: Se
         files += images
     sources = sorted({str(f.path) for g in groups for f in g.files})
     sections.append("Results files: " + ", ".join(f"`{s}`" for s in sources) + "\n")
+    if skipped:
+        sections.append("Skipped (not results files): " + "; ".join(f"`{s.split(': ', 1)[0]}`" for s in skipped)
+                        + "\n")
     page = [f"# {title}", "", *sections]
     if images:
         page.append("**Plots**\n\n" + "\n\n".join(f"![{p.stem}]({p.name})" for p in images) + "\n")
     if plots_note:
         page.append(f"Plots: {plots_note}\n")
     put("report.md", "\n".join(page))
-    return ReportOutput(files, t2_md, plots_note, sections, images)
+    return ReportOutput(files, t2_md, plots_note, sections, images, skipped)

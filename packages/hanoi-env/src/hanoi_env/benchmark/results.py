@@ -28,11 +28,17 @@ saying to re-run its episodes; it is never mixed with newer rows.
 | ``limits`` | ``max_steps``, ``max_seconds`` (null: none) |
 | ``base_seed``, ``episodes``, ``seeds`` | N and the reset seed of each episode index |
 | ``specs_sha256`` | digest of every episode's seed, initial and goal configuration |
+| ``episode_range`` | only in a shard (``--episode-range A:B``): ``[A, B]``, the file holds episodes A..B-1 of the N |
 | ``host``, ``python`` | where the file was created |
 
 ``--resume`` requires every key except ``created_at``, ``host``, ``python``,
-``agent.distribution`` and ``agent.label`` to match; a file of another protocol is
+``agent.distribution`` and ``agent.label`` to match (a mismatch names the differing
+keys, nested ones dotted: ``env.no_progress_limit``); a file of another protocol is
 refused with :class:`~hanoi_env.benchmark.errors.ProtocolMismatchError` naming both.
+One exception: a larger ``--episodes`` with the same seed and options extends the run
+(the first N episodes are the same): the header is rewritten with the new ``episodes``,
+``seeds`` and ``specs_sha256`` and the next segment records ``extended_from``. Shards of
+one run (same header but ``episode_range``) are merged by reports.
 
 ## episode
 
@@ -52,9 +58,11 @@ refused with :class:`~hanoi_env.benchmark.errors.ProtocolMismatchError` naming b
 | ``agent_time_s`` | time spent inside the agent's ``act`` |
 | ``final_state`` | the detector's last settled configuration |
 | ``commands`` | planner-guided agents only: the commands given, in order |
+| ``agent_record`` | agents with ``episode_record()`` only: what the agent reports about its episode (the NSM agent: its plans, with the step and reason of each replan, and recovery events) |
 | ``energy`` | see :mod:`hanoi_env.benchmark.energy`; ``{"available": false, "reason"}`` when not measured per episode (energy-meter missing, or episodes ran concurrently) |
 | ``video`` | path of the MP4, or null |
 | ``worker`` | ``host:pid`` that ran it; ``finished_at``: UTC time |
+| ``concurrency`` | how it ran: ``mode`` (``serial``, ``processes``, ``ray``), ``workers`` (episodes at once), ``cpus`` (CPUs of the machine, null on Ray). Durations of episodes with ``workers`` > 1 include waiting for shared cores; reports flag them. Optional: rows written before it are read through their segment's ``mode``/``workers`` |
 
 ## segment
 
@@ -62,8 +70,11 @@ refused with :class:`~hanoi_env.benchmark.errors.ProtocolMismatchError` naming b
 ``mode`` (``serial``, ``processes``, ``ray``), ``workers``, ``episodes`` (indices run in
 this invocation), ``wall_time_s``, ``idle`` (energy-meter idle baseline or null),
 ``energy`` (the energy object of the whole segment, all concurrent episodes together;
-reports share it over the segment's episodes when per-episode energy is unavailable) and
-``power_trace`` (device -> ``{"t", "power_w"}``, seconds from the segment start).
+reports share it over the segment's episodes when per-episode energy is unavailable),
+``power_trace`` (device -> ``{"t", "power_w"}``, seconds from the segment start) and,
+after ``--resume`` with a larger ``--episodes``, ``extended_from`` (the episode count before).
+
+The same schema, with examples: ``docs/formats/results.md``.
 """
 
 from __future__ import annotations
@@ -94,6 +105,9 @@ __all__ = [
     "VERSION",
     "ResultsFile",
     "ResultsWriter",
+    "check_results_file",
+    "find_result_paths",
+    "header_differences",
     "make_header",
     "protocol_name",
     "read_results",
@@ -119,11 +133,12 @@ def specs_digest(specs: Sequence[EpisodeSpec]) -> str:
 
 def make_header(*, agent: Mapping[str, Any], setting: Mapping[str, Any], key: str, env: Mapping[str, Any],
                 limits: Mapping[str, Any], base_seed: int, specs: Sequence[EpisodeSpec],
-                protocol: Mapping[str, Any]) -> dict[str, Any]:
+                protocol: Mapping[str, Any], episode_range: tuple[int, int] | None = None) -> dict[str, Any]:
     """The header line of a new results file (see the module docstring)."""
     from hanoi_env import __version__
 
-    return {
+    shard = {} if episode_range is None else {"episode_range": [int(episode_range[0]), int(episode_range[1])]}
+    return {**shard,
         "type": "header", "format": FORMAT, "version": VERSION, "hanoi_env_version": __version__,
         "created_at": now(), "agent": dict(agent), "setting": dict(setting), "key": key,
         "protocol": dict(protocol), "env": dict(env),
@@ -156,8 +171,20 @@ class ResultsFile:
         return {r["episode"] for r in self.episodes}
 
     @property
+    def episode_range(self) -> tuple[int, int]:
+        """The indices this file is for: ``[A, B)`` of a shard, else ``[0, episodes)``."""
+        return episode_range_of(self.header)
+
+    @property
     def complete(self) -> bool:
-        return len(self.episodes) == self.header["episodes"]
+        a, b = self.episode_range
+        return len(self.episodes) == b - a
+
+
+def episode_range_of(header: Mapping[str, Any]) -> tuple[int, int]:
+    """``header``'s ``episode_range`` (a shard's ``[A, B)``), else all its episodes."""
+    r = header.get("episode_range")
+    return (int(r[0]), int(r[1])) if r is not None else (0, int(header["episodes"]))
 
 
 def protocol_name(header: Mapping[str, Any]) -> str:
@@ -188,6 +215,11 @@ def check_header(header: Any, where: str) -> dict[str, Any]:
     for key in ("agent", "setting", "key", "protocol", "episodes", "seeds"):
         if key not in header:
             raise ResultsFormatError(f"{where}: header lacks {key!r}")
+    r = header.get("episode_range")
+    if r is not None and not (isinstance(r, list) and len(r) == 2 and all(_count(x) for x in r)
+                              and r[0] < r[1] <= header["episodes"]):
+        raise ResultsFormatError(f"{where}: header 'episode_range' must be [A, B] with 0 <= A < B <= "
+                                 f"{header['episodes']}, got {json.dumps(r)}")
     return header
 
 
@@ -273,8 +305,9 @@ def read_results(path: Path | str) -> ResultsFile:
             if missing:
                 raise ResultsFormatError(f"{path}:{n}: episode record lacks {missing}")
             i = rec["episode"]
-            if not isinstance(i, int) or not 0 <= i < header["episodes"]:
-                raise ResultsFormatError(f"{path}:{n}: episode index {i!r} outside 0..{header['episodes'] - 1}")
+            lo, hi = episode_range_of(header)
+            if not isinstance(i, int) or isinstance(i, bool) or not lo <= i < hi:
+                raise ResultsFormatError(f"{path}:{n}: episode index {i!r} outside {lo}..{hi - 1}")
             if i in seen:
                 raise ResultsFormatError(f"{path}:{n}: episode {i} recorded twice (first on line {seen[i]})")
             if rec["seed"] != header["seeds"][i]:
@@ -294,21 +327,60 @@ def read_results(path: Path | str) -> ResultsFile:
     return rf
 
 
-def header_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
-    """What differs between two headers in the keys that ``--resume`` requires to match."""
-    diffs = []
-    for key in sorted((set(old) | set(new)) - _IGNORED_ON_RESUME):
-        a, b = old.get(key), new.get(key)
+_ABSENT = object()
+
+
+def _show(value: Any) -> str:
+    return "(absent)" if value is _ABSENT else json.dumps(value)
+
+
+def _value_differences(key: str, a: Any, b: Any, out: list[str]) -> None:
+    """``key: file A vs this run B`` for each differing leaf (nested objects by dotted key)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for sub in sorted(set(a) | set(b), key=str):
+            x, y = a.get(sub, _ABSENT), b.get(sub, _ABSENT)
+            if x != y:
+                _value_differences(f"{key}.{sub}", x, y, out)
+    else:
+        out.append(f"{key}: file {_show(a)} vs this run {_show(b)}")
+
+
+def header_differences(old: Mapping[str, Any], new: Mapping[str, Any], ignore: Iterable[str] = ()) -> list[str]:
+    """What differs between two headers in the keys that ``--resume`` requires to match.
+
+    Nested objects (``env``, ``agent``, ``protocol``, ...) name only their differing keys
+    (``env.no_progress_limit: file 30 vs this run 750``); ``ignore`` skips more top-level keys.
+    """
+    diffs: list[str] = []
+    for key in sorted((set(old) | set(new)) - _IGNORED_ON_RESUME - set(ignore)):
+        a, b = old.get(key, _ABSENT), new.get(key, _ABSENT)
         if key == "agent" and isinstance(a, dict) and isinstance(b, dict):
             a = {k: v for k, v in a.items() if k not in _AGENT_IGNORED}
             b = {k: v for k, v in b.items() if k not in _AGENT_IGNORED}
-        if a != b:
-            if key == "seeds":
-                diffs.append(f"seeds: file has {len(a or [])} seeds from {(a or [None])[0]}, "
-                             f"this run {len(b or [])} from {(b or [None])[0]}")
-            else:
-                diffs.append(f"{key}: file {json.dumps(a)} vs this run {json.dumps(b)}")
+        if a == b:
+            continue
+        if key == "seeds" and isinstance(a, list) and isinstance(b, list):
+            diffs.append(f"seeds: file has {len(a)} seeds from {(a or [None])[0]}, "
+                         f"this run {len(b)} from {(b or [None])[0]}")
+        elif key == "specs_sha256":
+            diffs.append("specs_sha256: the episodes' start and goal configurations differ")
+        else:
+            _value_differences(key, a, b, diffs)
     return diffs
+
+
+_EXTENSION_KEYS = {"episodes", "seeds", "specs_sha256"}
+
+
+def _extends(old: Mapping[str, Any], new: Mapping[str, Any], specs: Sequence[EpisodeSpec] | None) -> bool:
+    """True when ``new`` is ``old`` with more episodes: the same seeds and specs first (``--resume``)."""
+    n_old, n_new = old.get("episodes"), new.get("episodes")
+    if specs is None or not isinstance(n_old, int) or not isinstance(n_new, int) or n_new <= n_old:
+        return False
+    if old.get("episode_range") is not None or new.get("episode_range") is not None:
+        return False
+    return (list(new.get("seeds") or [])[:n_old] == list(old.get("seeds") or [])
+            and specs_digest(list(specs)[:n_old]) == old.get("specs_sha256"))
 
 
 def _check_same_protocol(path: Path, old: Mapping[str, Any], new: Mapping[str, Any]) -> None:
@@ -321,43 +393,75 @@ def _check_same_protocol(path: Path, old: Mapping[str, Any], new: Mapping[str, A
         )
 
 
+def check_results_file(path: Path | str, header: Mapping[str, Any], *, resume: bool = False,
+                       overwrite: bool = False, specs: Sequence[EpisodeSpec] | None = None) -> ResultsFile | None:
+    """What :class:`ResultsWriter` would find at ``path``, checked without writing anything.
+
+    Returns the existing file to resume (None: a new file will be written); raises
+    :class:`ResultsExistError` (exists, neither ``resume`` nor ``overwrite``), a
+    :class:`ResultsVersionError`, :class:`ProtocolMismatchError` or
+    :class:`ResumeMismatchError` (the differing header keys). Given ``specs`` (the run's
+    episode list), a file of the same run with fewer episodes is resumable: the run is
+    extended to ``len(specs)`` episodes.
+    """
+    path = Path(path)
+    if not (path.exists() and path.stat().st_size > 0) or overwrite:
+        return None
+    if not resume:
+        raise ResultsExistError(
+            f"results file {path} exists; pass --resume to continue it or --overwrite to start over"
+        )
+    try:
+        existing = read_results(path)
+    except ResultsVersionError as err:
+        raise ResultsVersionError(f"cannot resume: {err}") from err
+    _check_same_protocol(path, existing.header, header)
+    diffs = header_differences(existing.header, header)
+    if diffs and set(d.split(":", 1)[0] for d in diffs) <= _EXTENSION_KEYS and _extends(existing.header, header, specs):
+        return existing
+    if diffs:
+        hint = ""
+        n_old, n_new = existing.header.get("episodes"), header.get("episodes")
+        if isinstance(n_old, int) and isinstance(n_new, int) and n_new < n_old:
+            hint = (f"\n--resume extends a run to more episodes but never shrinks one: pass --episodes {n_old} "
+                    "(or more) to continue it.")
+        raise ResumeMismatchError(
+            f"cannot resume {path}: it was recorded with different settings:\n  - "
+            + "\n  - ".join(diffs) + hint
+            + "\nUse the same arguments as that run, another --out, or --overwrite."
+        )
+    return existing
+
+
 class ResultsWriter:
     """Appends records to a results file, one fsync'ed line each.
 
     Opening: a missing or empty file gets ``header``. An existing one needs ``resume``
-    (its header must match, see :func:`header_differences`; a partial last line is
-    removed; :attr:`done` lists the finished episodes) or ``overwrite``.
+    (its header must match, see :func:`check_results_file`; a partial last line is
+    removed; :attr:`done` lists the finished episodes) or ``overwrite``. With ``specs``, a
+    resumed file of the same run with fewer episodes is extended: its header is rewritten
+    with ``header``'s ``episodes``, ``seeds`` and ``specs_sha256`` and :attr:`extended_from`
+    is the old episode count.
     """
 
     def __init__(self, path: Path | str, header: Mapping[str, Any], *, resume: bool = False,
-                 overwrite: bool = False) -> None:
+                 overwrite: bool = False, specs: Sequence[EpisodeSpec] | None = None) -> None:
         self.path = Path(path)
         self.header = dict(header)
         self.existing: ResultsFile | None = None
         self.created = False  # True when this writer created the file
+        self.extended_from: int | None = None
         self._f: TextIO | None = None
-        exists = self.path.exists() and self.path.stat().st_size > 0
-        if exists and not overwrite:
-            if not resume:
-                raise ResultsExistError(
-                    f"results file {self.path} exists; pass --resume to continue it or --overwrite to start over"
-                )
-            try:
-                existing = read_results(self.path)
-            except ResultsVersionError as err:
-                raise ResultsVersionError(f"cannot resume: {err}") from err
-            _check_same_protocol(self.path, existing.header, self.header)
-            diffs = header_differences(existing.header, self.header)
-            if diffs:
-                raise ResumeMismatchError(
-                    f"cannot resume {self.path}: it was recorded with different settings:\n  - "
-                    + "\n  - ".join(diffs)
-                    + "\nUse the same arguments as that run, another --out, or --overwrite."
-                )
+        existing = check_results_file(self.path, self.header, resume=resume, overwrite=overwrite, specs=specs)
+        if existing is not None:
             self.existing = existing
-            self.header = existing.header
-            if existing.unterminated:
+            if existing.header["episodes"] != self.header["episodes"]:
+                self.extended_from = existing.header["episodes"]
+                existing.header = {**existing.header, **{k: self.header[k] for k in _EXTENSION_KEYS}}
                 self._rewrite(existing)
+            elif existing.unterminated:
+                self._rewrite(existing)
+            self.header = existing.header
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.created = True
@@ -399,12 +503,47 @@ class ResultsWriter:
         self.close()
 
 
-def iter_result_paths(paths: Iterable[Path | str]) -> list[Path]:
-    """Files named, plus ``*.jsonl`` inside folders named (sorted)."""
+def _first_line_format(path: Path) -> str | None:
+    """The ``format`` named by a file's first line, or a short description of what it is instead."""
+    try:
+        with open(path, "rb") as f:
+            first = f.readline(1 << 20)
+    except OSError as err:
+        return f"unreadable: {err.strerror or err}"
+    if not first.strip():
+        return "empty first line"
+    try:
+        doc = json.loads(first)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return "first line is not JSON"
+    if isinstance(doc, dict) and doc.get("format") == FORMAT:
+        return None
+    found = doc.get("format", doc.get("type")) if isinstance(doc, dict) else type(doc).__name__
+    return f"first line has format {found!r}"
+
+
+def find_result_paths(paths: Iterable[Path | str]) -> tuple[list[Path], list[str]]:
+    """Files named, plus the results files among ``*.jsonl`` inside folders named (sorted).
+
+    A ``*.jsonl`` in a folder that is not a results file (``plan_verdicts.jsonl``, a plans
+    file, ...) is skipped; the second list says which and why. A file named explicitly is
+    always returned (reading it then says what is wrong).
+    """
     out: list[Path] = []
+    skipped: list[str] = []
     for p in map(Path, paths):
-        if p.is_dir():
-            out.extend(sorted(p.rglob("*.jsonl")))
-        else:
+        if not p.is_dir():
             out.append(p)
-    return out
+            continue
+        for f in sorted(p.rglob("*.jsonl")):
+            why = _first_line_format(f)
+            if why is None:
+                out.append(f)
+            else:
+                skipped.append(f"{f}: not a {FORMAT} file ({why}); skipped")
+    return out, skipped
+
+
+def iter_result_paths(paths: Iterable[Path | str]) -> list[Path]:
+    """The results files of :func:`find_result_paths` (without the notes on skipped files)."""
+    return find_result_paths(paths)[0]

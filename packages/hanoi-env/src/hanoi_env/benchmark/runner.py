@@ -16,6 +16,7 @@ The row's fields are documented in :mod:`hanoi_env.benchmark.results`.
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import math
 import os
@@ -253,9 +254,25 @@ def run_episode(env, agent, req: AgentRequirements, spec: EpisodeSpec, *, limits
     }
     if guided:
         row["commands"] = commands
+    record = _agent_record(agent)
+    if record is not None:
+        row["agent_record"] = record
     if energy_doc is not None:
         row["energy"] = energy_doc
     return row
+
+
+def _agent_record(agent: Any) -> Any:
+    """The agent's ``episode_record()`` (plans, replans, ...) if it has one and it is JSON."""
+    fn = getattr(agent, "episode_record", None)
+    if not callable(fn):
+        return None
+    try:
+        record = fn()
+        json.dumps(record)
+    except Exception as err:  # a broken record must not lose the episode
+        return {"error": f"episode_record() failed: {type(err).__name__}: {err}"}
+    return record
 
 
 @dataclass(frozen=True)

@@ -5,11 +5,16 @@ protocol (``RunOptions.protocol``, default ``paper``: :mod:`hanoi_env.benchmark.
 opens (or resumes) the results file ``OUT/<agent>_<setting>.jsonl``, runs the episodes
 not yet in it through the chosen executor, writes each row the moment it arrives, and
 finally writes a ``segment`` record (with the run's energy and power trace). Ctrl-C keeps
-every finished episode; ``--resume`` continues from there (under the same protocol only).
+every finished episode; ``--resume`` continues from there (under the same protocol only),
+or extends the run when ``--episodes`` grew. :func:`prepare_run` does every check of a run
+without running it, so that a multi-setting run (or ``reproduce``) checks all its runs
+before the first episode. ``RunOptions.episode_range`` runs a shard of the episode list.
+Each row records how it ran (``concurrency``: mode, workers, CPUs).
 """
 
 from __future__ import annotations
 
+import os
 import re
 import time
 from collections.abc import Mapping
@@ -18,17 +23,39 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hanoi_env.benchmark.agents import resolve_agent
+from hanoi_env.benchmark.agents import AgentRef, resolve_agent
 from hanoi_env.benchmark.energy import EnergySession, energy_unavailable, summarise_window
 from hanoi_env.benchmark.errors import AgentUnavailableError, UsageError
 from hanoi_env.benchmark.interrupts import deferred_sigint, raise_if_interrupted
-from hanoi_env.benchmark.parallel import make_executor
+from hanoi_env.benchmark.parallel import DEFAULT_RAY_TIMEOUT_S, make_executor
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
-from hanoi_env.benchmark.results import ResultsWriter, make_header, now
+from hanoi_env.benchmark.results import (
+    ResultsFile,
+    ResultsWriter,
+    check_results_file,
+    make_header,
+    now,
+)
 from hanoi_env.benchmark.runner import EnvConfig, EpisodeLimits, WorkerConfig
-from hanoi_env.benchmark.settings import check_start, episode_specs, get_setting, setting_key
+from hanoi_env.benchmark.settings import (
+    EpisodeSpec,
+    check_start,
+    episode_specs,
+    get_setting,
+    setting_key,
+)
 
-__all__ = ["RunOptions", "RunSummary", "check_out_dir", "results_path", "run_benchmark"]
+__all__ = [
+    "PreparedRun",
+    "RunOptions",
+    "RunSummary",
+    "check_episode_range",
+    "check_out_dir",
+    "parse_episode_range",
+    "prepare_run",
+    "results_path",
+    "run_benchmark",
+]
 
 
 @dataclass
@@ -46,6 +73,7 @@ class RunOptions:
     overwrite: bool = False
     workers: int = 1
     ray: str | None = None
+    ray_timeout: float = DEFAULT_RAY_TIMEOUT_S  # seconds to wait for the Ray head to accept a connection
     video: int = 0
     camera_size: int = 256
     max_steps: int | None = None
@@ -53,6 +81,7 @@ class RunOptions:
     no_progress_limit: int | None = None  # None: the protocol's (750); lower only to test the harness quickly
     progress: bool = True
     protocol: str | Protocol = DEFAULT_PROTOCOL
+    episode_range: tuple[int, int] | None = None  # a shard: episodes A..B-1 of the list (``--episode-range``)
 
     def __post_init__(self) -> None:
         get_protocol(self.protocol)  # an unknown name fails here, before any work
@@ -61,6 +90,8 @@ class RunOptions:
         if isinstance(self.video, bool) or not isinstance(self.video, int) or self.video < 0:
             raise UsageError(f"--video must be an integer >= 0, got {self.video!r}")
         check_out_dir(self.out)
+        if not (isinstance(self.ray_timeout, int | float) and 0 < self.ray_timeout < float("inf")):
+            raise UsageError(f"--ray-timeout must be a positive number of seconds, got {self.ray_timeout!r}")
 
 
 @dataclass
@@ -113,23 +144,73 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-") or "agent"
 
 
-def results_path(out: Path | str, agent: str, key: str) -> Path:
-    """``OUT/<agent>_<setting key>.jsonl``."""
-    return Path(out) / f"{_safe(agent)}_{key}.jsonl"
+def results_path(out: Path | str, agent: str, key: str, episode_range: tuple[int, int] | None = None) -> Path:
+    """``OUT/<agent>_<setting key>.jsonl``; a shard: ``OUT/<agent>_<setting key>_ep<A>-<B>.jsonl``."""
+    shard = "" if episode_range is None else f"_ep{episode_range[0]}-{episode_range[1]}"
+    return Path(out) / f"{_safe(agent)}_{key}{shard}.jsonl"
+
+
+def parse_episode_range(text: str) -> tuple[int, int]:
+    """``A:B`` (episodes A to B-1 of the setting's list, as a Python slice) as ``(A, B)``."""
+    a, sep, b = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        lo, hi = int(a) if a.strip() else 0, int(b)
+    except ValueError:
+        raise UsageError(f"--episode-range expects A:B (episodes A to B-1, e.g. 0:25), got {text!r}") from None
+    return lo, hi
+
+
+def check_episode_range(episode_range: tuple[int, int] | None, episodes: int) -> tuple[int, int] | None:
+    """``episode_range`` checked against ``--episodes`` (None: every episode, not a shard)."""
+    if episode_range is None:
+        return None
+    lo, hi = episode_range
+    if not 0 <= lo < hi <= episodes:
+        raise UsageError(f"--episode-range {lo}:{hi} must satisfy 0 <= A < B <= --episodes ({episodes}); "
+                         f"e.g. 0:{(episodes + 1) // 2} and {(episodes + 1) // 2}:{episodes} for two shards")
+    if (lo, hi) == (0, episodes):
+        return None  # the whole list: an ordinary run
+    return lo, hi
 
 
 def _concurrency_reason(executor) -> str | None:
     if executor.mode == "processes":
         return (f"episodes ran concurrently in {executor.workers} worker processes, so per-episode energy "
-                "cannot be separated; the segment record has the whole run's energy")
+                "cannot be separated; the segment record has the whole run's energy (reports divide it "
+                "over the segment's episodes: run share)")
     if executor.mode == "ray":
         return (f"episodes ran on Ray ({executor.address}), so per-episode energy cannot be separated; "
-                "the segment record has this machine's energy only")
+                "the segment record has this machine's energy only (reports divide it over the segment's "
+                "episodes: run share)")
     return None
 
 
-def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
-    """Run (or resume) one agent on one setting; see the module docstring."""
+@dataclass
+class PreparedRun:
+    """A run checked end to end before any episode: agent, episode list, header and results file."""
+
+    opts: RunOptions
+    ref: AgentRef
+    label: str
+    key: str
+    specs: list[EpisodeSpec]  # the setting's whole episode list (``--episodes``)
+    episode_range: tuple[int, int]  # the indices this run is for: ``--episode-range``, else all
+    header: dict[str, Any]
+    path: Path
+    worker_cfg: WorkerConfig
+    existing: ResultsFile | None  # the file to resume, None: a new one
+
+
+def prepare_run(opts: RunOptions) -> PreparedRun:
+    """Resolve and check everything of a run without running or writing anything.
+
+    Raises what the run would raise before its first episode: an unknown or unavailable
+    agent, a bad setting, start, protocol or range, and a results file that exists
+    without ``--resume``/``--overwrite`` or cannot be resumed (another version, protocol
+    or header).
+    """
     ref = resolve_agent(opts.agent, opts.agent_options)
     reason = ref.availability()
     if reason is not None:
@@ -140,6 +221,7 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
     key = setting_key(setting.name, start)
     protocol = get_protocol(opts.protocol)
     specs = episode_specs(setting, start, opts.episodes, opts.seed, protocol)
+    shard = check_episode_range(opts.episode_range, opts.episodes)
     env_cfg = EnvConfig.for_agent(setting, req, opts.camera_size, opts.no_progress_limit, protocol)
     limits = EpisodeLimits(opts.max_steps, opts.max_seconds)
     label = ref.label()
@@ -147,30 +229,46 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
         agent={**ref.to_dict(), "label": label, **req.to_dict()},
         setting={**setting.to_dict(), "start": start}, key=key, env=env_cfg.to_dict(),
         limits=limits.to_dict(), base_seed=opts.seed, specs=specs, protocol=protocol.to_dict(),
+        episode_range=shard,
     )
-    path = results_path(opts.out, ref.name, key)
-    writer = ResultsWriter(path, header, resume=opts.resume, overwrite=opts.overwrite)
+    path = results_path(opts.out, ref.name, key, shard)
+    existing = check_results_file(path, header, resume=opts.resume, overwrite=opts.overwrite, specs=specs)
+    worker_cfg = WorkerConfig(
+        ref, env_cfg, limits, video_dir=str(Path(opts.out) / "videos"),
+        video_episodes=frozenset(range(min(opts.video, len(specs)))), video_prefix=f"{_safe(ref.name)}_{key}_ep",
+    )
+    return PreparedRun(opts, ref, label, key, specs, shard or (0, len(specs)), header, path, worker_cfg, existing)
+
+
+def run_benchmark(opts: RunOptions | PreparedRun, energy: EnergySession) -> RunSummary:
+    """Run (or resume) one agent on one setting; see the module docstring.
+
+    ``opts`` may be a :class:`PreparedRun` (from :func:`prepare_run`, so that several runs
+    are checked before the first one starts).
+    """
+    prep = opts if isinstance(opts, PreparedRun) else prepare_run(opts)
+    opts = prep.opts
+    ref, label, key, path = prep.ref, prep.label, prep.key, prep.path
+    writer = ResultsWriter(path, prep.header, resume=opts.resume, overwrite=opts.overwrite, specs=prep.specs)
     done = writer.done
-    todo = [s for s in specs if s.index not in done]
+    a, b = prep.episode_range
+    todo = [s for s in prep.specs[a:b] if s.index not in done]
     old_rows = writer.existing.episodes if writer.existing else []
     successes = sum(bool(r["success"]) for r in old_rows)
     terminations: dict[str, int] = {}
     _count(old_rows, terminations)
     old_error = next((m for r in old_rows if (m := _error_message(r))), None)
-    worker_cfg = WorkerConfig(
-        ref, env_cfg, limits, video_dir=str(Path(opts.out) / "videos"),
-        video_episodes=frozenset(range(min(opts.video, len(specs)))), video_prefix=f"{_safe(ref.name)}_{key}_ep",
-    )
+    worker_cfg = prep.worker_cfg
     if not todo:
         writer.close()
         return RunSummary(path, label, key, len(done), 0, successes, "completed", terminations, 0, old_error)
 
     executor = make_executor(worker_cfg, workers=opts.workers, ray_address=opts.ray,
-                             energy=energy if energy.available else None)
+                             energy=energy if energy.available else None, ray_timeout_s=opts.ray_timeout)
     per_episode_reason = _concurrency_reason(executor) or energy.reason or "energy not measured"
     from tqdm import tqdm
 
-    bar = tqdm(total=len(specs), initial=len(done), desc=f"{ref.name} {key}", unit="ep",
+    bar = tqdm(total=b - a, initial=len(done), desc=f"{ref.name} {key}", unit="ep",
                disable=not opts.progress, dynamic_ncols=True)
     segment_window = f"segment-{ref.name}-{key}-{time.monotonic_ns()}"
     energy.begin(segment_window)
@@ -182,9 +280,12 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
         # Serial runs step the simulator in this process: defer Ctrl-C to a safe point. With
         # workers the main thread only waits for rows, and Ctrl-C must stop that wait at once.
         with deferred_sigint() if executor.mode == "serial" else nullcontext(), executor:
+            concurrency = {"mode": executor.mode, "workers": executor.workers,
+                           "cpus": os.cpu_count() if executor.mode != "ray" else None}
             for row in executor.run(todo):
                 if "energy" not in row:
                     row["energy"] = energy_unavailable(per_episode_reason)
+                row["concurrency"] = concurrency
                 writer.write(row)
                 ran.append(row["episode"])
                 successes += bool(row["success"])
@@ -208,6 +309,8 @@ def run_benchmark(opts: RunOptions, energy: EnergySession) -> RunSummary:
             "energy": summarise_window(result) if result is not None else energy_unavailable(energy.reason or "not measured"),
             "power_trace": energy.power_trace(result.start_s, result.start_s + result.duration_s) if result is not None else {},
         }
+        if writer.extended_from is not None:
+            segment["extended_from"] = writer.extended_from  # --resume with a larger --episodes
         if ran or status != "failed":
             writer.write(segment)
         writer.close()

@@ -26,10 +26,18 @@ from pathlib import Path
 
 from hanoi_env.benchmark.agents import installed_agents, resolve_agent
 from hanoi_env.benchmark.energy import open_energy
-from hanoi_env.benchmark.errors import BenchmarkError, UnknownAgentError
+from hanoi_env.benchmark.errors import BenchmarkError, UnknownAgentError, UsageError
+from hanoi_env.benchmark.parallel import DEFAULT_RAY_TIMEOUT_S, check_ray_address
+from hanoi_env.benchmark.plans import load_plans
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, get_protocol
-from hanoi_env.benchmark.report import write_report
-from hanoi_env.benchmark.session import RunOptions, RunSummary, run_benchmark
+from hanoi_env.benchmark.report import check_training, write_report
+from hanoi_env.benchmark.session import (
+    RunOptions,
+    RunSummary,
+    check_out_dir,
+    prepare_run,
+    run_benchmark,
+)
 from hanoi_env.benchmark.settings import SETTINGS, episode_specs, get_setting
 from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
 
@@ -98,19 +106,22 @@ def demo(out: Path, *, agent: str | None = None, setting: str = "hanoi3", episod
         agent, skipped = best_agent()
         for s in skipped:
             print(f"(skipped {s})")
+    check_out_dir(out)
+    prep = prepare_run(RunOptions(agent=agent, setting=setting, episodes=episodes, seed=seed, out=out / "results",
+                                  overwrite=True, video=video, progress=progress, protocol=protocol))
     print(f"hanoi-bench demo: agent {agent!r} on {setting}, {episodes} episode(s), {video} recorded, "
           f"{protocol} protocol")
     for path in save_start_frames(out, setting, seed, protocol):
         print(f"start frame: {path}")
     with open_energy(energy) as session:
-        if session.available:
+        if session.available and idle_seconds > 0:
             print(f"measuring idle power for {idle_seconds:g} s ...")
             session.measure_idle(idle_seconds)
+        elif session.available:
+            print("energy: no idle baseline (--idle-seconds 0)")
         else:
             print(f"energy: {session.reason}")
-        summary = run_benchmark(RunOptions(agent=agent, setting=setting, episodes=episodes, seed=seed,
-                                           out=out / "results", overwrite=True, video=video,
-                                           progress=progress, protocol=protocol), session)
+        summary = run_benchmark(prep, session)
     rep = write_report([summary.path], out / "report",
                        title=f"hanoi-bench demo: {summary.label} on {setting} ({protocol} protocol)")
     print()
@@ -130,7 +141,8 @@ def reproduce(out_md: Path, *, results_dir: Path, agents: Sequence[str] | None =
               settings: Sequence[str] | None = None, start: str = "tower", episodes: int = 50, seed: int = 0,
               workers: int = 1, ray: str | None = None, video: int = 0, idle_seconds: float = 30.0,
               training: Sequence[tuple[str, Path]] = (), plans: Sequence[Path] = (), energy: bool = True,
-              progress: bool = True, command: str | None = None, protocol: str = DEFAULT_PROTOCOL) -> Path:
+              progress: bool = True, command: str | None = None, protocol: str = DEFAULT_PROTOCOL,
+              ray_timeout: float = DEFAULT_RAY_TIMEOUT_S) -> Path:
     """Run the full protocol (resuming what exists) and write ``out_md``; see the module docstring."""
     chosen_protocol = get_protocol(protocol)
     names = list(agents) if agents else list(installed_agents())
@@ -144,18 +156,32 @@ def reproduce(out_md: Path, *, results_dir: Path, agents: Sequence[str] | None =
     setting_names = list(settings) if settings else list(SETTINGS)
     for s in setting_names:
         get_setting(s)
+    # Everything that could fail after the episodes is checked before the first one: the
+    # outputs, the training and plans files, and every results file to resume.
+    out_md = Path(out_md)
+    files_dir = out_md.parent / f"{out_md.stem}_files"
+    if out_md.is_dir():
+        raise UsageError(f"--out {out_md} is a folder; --out names the Markdown file to write (e.g. docs/RESULTS.md)")
+    check_out_dir(out_md.parent)
+    check_out_dir(files_dir, "--out's files folder")
+    check_out_dir(results_dir, "--results")
+    if training:
+        check_training(training)
+    plan_records = load_plans(plans) if plans else []
+    prepared = [prepare_run(RunOptions(
+        agent=name, setting=s, start=start, episodes=episodes, seed=seed, out=results_dir, resume=True,
+        workers=workers, ray=ray, ray_timeout=ray_timeout, video=video, progress=progress,
+        protocol=chosen_protocol)) for name in chosen for s in setting_names]
+    if ray:
+        check_ray_address(ray, ray_timeout)
     started = datetime.now(UTC)
     summaries: list[RunSummary] = []
     with open_energy(energy) as session:
-        if session.available:
+        if session.available and idle_seconds > 0:
+            print(f"measuring idle power for {idle_seconds:g} s (keep the machine quiet) ...", file=sys.stderr)
             session.measure_idle(idle_seconds)
-        for name in chosen:
-            for s in setting_names:
-                summaries.append(run_benchmark(RunOptions(
-                    agent=name, setting=s, start=start, episodes=episodes, seed=seed, out=results_dir,
-                    resume=True, workers=workers, ray=ray, video=video, progress=progress,
-                    protocol=chosen_protocol), session))
-    files_dir = out_md.parent / f"{out_md.stem}_files"
+        for prep in prepared:
+            summaries.append(run_benchmark(prep, session))
     rep = write_report([s.path for s in summaries], files_dir, training=training, paper=True,
                        title="hanoi-bench results")
     parts = [
@@ -175,9 +201,9 @@ def reproduce(out_md: Path, *, results_dir: Path, agents: Sequence[str] | None =
     if training:
         parts.append("Training energy: " + ", ".join(f"{label} = `{p}`" for label, p in training) + "\n")
     if plans:
-        from hanoi_env.benchmark.plans import cost_table, evaluate, load_plans, quality_table
+        from hanoi_env.benchmark.plans import cost_table, evaluate, quality_table
 
-        records = load_plans(plans)
+        records = plan_records
         verdicts = evaluate(records)
         t3, t3_records = quality_table(verdicts, paper=True)
         parts.append(to_markdown(t3))
