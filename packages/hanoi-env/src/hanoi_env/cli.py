@@ -38,8 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--n-blocks", type=int_at_least(1), default=3)
     c.add_argument("--prompt", default=None, help='one prompt for every frame, e.g. "Play Towers of Hanoi"')
-    c.add_argument("--video", action=argparse.BooleanOptionalAction, default=True,
-                   help="encode camera streams as video (default) or store PNG frames in parquet")
+    c.add_argument("--video", action=argparse.BooleanOptionalAction, default=None,
+                   help="encode camera streams as AV1 video or store lossless PNG frames in parquet "
+                        "(default: the preset's, video for vla-300, PNG for nsm-50)")
     g = c.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue an interrupted collection")
     g.add_argument("--overwrite", action="store_true", help="delete an existing output directory first")

@@ -4,6 +4,8 @@
     nsm-agent plan --domain domain.pddl --problem problem.pddl [--planner auto] [--search S]
     nsm-agent ground --model DIR --state state.json [--goal goal.json] [--out problem.pddl]
     nsm-agent planners
+    nsm-agent train --dataset DIR --out MODEL_DIR [--resume | --overwrite] [--seed S]
+    nsm-agent run [--model MODEL_DIR] [--setting hanoi3] [--episodes N]   (needs hanoi-env)
 
 Errors are reported on one line (``nsm-agent: error: ...``) with exit code 1.
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -58,7 +61,47 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--out", type=Path, help="write the problem here (default: stdout)")
 
     sub.add_parser("planners", help="list the planners installed here and their searches")
+
+    t = sub.add_parser("train", help="train a complete NSM model (domain, perception, skills) from an NSM collection")
+    t.add_argument("--dataset", required=True, type=Path, help="a hanoi-env nsm-50 collection directory")
+    t.add_argument("--out", required=True, type=Path, help="model directory to write")
+    mode = t.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true", help="continue an interrupted training in --out")
+    mode.add_argument("--overwrite", action="store_true", help="delete --out first")
+    t.add_argument("--seed", type=_non_negative, default=0)
+    t.add_argument("--iterations", type=_positive, default=None, help="diffusion training iterations per sub-step")
+    t.add_argument("--planner", default="auto", choices=["auto", *PLANNERS])
+    t.add_argument("--no-energy", action="store_true", help="do not measure energy (energy-meter)")
+    t.add_argument("--no-bars", action="store_true", help="no progress bars")
+
+    r = sub.add_parser("run", help="quick check: run the NSM agent through hanoi-bench (needs hanoi-env)")
+    r.add_argument("--model", type=Path, default=None, help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
+    r.add_argument("--setting", default="hanoi3", help="move, hanoi3, hanoi4, hanoi5 or a comma list (default hanoi3)")
+    r.add_argument("--episodes", type=_positive, default=3)
+    r.add_argument("--seed", type=_non_negative, default=0)
+    r.add_argument("--out", type=Path, default=Path("results/nsm-agent-run"))
+    r.add_argument("--video", type=_non_negative, default=0, help="record the first K episodes to MP4")
     return parser
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _non_negative(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
 
 
 def _objects(path: Path) -> dict:
@@ -135,12 +178,59 @@ def _planners(_: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from nsm_agent.training import TrainConfig, train
+
+    config = TrainConfig(seed=args.seed, planner=args.planner)
+    if args.iterations is not None:
+        config = replace(config, skills=replace(config.skills, iterations=args.iterations))
+    t0 = time.perf_counter()
+    manifest = train(args.dataset, args.out, config, resume=args.resume, overwrite=args.overwrite,
+                     progress=not args.no_bars, measure_energy=not args.no_energy)
+    stages = ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in manifest["stages"].items())
+    print(f"trained {args.out} in {time.perf_counter() - t0:.0f} s ({stages}); manifest: {args.out / 'manifest.json'}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Episodes through hanoi-bench, in a subprocess: nsm-agent never imports hanoi-env."""
+    import shutil
+    import subprocess
+
+    from nsm_agent.model import read_manifest, resolve_model_dir
+
+    exe = Path(sys.executable).with_name("hanoi-bench")
+    bench = str(exe) if exe.exists() else shutil.which("hanoi-bench")
+    if bench is None:
+        raise RunError("`nsm-agent run` needs hanoi-env, which provides the environment and hanoi-bench: "
+                       "pip install hanoi-env (nsm-agent alone learns domains, grounds and plans)")
+    model = resolve_model_dir(args.model).resolve()
+    read_manifest(model)  # a clear error now rather than from inside the harness
+    cmd = [bench, "run", "--agent", "nsm", "--agent-opt", f"model={json.dumps(str(model))}",
+           "--setting", args.setting, "--episodes", str(args.episodes), "--seed", str(args.seed),
+           "--out", str(args.out), "--overwrite", "--no-energy", "--idle-seconds", "0"]
+    if args.video:
+        cmd += ["--video", str(args.video)]
+    print("+ " + " ".join(cmd), file=sys.stderr)
+    return subprocess.call(cmd)
+
+
+class RunError(RuntimeError):
+    """``nsm-agent run`` cannot start (hanoi-env missing)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from nsm_agent.model import ModelError
+    from nsm_agent.training import TrainingError
+
     args = _parser().parse_args(argv)
-    handlers = {"learn-domain": _learn, "plan": _plan, "ground": _ground, "planners": _planners}
+    handlers = {"learn-domain": _learn, "plan": _plan, "ground": _ground, "planners": _planners,
+                "train": _train, "run": _run}
     try:
         return handlers[args.command](args)
-    except ERRORS as exc:
+    except (*ERRORS, ModelError, TrainingError, RunError) as exc:
         message = str(exc).splitlines()
         print(f"nsm-agent: error: {message[0] if message else type(exc).__name__}", file=sys.stderr)
         for line in message[1:]:

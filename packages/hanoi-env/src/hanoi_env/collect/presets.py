@@ -64,9 +64,14 @@ def _nsm_50(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
 
 
 PRESETS = {
-    "vla-300": {"episodes": 300, "build": _vla_300, "node_transitions": False, "labels": False},
-    # per-frame ground-truth block poses as training labels for the NSM's perception
-    "nsm-50": {"episodes": 50, "build": _nsm_50, "node_transitions": True, "labels": True},
+    "vla-300": {"episodes": 300, "build": _vla_300, "node_transitions": False, "labels": False, "complete": False,
+                "video": True},
+    # per-frame ground-truth block poses as training labels for the NSM's perception;
+    # "complete": each demonstration runs to the end of the expert's release and retract;
+    # "video": False: lossless PNG frames, because perception trained on AV1 frames (crf 30,
+    # yuv420) misplaces blocks seen in raw renders by up to 17 mm (blob features shift)
+    "nsm-50": {"episodes": 50, "build": _nsm_50, "node_transitions": True, "labels": True, "complete": True,
+               "video": False},
 }
 
 

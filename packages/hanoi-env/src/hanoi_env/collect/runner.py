@@ -19,11 +19,15 @@ columns mean, see ``hanoi_env.collect.writer``):
 
 - 1: ``observation.state[3:6]`` was the grip site's orientation as axis-angle with the
   quaternion's sign flipped to ``w >= 0`` (angle in [0, pi]).
-- 2 (current): ``observation.state[3:6]`` is robosuite's ``robot0_eef_quat`` (the hand
+- 2: ``observation.state[3:6]`` is robosuite's ``robot0_eef_quat`` (the hand
   body) through robosuite's ``quat2axisangle``, no sign flip (angle in [0, 2 pi], about
   (3.14, 0, 0.2) at the start). The environment's dynamics changed too (OSC torques at
   every physics substep, robosuite's initial joint noise, settling steps in every reset),
   so the same spec gives other trajectories, actions and frames.
+- 3 (current): nsm presets record whole demonstrations: an episode no longer stops at the
+  step the environment reports success (mid-release) but goes on through the expert's
+  release, retract to the transit height and settle steps, so the skills learn the whole
+  release sub-step and how a move ends. vla-300 episodes are unchanged.
 
 Datasets of different versions must not be mixed: ``--resume`` on another version, and
 :func:`read_manifest` (``hanoi-env show`` / ``stats``), refuse it, naming both versions.
@@ -49,7 +53,7 @@ NODE_FILE = "node_transitions.json"
 MAX_ATTEMPT_STEPS_PER_MOVE = 600
 FORMAT = "hanoi-collection"
 # Bump when a column's meaning or the environment's dynamics change (module docstring).
-VERSION = 2
+VERSION = 3
 
 
 class CollectionError(ValueError):
@@ -134,8 +138,13 @@ def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> li
     return []
 
 
-def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None) -> tuple[bool, dict]:
-    """One demonstration, frames streamed into the writer's episode buffer."""
+def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None, complete: bool = False) -> tuple[bool, dict]:
+    """One demonstration, frames streamed into the writer's episode buffer.
+
+    With ``complete``, a successful episode goes on after the environment reports success
+    until the expert's program ends (release, retract, settle); the episode then counts
+    as a success only if the environment still reports it at the last step.
+    """
     from hanoi_env.expert import ScriptedExpert
     from hanoi_env.task import Configuration
 
@@ -159,7 +168,7 @@ def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None) -> t
                          symbolic.state_vector(block_order), grasped=env.unwrapped.grasped_blocks())
         obs, _, terminated, truncated, step_info = env.step(action)
         steps += 1
-        if terminated or truncated:
+        if truncated or (terminated and not (complete and step_info.get("success"))):
             break
     success = bool(step_info.get("success")) and not step_info.get("violation")
     record = {
@@ -186,7 +195,7 @@ def collect(
     seed: int = 0,
     n_blocks: int = 3,
     prompt: str | None = None,
-    video: bool = True,
+    video: bool | None = None,
     resume: bool = False,
     overwrite: bool = False,
     max_attempts: int = 3,
@@ -204,6 +213,8 @@ def collect(
     if max_attempts < 1:
         raise CollectionError("max_attempts must be at least 1")
     specs = episode_specs(preset, episodes, seed, n_blocks)
+    if video is None:
+        video = bool(PRESETS[preset].get("video", True))
     out = Path(out)
     manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video)
     records = _prepare_dir(out, manifest, resume, overwrite)
@@ -247,7 +258,8 @@ def collect(
             for attempt in range(max_attempts):
                 attempt_spec = spec if attempt == 0 else EpisodeSpec(
                     spec.index, spec.kind, spec.block_ids, spec.initial, spec.goal, spec.reset_seed + 7919 * attempt)
-                ok, rec = _run_expert_episode(env, attempt_spec, writer, prompt)
+                ok, rec = _run_expert_episode(env, attempt_spec, writer, prompt,
+                                               complete=PRESETS[preset].get("complete", False))
                 if ok:
                     break
                 writer.discard_episode()

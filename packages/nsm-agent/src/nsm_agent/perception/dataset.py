@@ -5,8 +5,11 @@ depend on hanoi-env, LeRobot pins an older torch, and decoding each episode's vi
 in order, is far faster than LeRobot's per-item seeking for a pass over every frame.
 Layout (``hanoi_env/collect/writer.py``'s docstring): ``data/*/*.parquet`` rows with
 ``observation.state``, ``label.block_pos`` (15,), ``label.block_present`` (5,),
-``label.block_grasped`` (5,); ``videos/<key>/chunk-*/file-*.mp4`` located per episode by
-``meta/episodes``; the block catalogue in ``hanoi_collection.json``.
+``label.block_grasped`` (5,); camera frames either as lossless PNG images in the parquet
+rows (``image`` features: the nsm-50 default, what perception should train on, since the
+agent sees raw renders) or as ``videos/<key>/chunk-*/file-*.mp4`` located per episode by
+``meta/episodes`` (``video`` features: lossy AV1, readable but a worse training source);
+the block catalogue in ``hanoi_collection.json``.
 """
 
 from __future__ import annotations
@@ -58,9 +61,12 @@ class NSMDataset:
                 f"{self.root} has no perception labels {missing}: collect it with an NSM preset "
                 "(hanoi-env collect --preset nsm-50), which writes them"
             )
+        self.storage = {}
         for key in IMAGE_KEYS.values():
-            if self.info["features"].get(key, {}).get("dtype") != "video":
-                raise DatasetError(f"{self.root}: {key} must be stored as video (collect without --no-video)")
+            dtype = self.info["features"].get(key, {}).get("dtype")
+            if dtype not in ("video", "image"):
+                raise DatasetError(f"{self.root}: camera stream {key} missing (dtype {dtype!r}; expected image or video)")
+            self.storage[key] = dtype
         self.manifest = json.loads(manifest.read_text()) if manifest.exists() else {}
         if "blocks" not in self.manifest:
             raise DatasetError(f"{manifest} lacks the block catalogue ('blocks'): re-collect with a newer hanoi-env")
@@ -95,12 +101,29 @@ class NSMDataset:
                 frames.append(frame.to_ndarray(format="rgb24"))
         return np.stack(frames)
 
+    def _images(self, ep, key: str) -> np.ndarray:
+        import cv2
+        import pyarrow.parquet as pq
+
+        index = int(ep["episode_index"])
+        path = self.root / self.info["data_path"].format(chunk_index=int(ep["data/chunk_index"]),
+                                                          file_index=int(ep["data/file_index"]))
+        table = pq.read_table(path, columns=["frame_index", key], filters=[("episode_index", "=", index)])
+        order = np.argsort(table.column("frame_index").to_numpy())
+        cells = table.column(key).to_pylist()
+        out = []
+        for cell in (cells[k] for k in order):
+            img = cv2.imdecode(np.frombuffer(cell["bytes"], np.uint8), cv2.IMREAD_COLOR)
+            out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+        return np.stack(out)
+
     def episode(self, i: int) -> EpisodeFrames:
         """Decode episode ``i`` (both videos) with its per-frame labels."""
         ep = self.episodes.iloc[i]
         rows = self._frames[self._frames["episode_index"] == int(ep["episode_index"])].sort_values("frame_index")
         n = len(rows)
-        views = {name: self._video(ep, key) for name, key in IMAGE_KEYS.items()}
+        views = {name: self._video(ep, key) if self.storage[key] == "video" else self._images(ep, key)
+                 for name, key in IMAGE_KEYS.items()}
         for name, v in views.items():
             if len(v) < n:
                 raise DatasetError(f"episode {i}: {name} video holds {len(v)} frames for {n} rows")

@@ -1,0 +1,230 @@
+"""The neuro-symbolic agent: perceive, ground, plan, and execute learned skills.
+
+At reset it perceives every block of the task from the two cameras, grounds the start
+(perceived poses) and the goal (the reset info's configuration stacked on the areas)
+with the learned domain's predicates, and plans. Each plan step is one learned operator,
+executed as four diffusion sub-policies (reach-pick, grasp, reach-place, release) whose
+learned terminations hand over to the next. After a grasp it checks that the block came
+along (else it tries the operator again); after each operator it re-perceives, checks
+that the rest of the plan still reaches the goal from the perceived state, and replans
+from perception when it does not (a dropped or pushed block). The plan and every replan
+are in :meth:`NSMAgent.episode_record`, which the harness stores in the episode row.
+
+It sees what a VLA sees: both 256x256 images, ``state`` (8,) and the reset info's task
+(``blocks``, ``goal``); never privileged poses or the detector.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from nsm_agent.model import ModelError, NSMModel, read_manifest, resolve_model_dir
+from nsm_agent.skills.demonstrations import SUBSTEPS
+from nsm_agent.skills.features import skill_features
+from nsm_agent.world import block_name, configuration_poses, object_poses, top_of
+
+__all__ = ["AgentFailure", "NSMAgent", "PerceptionError"]
+
+HOLD = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
+
+
+class AgentFailure(RuntimeError):
+    """The episode cannot go on (its message is the reason the harness records)."""
+
+
+class PerceptionError(AgentFailure):
+    """A block of the task that neither camera shows."""
+
+
+class NSMAgent:
+    """Learned PDDL domain + planner + perception + diffusion skills (see the module docstring).
+
+    Options (``hanoi-bench run --agent nsm --agent-opt KEY=VALUE``): ``model`` (a model
+    directory; default ``$NSM_AGENT_MODEL`` or the shipped one), ``planner`` (``auto``,
+    ``fast-downward``, ``pyperplan``, ``metric-ff``), ``seed``, ``substep_timeout`` (control
+    steps before a sub-step counts as failed), ``max_recoveries`` (replans and retries per
+    episode before it gives up), ``median_window`` (frames in each block's position median).
+    """
+
+    privileged = False
+    cameras: tuple[str, ...] = ("agentview_image", "wrist_image")
+    planner_guided = False
+    label = "nsm"
+
+    def __init__(self, model: str | None = None, planner: str = "auto", seed: int = 0,
+                 substep_timeout: int = 300, max_recoveries: int = 10, median_window: int = 5):
+        from nsm_agent.skills.library import SkillExecutor
+
+        for name, value, low in (("seed", seed, 0), ("substep_timeout", substep_timeout, 1),
+                                 ("max_recoveries", max_recoveries, 0), ("median_window", median_window, 1)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"nsm agent: {name} must be an integer >= {low}, got {value!r}")
+        self.median_window = median_window
+        self.model = NSMModel.load(model)
+        self.planner = planner
+        self.seed = seed
+        self.substep_timeout = substep_timeout
+        self.max_recoveries = max_recoveries
+        self.executor = SkillExecutor(self.model.skills, seed)
+        self.table_z = float(np.mean([a["position"][2] for a in self.model.areas.values()]))
+        self._record: dict[str, Any] = {}
+
+    @staticmethod
+    def availability(model: str | None = None) -> str | None:
+        try:
+            import diffusers  # noqa: F401
+            import safetensors  # noqa: F401
+            import torch  # noqa: F401
+        except ImportError as err:
+            return f"the NSM skills need torch, diffusers and safetensors: pip install 'nsm-agent[skills]' ({err})"
+        try:
+            read_manifest(resolve_model_dir(model))
+        except ModelError as err:
+            return f"{err} (or pass --agent-opt model=DIR, or set NSM_AGENT_MODEL)"
+        return None
+
+    # -- episode ---------------------------------------------------------------------------
+    def reset(self, observation: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> None:
+        self.blocks = {int(b["id"]): b for b in info["blocks"]}
+        self.half = {b: float(spec["half_size"]) for b, spec in self.blocks.items()}
+        self.positions: dict[int, np.ndarray] = {}
+        self._estimates: dict[int, list[np.ndarray]] = {}
+        self.t = 0
+        self.recoveries = 0
+        self.executor.reseed(self.seed * 1_000_003 + int(info.get("episode_seed", 0)))
+        self._record = {"plans": [], "events": []}
+        goal_poses = configuration_poses(info["goal"], self.half, self.model.areas)
+        self.goal_facts = self.model.domain.ground_goal(goal_poses)
+        self._perceive(observation, require_all=True)
+        self.done = False
+        self._replan("start")
+
+    def episode_record(self) -> dict[str, Any]:
+        """The plans (with the step and reason of each replan) and recovery events of the episode."""
+        return self._record
+
+    def act(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
+        self.t += 1
+        self._perceive(observation)
+        if self.done:
+            return HOLD.copy()
+        action = self.executor.step(self._features(observation["state"]))
+        while action is None:  # the sub-step's termination fired: hand over
+            self._advance(observation)
+            if self.done:
+                return HOLD.copy()
+            action = self.executor.step(self._features(observation["state"]))
+        if self.executor.steps > self.substep_timeout:
+            self._recover(observation, f"{self.executor.substep} did not terminate in {self.substep_timeout} steps")
+            return HOLD.copy()
+        return action
+
+    # -- perception and symbols ------------------------------------------------------------------
+    def _perceive(self, obs: Mapping[str, np.ndarray], require_all: bool = False) -> None:
+        """Update block positions: the per-axis median of the last few estimates of each block.
+
+        A block at rest does not move, and single frames can be wrong where the gripper
+        hides a block from one camera; the median of a short window drops such outliers
+        at a lag of a couple of frames, which a block carried at the arm's speed tolerates.
+        """
+        seen = self.model.perception.perceive(obs["agentview_image"], obs["wrist_image"], obs["state"],
+                                              self.blocks.values())
+        for b, p in seen.items():
+            if p.found:
+                window = self._estimates.setdefault(b, [])
+                window.append(np.asarray(p.position, dtype=np.float64))
+                del window[:-self.median_window]
+                self.positions[b] = np.median(np.array(window), axis=0)
+        if require_all:
+            lost = [b for b in self.blocks if b not in self.positions]
+            if lost:
+                names = ", ".join(f"block {b} ({self.blocks[b]['colour']})" for b in lost)
+                raise PerceptionError(f"perception cannot find {names} in either camera")
+
+    def _poses(self) -> dict[str, dict[str, Any]]:
+        return object_poses(self.positions, self.half, self.model.areas)
+
+    def _problem(self) -> str:
+        poses = self._poses()
+        return self.model.domain.make_problem(self.model.domain.ground_state(poses), self.goal_facts, sorted(poses))
+
+    def _replan(self, reason: str) -> None:
+        from nsm_agent.symbolic.planners import PlannerError
+
+        try:
+            plan = self.model.domain.plan(self._problem(), planner=self.planner)
+        except PlannerError as err:
+            raise AgentFailure(f"planning from the perceived state failed ({reason}): {err}") from err
+        self.plan = list(plan.steps)
+        self.step_index = 0
+        self._record["plans"].append({"step": self.t, "reason": reason, "planner": plan.planner,
+                                      "plan": [str(s) for s in self.plan]})
+        if not self.plan:
+            self.done = True
+            return
+        self._start_operator()
+
+    def _start_operator(self) -> None:
+        roles = self.model.domain.step_objects(self.plan[self.step_index])
+        if roles.moved is None or roles.onto is None:
+            raise AgentFailure(f"the learned action {roles.action} has no moved/onto roles to execute")
+        self.moved = int(roles.moved.removeprefix("block"))
+        self.onto = roles.onto
+        self.executor.start(SUBSTEPS[0])
+
+    def _features(self, state: np.ndarray) -> np.ndarray:
+        moved = self.positions[self.moved]
+        if self.onto in self.model.areas:
+            onto_top = top_of(self.onto, self.model.areas)
+        else:
+            b = int(self.onto.removeprefix("block"))
+            onto_top = self.positions[b] + np.array([0.0, 0.0, self.half[b]])
+        others = [self.positions[b][2] + self.half[b] for b in self.positions if b != self.moved]
+        return skill_features(np.asarray(state, dtype=np.float64), moved, self.half[self.moved], onto_top, others,
+                              self.table_z)
+
+    def _event(self, kind: str, detail: str) -> None:
+        self._record["events"].append({"step": self.t, "event": kind, "detail": detail})
+
+    # -- hand-over between sub-steps -------------------------------------------------------------
+    def _advance(self, obs: Mapping[str, np.ndarray]) -> None:
+        current = self.executor.substep
+        if current == "grasp" and not self._holding(obs):
+            self._recover(obs, f"grasp of {block_name(self.moved)} failed: it is not in the gripper")
+            return
+        if current != SUBSTEPS[-1]:
+            self.executor.start(SUBSTEPS[SUBSTEPS.index(current) + 1])
+            return
+        self.step_index += 1
+        if not self._rest_of_plan_valid():
+            self._recover(obs, "the perceived state left the plan", count=False)
+        elif self.step_index >= len(self.plan):
+            self.done = True
+        else:
+            self._start_operator()
+
+    def _holding(self, obs: Mapping[str, np.ndarray]) -> bool:
+        d = self.positions[self.moved] - np.asarray(obs["state"][:3], dtype=np.float64)
+        return bool(np.hypot(d[0], d[1]) < 0.03 and abs(d[2]) < 0.04)
+
+    def _rest_of_plan_valid(self) -> bool:
+        from nsm_agent.symbolic.planners import InvalidPlanError
+        from nsm_agent.symbolic.planners.validate import validate_plan
+
+        try:
+            validate_plan(self.model.domain.domain_pddl, self._problem(), self.plan[self.step_index:])
+        except InvalidPlanError:
+            return False
+        return True
+
+    def _recover(self, obs: Mapping[str, np.ndarray], why: str, count: bool = True) -> None:
+        self._event("replan", why)
+        if count:
+            self.recoveries += 1
+            if self.recoveries > self.max_recoveries:
+                raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {why}")
+        self._perceive(obs)
+        self._replan(why)

@@ -1,0 +1,77 @@
+"""Skill features: the operator's parameter objects relative to the end effector.
+
+A sub-policy of an operator (say ``move(?b ?from ?to)``) sees the world only through the
+objects its plan step names by their learned roles, the moved block and what it goes
+onto, plus proprioception, so one set of skills serves 3, 4 and 5 blocks:
+
+| name | meaning |
+|---|---|
+| ``moved_dx/dy/dz`` | moved block centre minus the grip site (world frame, metres) |
+| ``onto_dx/dy/dz`` | top centre of what it goes onto (a block's top face, an area's surface) minus the grip site |
+| ``moved_half`` | half size of the moved block (metres) |
+| ``eef_height`` | grip site height above the table |
+| ``clearance`` | grip site height above the highest other block top (or the table): how high the arm is over everything it could hit in transit |
+| ``aperture`` | finger opening, ``state[6] - state[7]`` |
+| ``r00 ... r21`` | first two columns of the hand's rotation matrix (continuous, unlike axis-angle near pi) |
+
+The clearance is a maximum over all blocks, not a parameter: it has the same meaning
+for any number of blocks, and it is what the demonstrator's transit height depends on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["FEATURE_NAMES", "POSITION_FEATURES", "skill_features", "skill_features_batch"]
+
+FEATURE_NAMES: tuple[str, ...] = (
+    "moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "moved_half",
+    "eef_height", "clearance", "aperture", "r00", "r10", "r20", "r01", "r11", "r21",
+)
+# Columns that carry perceived positions (noised during training, as perception errs)
+POSITION_FEATURES: tuple[int, ...] = tuple(
+    FEATURE_NAMES.index(n) for n in ("moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "clearance")
+)
+
+
+def _rotation_columns(rotvec: np.ndarray) -> np.ndarray:
+    """(N, 3) axis-angle -> (N, 6): the first two columns of the rotation matrices (Rodrigues)."""
+    theta = np.linalg.norm(rotvec, axis=1, keepdims=True)
+    safe = np.where(theta < 1e-9, 1.0, theta)
+    k = rotvec / safe
+    kx, ky, kz = k[:, 0], k[:, 1], k[:, 2]
+    c, s = np.cos(theta[:, 0]), np.sin(theta[:, 0])
+    v = 1 - c
+    r00, r10, r20 = c + kx * kx * v, kz * s + kx * ky * v, -ky * s + kx * kz * v
+    r01, r11, r21 = kx * ky * v - kz * s, c + ky * ky * v, kx * s + ky * kz * v
+    return np.stack([r00, r10, r20, r01, r11, r21], axis=1)
+
+
+def skill_features_batch(state: np.ndarray, moved: np.ndarray, moved_half: np.ndarray | float,
+                         onto_top: np.ndarray, highest_other_top: np.ndarray, table_z: float) -> np.ndarray:
+    """Features of N frames: ``state`` (N, 8), block centre ``moved`` (N, 3), ``onto_top`` (N, 3),
+    ``highest_other_top`` (N,) (NaN where no other block), the table height."""
+    state = np.asarray(state, dtype=np.float64).reshape(-1, 8)
+    eef = state[:, :3]
+    n = len(state)
+    half = np.broadcast_to(np.asarray(moved_half, dtype=np.float64), (n,))
+    highest = np.asarray(highest_other_top, dtype=np.float64).reshape(n)
+    obstacle = np.where(np.isnan(highest), table_z, np.maximum(highest, table_z))
+    return np.column_stack([
+        np.asarray(moved, dtype=np.float64).reshape(n, 3) - eef,
+        np.asarray(onto_top, dtype=np.float64).reshape(n, 3) - eef,
+        half,
+        eef[:, 2] - table_z,
+        eef[:, 2] - obstacle,
+        state[:, 6] - state[:, 7],
+        _rotation_columns(state[:, 3:6]),
+    ])
+
+
+def skill_features(state: np.ndarray, moved: np.ndarray, moved_half: float, onto_top: np.ndarray,
+                   other_tops: Sequence[float], table_z: float) -> np.ndarray:
+    """Features of one frame (``other_tops``: top heights of every block but the moved one)."""
+    highest = max(other_tops) if len(other_tops) else np.nan
+    return skill_features_batch(state, moved, moved_half, onto_top, np.array([highest]), table_z)[0]

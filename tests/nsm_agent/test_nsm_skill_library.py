@@ -1,0 +1,158 @@
+"""nsm_agent.skills: features, demonstration cutting, training samples, files, execution."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("diffusers")
+pytest.importorskip("safetensors")
+
+from nsm_agent.skills.demonstrations import (  # noqa: E402
+    SUBSTEPS,
+    Demonstration,
+    DemonstrationSet,
+    segment_boundaries,
+)
+from nsm_agent.skills.features import FEATURE_NAMES, skill_features, skill_features_batch  # noqa: E402
+from nsm_agent.skills.library import SkillExecutor, SkillFileError, SkillLibrary  # noqa: E402
+from nsm_agent.skills.training import (  # noqa: E402
+    SkillTrainingConfig,
+    policy_samples,
+    termination_samples,
+    train_policy,
+    train_termination,
+)
+from nsm_agent.world import configuration_poses, top_of  # noqa: E402
+
+AREAS = {
+    "left": {"kind": "area", "position": [0.0, -0.18, 0.801], "half_size": [0.045, 0.045, 0.0005]},
+    "middle": {"kind": "area", "position": [0.0, 0.02, 0.801], "half_size": [0.045, 0.045, 0.0005]},
+    "right": {"kind": "area", "position": [0.0, 0.22, 0.801], "half_size": [0.045, 0.045, 0.0005]},
+}
+
+
+def test_features_are_relative_to_the_grip_site_and_the_rotation_is_scipys():
+    from scipy.spatial.transform import Rotation
+
+    state = np.array([0.1, 0.2, 1.0, 3.0, 0.1, 0.2, 0.04, -0.04])
+    f = skill_features(state, np.array([0.1, 0.25, 0.85]), 0.025, np.array([0.0, -0.18, 0.801]), [0.9, 0.87], 0.801)
+    named = dict(zip(FEATURE_NAMES, f, strict=True))
+    assert named["moved_dx"] == pytest.approx(0.0) and named["moved_dy"] == pytest.approx(0.05)
+    assert named["moved_dz"] == pytest.approx(-0.15)
+    assert named["onto_dy"] == pytest.approx(-0.38)
+    assert named["eef_height"] == pytest.approx(0.199)
+    assert named["clearance"] == pytest.approx(0.1)  # above the highest other block top, 0.9
+    assert named["aperture"] == pytest.approx(0.08)
+    m = Rotation.from_rotvec(state[3:6]).as_matrix()
+    assert np.allclose(f[-6:], np.r_[m[:, 0], m[:, 1]])
+    # no other block: the clearance is the height above the table
+    g = skill_features_batch(state[None], np.zeros((1, 3)), 0.02, np.zeros((1, 3)), np.array([np.nan]), 0.801)[0]
+    assert g[FEATURE_NAMES.index("clearance")] == pytest.approx(0.199)
+
+
+def test_configuration_poses_stack_blocks_on_their_areas():
+    half = {2: 0.0225, 3: 0.025, 4: 0.0275}
+    poses = configuration_poses({"left": [4, 3], "middle": [], "right": [2]}, half, AREAS)
+    assert poses["block4"]["position"] == pytest.approx([0.0, -0.18, 0.801 + 0.0275])
+    assert poses["block3"]["position"] == pytest.approx([0.0, -0.18, 0.801 + 0.055 + 0.025])
+    assert top_of("block3", poses)[2] == pytest.approx(0.801 + 0.105)
+    assert top_of("right", poses)[2] == pytest.approx(0.801)
+    with pytest.raises(ValueError, match="unknown area"):
+        configuration_poses({"centre": [2]}, half, AREAS)
+
+
+def test_segments_are_runs_of_subtask_and_gripper_sign():
+    sub = np.array([0, 0, 0, 0, 1, 1, 1])
+    grip = np.array([-1, -1, 1, 1, 1, -1, -1.0])
+    assert segment_boundaries(sub, grip) == [((0, -1.0), 0, 2), ((0, 1.0), 2, 4), ((1, 1.0), 4, 5), ((1, -1.0), 5, 7)]
+
+
+def _toy_demos(n: int = 6, seed: int = 0) -> DemonstrationSet:
+    """Reach-like demonstrations: in each sub-step feature 0 goes to zero; feature 1 says which sub-step."""
+    rng = np.random.default_rng(seed)
+    demos = []
+    for ep in range(n):
+        lengths = [12, 8, 12, 10]
+        T = sum(lengths)
+        feats = rng.normal(0, 0.01, (T, len(FEATURE_NAMES)))
+        acts = np.zeros((T, 7))
+        segs, t = {}, 0
+        for k, (name, L) in enumerate(zip(SUBSTEPS, lengths, strict=True)):
+            segs[name] = (t, t + L)
+            dist = np.linspace(0.1, 0.0, L)
+            feats[t:t + L, 0] = dist
+            feats[t:t + L, 1] = k
+            acts[t:t + L, 0] = np.clip(10 * dist, 0, 0.6)
+            acts[t:t + L, 6] = 1.0 if k in (1, 2) else -1.0
+            if name == "release":
+                acts[t + L - 3:t + L, :3] = 0.0  # the arm stands still at the end
+            t += L
+        demos.append(Demonstration(ep, ("move", "block1", "block2", "left"), "block1", "left", feats, acts, segs))
+    return DemonstrationSet(demos, table_z=0.801, areas=AREAS)
+
+
+def test_policy_and_termination_samples_come_from_their_segments():
+    demos = _toy_demos()
+    obs, acts = policy_samples(demos, "grasp", n_obs_steps=4, horizon=16)
+    assert obs.shape == (6 * 8, 4, len(FEATURE_NAMES)) and acts.shape == (6 * 8, 16, 7)
+    assert np.all(acts[..., 6] == 1.0)  # only the grasp segment's frames (gripper closed)
+    _, y = termination_samples(demos, "reach_pick", positives=3)
+    assert y.sum() == 6 * 3 and len(y) == 6 * (12 + 3)
+    _, y = termination_samples(demos, "release", positives=3)
+    assert y.sum() == 6 * 3  # the trailing still frames of the last sub-step
+
+
+def _tiny_library(iterations: int = 60) -> SkillLibrary:
+    demos = _toy_demos()
+    cfg = SkillTrainingConfig(iterations=iterations, batch_size=32, threads=1,
+                              diffusion={"backbone": "mlp", "width": 32, "layers": 1})
+    lib = SkillLibrary()
+    for k, s in enumerate(SUBSTEPS):
+        obs, acts = policy_samples(demos, s, 4, 16)
+        lib.policies[s], _ = train_policy(obs, acts, cfg, seed=k)
+        X, y = termination_samples(demos, s, 3)
+        lib.terminations[s] = train_termination(X, y, cfg, seed=k)
+    return lib
+
+
+def test_library_files_round_trip_and_refuse_other_versions(tmp_path):
+    lib = _tiny_library(10)
+    lib.save(tmp_path / "skills")
+    again = SkillLibrary.load(tmp_path / "skills")
+    for s in SUBSTEPS:
+        a, b = lib.policies[s].state_dict(), again.policies[s].state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a)
+    meta_path = tmp_path / "skills" / "skills.json"
+    meta = json.loads(meta_path.read_text())
+    meta_path.write_text(json.dumps({**meta, "version": 99}))
+    with pytest.raises(SkillFileError, match="version"):
+        SkillLibrary.load(tmp_path / "skills")
+    meta_path.write_text(json.dumps({**meta, "sklearn": "0.0.1"}))
+    with pytest.raises(SkillFileError, match=r"scikit-learn 0\.0\.1"):
+        SkillLibrary.load(tmp_path / "skills")
+    (tmp_path / "skills" / "grasp.safetensors").unlink()
+    with pytest.raises(SkillFileError, match=r"grasp\.safetensors"):
+        SkillLibrary.load(tmp_path / "skills")
+
+
+def test_executor_gives_valid_actions_and_hands_over_when_its_termination_fires():
+    lib = _tiny_library()
+    ex = SkillExecutor(lib, seed=0)
+    ex.start("reach_pick")
+    far = np.zeros(len(FEATURE_NAMES))
+    far[0] = 0.1
+    for _ in range(10):
+        a = ex.step(far)
+        assert a is not None and a.shape == (7,) and a.dtype == np.float32
+        assert np.all(np.abs(a) <= 1.0) and a[6] == -1.0
+    # in the next sub-step's state the termination fires after `confirm` frames
+    there = np.zeros(len(FEATURE_NAMES))
+    there[1] = 1.0
+    outs = [ex.step(there) for _ in range(4)]
+    assert outs[-1] is None
+    with pytest.raises(ValueError, match="valid sub-steps"):
+        ex.start("wave")
