@@ -92,6 +92,30 @@ def test_nsm_preset_has_per_frame_block_labels(nsm_dataset):
         assert np.ptp(pos[carried, moved - 1], axis=0).max() > 0.05
 
 
+def test_nsm_demonstrations_are_whole_and_start_away_from_home(nsm_dataset):
+    """Collection format 3: lossless frames, a seeded arm start, release and retract recorded."""
+    import pandas as pd
+
+    from hanoi_env.collect.runner import ARM_START_HIGH, ARM_START_LOW
+
+    info = json.loads((nsm_dataset / "meta" / "info.json").read_text())
+    assert info["features"]["observation.images.image"]["dtype"] == "image"  # PNG, not lossy video
+    frames = pd.concat(pd.read_parquet(f, columns=["episode_index", "frame_index", "observation.state", "action"])
+                       for f in sorted((nsm_dataset / "data").rglob("*.parquet")))
+    starts = []
+    for ep in range(2):
+        rows = frames[frames["episode_index"] == ep].sort_values("frame_index")
+        state = np.stack(rows["observation.state"].to_numpy())
+        action = np.stack(rows["action"].to_numpy())
+        starts.append(state[0, :3])
+        assert np.all(state[0, :3] >= np.array(ARM_START_LOW) - 0.012)
+        assert np.all(state[0, :3] <= np.array(ARM_START_HIGH) + 0.012)
+        # it ends retracted to the transit height, open, standing still (not mid-release)
+        assert state[-1, 2] > 0.93 and action[-1, 6] == -1.0
+        assert np.abs(action[-5:, :3]).max() < 1e-3
+    assert np.linalg.norm(starts[0] - starts[1]) > 0.01  # seeded per episode, not one pose
+
+
 def test_node_transition_file_matches_the_recorded_states(nsm_dataset):
     data = json.loads((nsm_dataset / "node_transitions.json").read_text())
     assert data["format"] == "hanoi-node-transitions" and data["version"] == 1

@@ -5,7 +5,9 @@ At reset it perceives every block of the task from the two cameras, grounds the 
 with the learned domain's predicates, and plans. Each plan step is one learned operator,
 executed as four diffusion sub-policies (reach-pick, grasp, reach-place, release) whose
 learned terminations hand over to the next. After a grasp it checks that the block came
-along (else it tries the operator again); after each operator it re-perceives, checks
+along; a failed grasp or a sub-step that does not terminate in time is recovered by
+backing off with the release skill (open, rise) and planning again from what it then
+sees. After each operator it re-perceives, checks
 that the rest of the plan still reaches the goal from the perceived state, and replans
 from perception when it does not (a dropped or pushed block). The plan and every replan
 are in :meth:`NSMAgent.episode_record`, which the harness stores in the episode row.
@@ -63,6 +65,9 @@ class NSMAgent:
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"nsm agent: {name} must be an integer >= {low}, got {value!r}")
         self.median_window = median_window
+        import torch
+
+        torch.set_num_threads(1)  # batch-1 inference: more threads only add synchronisation
         self.model = NSMModel.load(model)
         self.planner = planner
         self.seed = seed
@@ -94,6 +99,7 @@ class NSMAgent:
         self._estimates: dict[int, list[np.ndarray]] = {}
         self.t = 0
         self.recoveries = 0
+        self._retreat_reason: str | None = None
         self.executor.reseed(self.seed * 1_000_003 + int(info.get("episode_seed", 0)))
         self._record = {"plans": [], "events": []}
         goal_poses = configuration_poses(info["goal"], self.half, self.model.areas)
@@ -192,6 +198,11 @@ class NSMAgent:
     # -- hand-over between sub-steps -------------------------------------------------------------
     def _advance(self, obs: Mapping[str, np.ndarray]) -> None:
         current = self.executor.substep
+        if self._retreat_reason is not None:  # a recovery's release ended: plan again from what is seen
+            why, self._retreat_reason = self._retreat_reason, None
+            self._perceive(obs)
+            self._replan(why)
+            return
         if current == "grasp" and not self._holding(obs):
             self._recover(obs, f"grasp of {block_name(self.moved)} failed: it is not in the gripper")
             return
@@ -200,7 +211,8 @@ class NSMAgent:
             return
         self.step_index += 1
         if not self._rest_of_plan_valid():
-            self._recover(obs, "the perceived state left the plan", count=False)
+            self._event("replan", "the perceived state left the plan")
+            self._replan("the perceived state left the plan")
         elif self.step_index >= len(self.plan):
             self.done = True
         else:
@@ -220,11 +232,11 @@ class NSMAgent:
             return False
         return True
 
-    def _recover(self, obs: Mapping[str, np.ndarray], why: str, count: bool = True) -> None:
-        self._event("replan", why)
-        if count:
-            self.recoveries += 1
-            if self.recoveries > self.max_recoveries:
-                raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {why}")
-        self._perceive(obs)
-        self._replan(why)
+    def _recover(self, obs: Mapping[str, np.ndarray], why: str) -> None:
+        """A failed sub-step: back off with the release skill (open, rise), then replan."""
+        self._event("recover", why)
+        self.recoveries += 1
+        if self.recoveries > self.max_recoveries:
+            raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {why}")
+        self._retreat_reason = why
+        self.executor.start(SUBSTEPS[-1])

@@ -65,13 +65,14 @@ def _nsm_50(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
 
 PRESETS = {
     "vla-300": {"episodes": 300, "build": _vla_300, "node_transitions": False, "labels": False, "complete": False,
-                "video": True},
+                "video": True, "random_arm_start": False},
     # per-frame ground-truth block poses as training labels for the NSM's perception;
     # "complete": each demonstration runs to the end of the expert's release and retract;
     # "video": False: lossless PNG frames, because perception trained on AV1 frames (crf 30,
     # yuv420) misplaces blocks seen in raw renders by up to 17 mm (blob features shift)
+    # "random_arm_start": each demonstration starts from a seeded arm position over the areas
     "nsm-50": {"episodes": 50, "build": _nsm_50, "node_transitions": True, "labels": True, "complete": True,
-               "video": False},
+               "video": False, "random_arm_start": True},
 }
 
 

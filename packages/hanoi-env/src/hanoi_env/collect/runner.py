@@ -27,7 +27,10 @@ columns mean, see ``hanoi_env.collect.writer``):
 - 3 (current): nsm presets record whole demonstrations: an episode no longer stops at the
   step the environment reports success (mid-release) but goes on through the expert's
   release, retract to the transit height and settle steps, so the skills learn the whole
-  release sub-step and how a move ends. vla-300 episodes are unchanged.
+  release sub-step and how a move ends; and each starts with the arm moved (unrecorded) to
+  a seeded point over the areas (``ARM_START_LOW``/``HIGH``), where the moves of a longer
+  game start, instead of the home pose only. nsm presets store lossless PNG frames by
+  default. vla-300 episodes are unchanged.
 
 Datasets of different versions must not be mixed: ``--resume`` on another version, and
 :func:`read_manifest` (``hanoi-env show`` / ``stats``), refuse it, naming both versions.
@@ -138,17 +141,44 @@ def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> li
     return []
 
 
-def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None, complete: bool = False) -> tuple[bool, dict]:
+# Box the arm is sent to before an nsm demonstration starts (grip site, world frame, metres):
+# over all three areas at transit heights, where a move of a longer game begins.
+ARM_START_LOW = (-0.08, -0.24, 0.96)
+ARM_START_HIGH = (0.08, 0.26, 1.04)
+
+
+def _move_arm_to_random_start(env, obs, seed: int, max_steps: int = 80):
+    """Drive the grip site to a seeded point of the start box (open gripper); not recorded."""
+    import numpy as np
+
+    target = np.random.default_rng([seed, 1]).uniform(ARM_START_LOW, ARM_START_HIGH)
+    for _ in range(max_steps):
+        err = target - np.asarray(obs["state"][:3], dtype=np.float64)
+        if np.linalg.norm(err) < 0.01:
+            break
+        action = np.zeros(7)
+        action[:3] = np.clip(12.0 * err, -0.6, 0.6)
+        action[6] = -1.0
+        obs, *_ = env.step(action)
+    return obs
+
+
+def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None, complete: bool = False,
+                        random_arm_start: bool = False) -> tuple[bool, dict]:
     """One demonstration, frames streamed into the writer's episode buffer.
 
     With ``complete``, a successful episode goes on after the environment reports success
     until the expert's program ends (release, retract, settle); the episode then counts
-    as a success only if the environment still reports it at the last step.
+    as a success only if the environment still reports it at the last step. With
+    ``random_arm_start`` the arm first moves (unrecorded) to a seeded point over the areas,
+    so demonstrations start from where moves of a game start, not only from the home pose.
     """
     from hanoi_env.expert import ScriptedExpert
     from hanoi_env.task import Configuration
 
     obs, info = env.reset(seed=spec.reset_seed, options={"initial": spec.initial, "goal": spec.goal})
+    if random_arm_start:
+        obs = _move_arm_to_random_start(env, obs, spec.reset_seed)
     expert = ScriptedExpert.from_reset_info(info)
     block_order = list(range(1, 6))
     config = Configuration.from_mapping(spec.initial)
@@ -259,7 +289,8 @@ def collect(
                 attempt_spec = spec if attempt == 0 else EpisodeSpec(
                     spec.index, spec.kind, spec.block_ids, spec.initial, spec.goal, spec.reset_seed + 7919 * attempt)
                 ok, rec = _run_expert_episode(env, attempt_spec, writer, prompt,
-                                               complete=PRESETS[preset].get("complete", False))
+                                               complete=PRESETS[preset].get("complete", False),
+                                               random_arm_start=PRESETS[preset].get("random_arm_start", False))
                 if ok:
                     break
                 writer.discard_episode()

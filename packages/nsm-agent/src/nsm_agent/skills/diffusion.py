@@ -42,10 +42,13 @@ class DiffusionConfig:
     width: int = 256
     beta_schedule: str = "squaredcos_cap_v2"
     backbone: str = "transformer"
+    prediction: str = "epsilon"  # what the network predicts: "epsilon" (the noise) or "sample" (the clean chunk)
 
     def __post_init__(self) -> None:
         if self.backbone not in BACKBONES:
             raise ValueError(f"unknown backbone {self.backbone!r}; valid backbones are {list(BACKBONES)}")
+        if self.prediction not in ("epsilon", "sample"):
+            raise ValueError(f"unknown prediction {self.prediction!r}; valid: 'epsilon', 'sample'")
         if not 1 <= self.n_action_steps <= self.horizon:
             raise ValueError(f"n_action_steps must be in [1, horizon={self.horizon}], got {self.n_action_steps}")
 
@@ -91,24 +94,30 @@ class NoisePredictor(nn.Module):
 
 
 class MLPNoisePredictor(nn.Module):
-    """Residual MLP over [noisy action chunk, observation history, step embedding], flattened."""
+    """Residual MLP over the flattened noisy action chunk, FiLM-conditioned on the observation
+    history and the diffusion step (each block's features scaled and shifted by them, as the
+    conditional U-Net of Diffusion Policy does)."""
 
     def __init__(self, cfg: DiffusionConfig):
         super().__init__()
         w = cfg.width
         self.cfg = cfg
         self.step = _StepEmbedding(w)
-        self.inp = nn.Linear(cfg.horizon * cfg.action_dim + cfg.n_obs_steps * cfg.obs_dim + w, w)
+        self.cond = nn.Sequential(nn.Linear(cfg.n_obs_steps * cfg.obs_dim + w, 2 * w), nn.SiLU(), nn.Linear(2 * w, 2 * w))
+        self.inp = nn.Linear(cfg.horizon * cfg.action_dim, w)
         self.blocks = nn.ModuleList(
             nn.Sequential(nn.LayerNorm(w), nn.Linear(w, 2 * w), nn.SiLU(), nn.Linear(2 * w, w)) for _ in range(cfg.layers)
         )
+        self.films = nn.ModuleList(nn.Linear(2 * w, 2 * w) for _ in range(cfg.layers))
         self.out = nn.Sequential(nn.LayerNorm(w), nn.Linear(w, cfg.horizon * cfg.action_dim))
 
     def forward(self, noisy_actions: torch.Tensor, t: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         b = noisy_actions.shape[0]
-        h = self.inp(torch.cat([noisy_actions.reshape(b, -1), obs.reshape(b, -1), self.step(t)], dim=-1))
-        for block in self.blocks:
-            h = h + block(h)
+        c = nn.functional.silu(self.cond(torch.cat([obs.reshape(b, -1), self.step(t)], dim=-1)))
+        h = self.inp(noisy_actions.reshape(b, -1))
+        for block, film in zip(self.blocks, self.films, strict=True):
+            scale, shift = film(c).chunk(2, dim=-1)
+            h = h + block(h * (1 + scale) + shift)
         return self.out(h).reshape(b, self.cfg.horizon, self.cfg.action_dim)
 
 
@@ -122,7 +131,7 @@ class DiffusionPolicy(nn.Module):
         self.cfg = cfg
         self.model = NoisePredictor(cfg) if cfg.backbone == "transformer" else MLPNoisePredictor(cfg)
         kw = {"num_train_timesteps": cfg.train_steps, "beta_schedule": cfg.beta_schedule, "clip_sample": True,
-              "prediction_type": "epsilon"}
+              "prediction_type": cfg.prediction}
         self.train_scheduler = DDPMScheduler(**kw)
         self.sample_scheduler = DDIMScheduler(**kw)
         self.register_buffer("obs_low", -torch.ones(cfg.obs_dim))
@@ -156,7 +165,8 @@ class DiffusionPolicy(nn.Module):
         noise = torch.randn(x0.shape, generator=generator, device=x0.device)
         t = torch.randint(0, self.cfg.train_steps, (x0.shape[0],), generator=generator, device=x0.device)
         noisy = self.train_scheduler.add_noise(x0, noise, t)
-        return nn.functional.mse_loss(self.model(noisy, t, o), noise)
+        target = noise if self.cfg.prediction == "epsilon" else x0
+        return nn.functional.mse_loss(self.model(noisy, t, o), target)
 
     # -- inference ----------------------------------------------------------------------------
     @torch.no_grad()

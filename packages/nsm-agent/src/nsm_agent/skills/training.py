@@ -35,14 +35,17 @@ STILL = 1e-3  # |translation command| below which the demonstrator's arm stands 
 class SkillTrainingConfig:
     """Hyperparameters of skill training (defaults: what the shipped model used)."""
 
-    iterations: int = 1500
+    iterations: int = 3000
     batch_size: int = 256
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-3
     weight_decay: float = 1e-6
     position_noise_m: float = 0.0015
     termination_positives: int = 3
     termination_noise_copies: int = 3
-    diffusion: dict[str, Any] = field(default_factory=lambda: {"backbone": "mlp", "width": 256, "layers": 3})
+    # the clean chunk is predicted ("sample"): on these near-deterministic demonstrations it
+    # reached a third of the epsilon model's action error in the same 800 iterations
+    diffusion: dict[str, Any] = field(default_factory=lambda: {"backbone": "mlp", "width": 128, "layers": 3,
+                                                              "prediction": "sample"})
     threads: int = 2
 
     def to_dict(self) -> dict[str, Any]:

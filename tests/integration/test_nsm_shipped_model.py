@@ -1,0 +1,62 @@
+"""The NSM model shipped inside nsm-agent, in the real environment, from the cameras only."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("hanoi_env")
+pytest.importorskip("torch")
+pytest.importorskip("diffusers")
+
+KEYS = ("agentview_image", "wrist_image", "state")
+
+
+def _play(env, agent, seed: int, options: dict, max_steps: int) -> dict:
+    obs, info = env.reset(seed=seed, options=options)
+    agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": seed})
+    step_info: dict = {}
+    for _ in range(max_steps):
+        obs, _, terminated, truncated, step_info = env.step(agent.act({k: obs[k] for k in KEYS}))
+        if terminated or truncated:
+            break
+    return step_info
+
+
+def test_the_shipped_model_completes_an_individual_move():
+    import gymnasium as gym
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import NSMAgent
+    from nsm_agent.model import default_model_dir
+
+    assert NSMAgent.availability() is None, f"the shipped model at {default_model_dir()} cannot be used"
+    agent = NSMAgent()
+    assert agent.privileged is False and set(agent.cameras) == {"agentview_image", "wrist_image"}
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        # a 3-block scene of the move setting: block 2 from the middle onto block 4 on the left
+        options = {"initial": {"left": [4], "middle": [3, 2], "right": []},
+                   "goal": {"left": [4, 2], "middle": [3], "right": []}}
+        info = _play(env, agent, seed=11, options=options, max_steps=600)
+    finally:
+        env.close()
+    assert info.get("success"), (info.get("termination"), agent.episode_record())
+    assert len(agent.episode_record()["plans"][0]["plan"]) == 1  # one learned operator: the move
+
+
+@pytest.mark.slow
+def test_the_shipped_model_plays_a_three_block_game():
+    import gymnasium as gym
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import NSMAgent
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        options = {"initial": {"left": [3, 2, 1], "middle": [], "right": []},
+                   "goal": {"left": [], "middle": [], "right": [3, 2, 1]}}
+        info = _play(env, agent, seed=0, options=options, max_steps=7050)
+    finally:
+        env.close()
+    assert info.get("success"), (info.get("termination"), agent.episode_record())

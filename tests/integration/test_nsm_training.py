@@ -1,0 +1,104 @@
+"""nsm-agent train on a real (tiny) hanoi-env NSM collection: files, resume, determinism, the agent runs."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("hanoi_env")
+pytest.importorskip("torch")
+pytest.importorskip("diffusers")
+pytest.importorskip("pyarrow")
+
+from nsm_agent.cli import main as nsm_main
+
+
+@pytest.fixture(scope="module")
+def tiny_collection(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("nsm") / "nsm-2"
+    hanoi_env_cli = Path(sys.executable).with_name("hanoi-env")
+    subprocess.run([str(hanoi_env_cli), "collect", "--preset", "nsm-50", "--episodes", "2", "--out", str(out)],
+                   check=True, capture_output=True)
+    return out
+
+
+def _train(dataset: Path, out: Path, *extra: str) -> int:
+    return nsm_main(["train", "--dataset", str(dataset), "--out", str(out), "--iterations", "20", "--no-bars",
+                     "--no-energy", *extra])
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tiny_collection, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("model") / "m"
+    assert _train(tiny_collection, out) == 0
+    return out
+
+
+def test_training_writes_a_complete_model(tiny_model, tiny_collection):
+    from nsm_agent.model import NSMModel
+
+    manifest = json.loads((tiny_model / "manifest.json").read_text())
+    assert {s: v["status"] for s, v in manifest["stages"].items()} == dict.fromkeys(("domain", "perception", "skills"), "done")
+    assert manifest["dataset"]["sha256"] and manifest["config"]["seed"] == 0
+    assert manifest["versions"]["nsm-agent"] and manifest["versions"]["torch"]
+    assert manifest["skills"]["reach_pick"]["samples"] > 0
+    model = NSMModel.load(tiny_model)
+    assert [a.name for a in model.domain.domain.actions] == ["move"]
+    assert sorted(model.skills.policies) == ["grasp", "reach_pick", "reach_place", "release"]
+
+
+def test_existing_output_needs_resume_or_overwrite_and_resume_keeps_finished_stages(tiny_model, tiny_collection,
+                                                                                   capsys):
+    assert _train(tiny_collection, tiny_model) == 1
+    assert "--resume" in capsys.readouterr().err
+    before = _digest(tiny_model / "skills" / "grasp.safetensors")
+    manifest = json.loads((tiny_model / "manifest.json").read_text())
+    manifest["stages"]["skills"]["status"] = "running"  # as a kill during the skills stage leaves it
+    (tiny_model / "manifest.json").write_text(json.dumps(manifest))
+    assert _train(tiny_collection, tiny_model, "--resume") == 0
+    out = capsys.readouterr().out
+    assert "domain: done earlier, kept" in out and "perception: done earlier, kept" in out
+    assert "skills: reach_pick done earlier, kept" in out  # finished sub-steps are kept too
+    assert _digest(tiny_model / "skills" / "grasp.safetensors") == before
+    # another seed is another training: resume refuses it
+    assert _train(tiny_collection, tiny_model, "--resume", "--seed", "1") == 1
+    assert "config differ" in capsys.readouterr().err
+
+
+def test_same_dataset_and_seed_give_the_same_model_files(tiny_model, tiny_collection, tmp_path):
+    again = tmp_path / "again"
+    assert _train(tiny_collection, again) == 0
+    for rel in ("domain/domain.pddl", "domain/grounding.json", "perception/perception.joblib",
+                *(f"skills/{s}.safetensors" for s in ("reach_pick", "grasp", "reach_place", "release")),
+                "skills/terminations.joblib"):
+        assert _digest(tiny_model / rel) == _digest(again / rel), rel
+
+
+def test_a_dataset_without_labels_is_refused(tmp_path, capsys):
+    (tmp_path / "ds" / "meta").mkdir(parents=True)
+    (tmp_path / "ds" / "meta" / "info.json").write_text(json.dumps({"features": {"observation.state": {}}}))
+    assert _train(tmp_path / "ds", tmp_path / "m") == 1
+    assert "no NSM training labels" in capsys.readouterr().err
+
+
+def test_the_harness_runs_the_trained_agent_and_records_its_plan(tiny_model, tmp_path):
+    """A 20-iteration model will not solve the task; the episode must still run and be recorded."""
+    bench = Path(sys.executable).with_name("hanoi-bench")
+    res = subprocess.run([str(bench), "run", "--agent", "nsm", "--agent-opt", f"model={json.dumps(str(tiny_model))}",
+                          "--setting", "move", "--episodes", "1", "--max-steps", "30", "--out", str(tmp_path / "r"),
+                          "--no-energy", "--idle-seconds", "0", "--no-bars"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    rows = [json.loads(line) for line in (tmp_path / "r" / "nsm_move.jsonl").read_text().splitlines()]
+    episode = next(r for r in rows if r.get("type") == "episode")
+    assert episode["termination"] in ("time_limit", "success"), episode.get("error")
+    plans = episode["agent_record"]["plans"]
+    assert plans[0]["reason"] == "start" and plans[0]["plan"][0].startswith("(move ")

@@ -1,0 +1,73 @@
+"""nsm_agent.model and the agent's availability: clear errors for unusable model directories."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from nsm_agent.model import (
+    MODEL_FORMAT,
+    MODEL_VERSION,
+    ModelError,
+    read_manifest,
+    resolve_model_dir,
+)
+
+
+def _model_dir(tmp_path: Path, **manifest) -> Path:
+    d = tmp_path / "model"
+    d.mkdir()
+    doc = {"format": MODEL_FORMAT, "version": MODEL_VERSION,
+           "stages": {s: {"status": "done"} for s in ("domain", "perception", "skills")}, **manifest}
+    (d / "manifest.json").write_text(json.dumps(doc))
+    for sub in ("domain", "perception", "skills"):
+        (d / sub).mkdir()
+    (d / "areas.json").write_text("{}")
+    return d
+
+
+def test_a_complete_manifest_reads(tmp_path):
+    assert read_manifest(_model_dir(tmp_path))["format"] == MODEL_FORMAT
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"version": MODEL_VERSION + 1}, "retrain"),
+    ({"format": "something-else"}, "format 'something-else'"),
+    ({"stages": {"domain": {"status": "done"}}}, r"did not finish stage\(s\) \['perception', 'skills'\].*--resume"),
+])
+def test_other_versions_and_unfinished_trainings_are_refused(tmp_path, change, message):
+    with pytest.raises(ModelError, match=message):
+        read_manifest(_model_dir(tmp_path, **change))
+
+
+def test_missing_directories_and_files_are_named(tmp_path):
+    with pytest.raises(ModelError, match=r"no NSM model at .*nsm-agent train"):
+        read_manifest(tmp_path / "nowhere")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ModelError, match=r"no manifest\.json"):
+        read_manifest(tmp_path / "empty")
+    d = _model_dir(tmp_path)
+    (d / "areas.json").unlink()
+    with pytest.raises(ModelError, match=r"areas\.json"):
+        read_manifest(d)
+
+
+def test_model_directory_resolution_order(tmp_path, monkeypatch):
+    monkeypatch.delenv("NSM_AGENT_MODEL", raising=False)
+    assert resolve_model_dir().parts[-2:] == ("models", "default")
+    monkeypatch.setenv("NSM_AGENT_MODEL", str(tmp_path / "env"))
+    assert resolve_model_dir() == tmp_path / "env"
+    assert resolve_model_dir(tmp_path / "given") == tmp_path / "given"
+
+
+def test_agent_availability_names_the_model_problem(tmp_path):
+    pytest.importorskip("torch")
+    pytest.importorskip("diffusers")
+    from nsm_agent.agent import NSMAgent
+
+    reason = NSMAgent.availability(str(tmp_path / "nowhere"))
+    assert reason is not None and "no NSM model" in reason and "--agent-opt model=DIR" in reason
+    with pytest.raises(ModelError, match="no NSM model"):
+        NSMAgent(model=str(tmp_path / "nowhere"))
