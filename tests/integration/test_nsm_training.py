@@ -74,6 +74,20 @@ def test_existing_output_needs_resume_or_overwrite_and_resume_keeps_finished_sta
     assert "config differ" in capsys.readouterr().err
 
 
+def test_training_energy_is_measured_through_energy_meter_run(tiny_model, tiny_collection):
+    """nsm-agent never imports energy-meter: it runs the training under `energy-meter run`."""
+    pytest.importorskip("energy_meter")
+    nsm = Path(sys.executable).with_name("nsm-agent")
+    res = subprocess.run([str(nsm), "train", "--dataset", str(tiny_collection), "--out", str(tiny_model),
+                          "--resume", "--iterations", "20", "--no-bars"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    manifest = json.loads((tiny_model / "manifest.json").read_text())
+    name = manifest["energy"][-1]["file"]
+    assert name.startswith("training_energy.session")  # a resumed session gets its own document
+    doc = json.loads((tiny_model / name).read_text())
+    assert doc["format"] == "energy-meter-run" and doc["result"]["duration_s"] > 0
+
+
 def test_same_dataset_and_seed_give_the_same_model_files(tiny_model, tiny_collection, tmp_path):
     again = tmp_path / "again"
     assert _train(tiny_collection, again) == 0

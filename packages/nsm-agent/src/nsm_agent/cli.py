@@ -71,7 +71,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=_non_negative, default=0)
     t.add_argument("--iterations", type=_positive, default=None, help="diffusion training iterations per sub-step")
     t.add_argument("--planner", default="auto", choices=["auto", *PLANNERS])
-    t.add_argument("--no-energy", action="store_true", help="do not measure energy (energy-meter)")
+    t.add_argument("--no-energy", action="store_true",
+                   help="do not measure energy (by default the training runs under `energy-meter run` when installed)")
     t.add_argument("--no-bars", action="store_true", help="no progress bars")
 
     r = sub.add_parser("run", help="quick check: run the NSM agent through hanoi-bench (needs hanoi-env)")
@@ -178,17 +179,49 @@ def _planners(_: argparse.Namespace) -> int:
     return 0
 
 
-def _train(args: argparse.Namespace) -> int:
+def _energy_wrapped(args: argparse.Namespace, argv: Sequence[str]) -> int | None:
+    """Re-run this training under ``energy-meter run`` when it is installed (None: it is not)."""
+    import os
+    import shutil
+    import subprocess
+
+    exe = Path(sys.executable).with_name("energy-meter")
+    meter = str(exe) if exe.exists() else shutil.which("energy-meter")
+    if meter is None or args.no_energy or os.environ.get("NSM_AGENT_TRAIN_CHILD"):
+        return None
+    session = 1
+    manifest = args.out / "manifest.json"
+    if args.resume and manifest.is_file():
+        session = int(json.loads(manifest.read_text()).get("sessions", 1)) + 1
+    name = "training_energy.json" if session == 1 else f"training_energy.session{session}.json"
+    energy_file = Path(os.environ.get("TMPDIR", "/tmp")) / f"nsm-train-energy-{os.getpid()}.json"
+    cmd = [meter, "run", "-o", str(energy_file), "--", sys.executable, "-m", "nsm_agent.cli", *argv]
+    print(f"measuring energy: {' '.join(cmd[:4])} -- ...", file=sys.stderr)
+    rc = subprocess.call(cmd, env={**os.environ, "NSM_AGENT_TRAIN_CHILD": "1"})
+    if energy_file.exists() and (args.out / "manifest.json").is_file():
+        from nsm_agent.training import record_energy_file
+
+        shutil.move(str(energy_file), args.out / name)
+        record_energy_file(args.out, name)
+        print(f"energy: {args.out / name}", file=sys.stderr)
+    return rc
+
+
+def _train(args: argparse.Namespace, argv: Sequence[str] = ()) -> int:
     from dataclasses import replace
 
     from nsm_agent.training import TrainConfig, train
+
+    wrapped = _energy_wrapped(args, argv)
+    if wrapped is not None:
+        return wrapped
 
     config = TrainConfig(seed=args.seed, planner=args.planner)
     if args.iterations is not None:
         config = replace(config, skills=replace(config.skills, iterations=args.iterations))
     t0 = time.perf_counter()
     manifest = train(args.dataset, args.out, config, resume=args.resume, overwrite=args.overwrite,
-                     progress=not args.no_bars, measure_energy=not args.no_energy)
+                     progress=not args.no_bars)
     stages = ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in manifest["stages"].items())
     print(f"trained {args.out} in {time.perf_counter() - t0:.0f} s ({stages}); manifest: {args.out / 'manifest.json'}")
     return 0
@@ -225,10 +258,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     from nsm_agent.model import ModelError
     from nsm_agent.training import TrainingError
 
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     handlers = {"learn-domain": _learn, "plan": _plan, "ground": _ground, "planners": _planners,
                 "train": _train, "run": _run}
     try:
+        if args.command == "train":
+            return _train(args, argv)
         return handlers[args.command](args)
     except (*ERRORS, ModelError, TrainingError, RunError) as exc:
         message = str(exc).splitlines()

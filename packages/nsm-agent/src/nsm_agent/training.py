@@ -14,8 +14,10 @@ manifest (see :mod:`nsm_agent.model` for the layout):
 ``--resume`` continues after the last finished stage (or sub-step) if the dataset and
 settings are the same; without it an existing model directory is refused. The same
 dataset and seed give the same model files (weights, trees, domain); only the timing
-fields of ``manifest.json`` and ``domain/learning.json`` differ. Energy is measured with
-energy-meter when it is installed (the whole session; ``training_energy.json``).
+fields of ``manifest.json`` and ``domain/learning.json`` differ. The command line measures
+energy by running the training under ``energy-meter run`` when that is installed
+(nsm-agent never imports energy-meter: packages compose through commands and files), into
+``training_energy.json`` (``training_energy.sessionN.json`` for resumed sessions).
 """
 
 from __future__ import annotations
@@ -135,7 +137,7 @@ def _start_manifest(dataset: Path, out: Path, config: TrainConfig, resume: bool,
 
 
 def train(dataset: str | Path, out: str | Path, config: TrainConfig | None = None, *, resume: bool = False,
-          overwrite: bool = False, progress: bool = True, measure_energy: bool = True,
+          overwrite: bool = False, progress: bool = True,
           log: Callable[[str], None] = print) -> dict[str, Any]:
     """Train a complete NSM model from ``dataset`` into ``out``; returns the manifest."""
     config = config or TrainConfig()
@@ -143,7 +145,6 @@ def train(dataset: str | Path, out: str | Path, config: TrainConfig | None = Non
     _check_dataset(dataset)
     manifest = _start_manifest(dataset, out, config, resume, overwrite)
     _write_json(out / MANIFEST, manifest)
-    meter = _energy_meter() if measure_energy else None
     t_session = time.perf_counter()
     try:
         for stage in STAGES:
@@ -155,24 +156,17 @@ def train(dataset: str | Path, out: str | Path, config: TrainConfig | None = Non
             manifest["stages"][stage] = {"status": "done", "seconds": round(time.perf_counter() - t0, 2), **details}
             _write_json(out / MANIFEST, manifest)
     finally:
-        if meter is not None:
-            result = meter.stop()
-            doc = result.to_dict()
-            name = "training_energy.json" if manifest["sessions"] == 1 else f"training_energy.session{manifest['sessions']}.json"
-            _write_json(out / name, doc)
-            manifest.setdefault("energy", []).append({"session": manifest["sessions"], "file": name,
-                                                       "duration_s": doc.get("duration_s")})
         manifest.setdefault("session_seconds", []).append(round(time.perf_counter() - t_session, 2))
         _write_json(out / MANIFEST, manifest)
     return manifest
 
 
-def _energy_meter():
-    try:
-        from energy_meter import EnergyMeter
-    except ImportError:
-        return None
-    return EnergyMeter().start()
+def record_energy_file(out: str | Path, name: str) -> None:
+    """Note in the manifest the energy-meter document that measured the latest session."""
+    path = Path(out) / MANIFEST
+    manifest = json.loads(path.read_text())
+    manifest.setdefault("energy", []).append({"session": manifest.get("sessions", 1), "file": name})
+    _write_json(path, manifest)
 
 
 # -- stages ------------------------------------------------------------------------------------

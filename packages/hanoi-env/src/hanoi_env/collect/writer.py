@@ -1,6 +1,6 @@
 """LeRobotDataset v3.0 writing through lerobot's own API, crash-safe per episode.
 
-Features of collection format version 2 (``hanoi_collection.json``'s ``"version"``; one
+Features of collection format version 3 (``hanoi_collection.json``'s ``"version"``; one
 row per control step, fps = the control frequency, 20):
 
 | key | dtype | shape | meaning |
@@ -41,11 +41,16 @@ dynamics; they are not to be mixed with version 2 (``--resume`` refuses; see
 Crash safety: after every episode the writers are closed (``finalize``) and the dataset
 is reopened for appending, the way ``lerobot-record --resume`` does it. A kill therefore
 loses at most the episode in progress, and what is on disk always loads with
-``LeRobotDataset(repo_id, root=...)``.
+``LeRobotDataset(repo_id, root=...)``. Each reopen makes Hugging Face ``datasets`` cache an
+Arrow copy of every row so far (images included), which would grow the user's cache
+quadratically (38 GB for one PNG nsm-50); the writer points ``datasets`` at a private
+temporary cache and keeps only the latest copy.
 """
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -106,6 +111,9 @@ class DatasetWriter:
         self.root = Path(root)
         self.repo_id = repo_id
         self.labels = labels
+        self._hf_cache = Path(tempfile.mkdtemp(prefix="hanoi-collect-hf-cache-"))
+        self._generation = 0
+        self._use_cache(0)
         if resume:
             self.dataset = LeRobotDataset(repo_id, root=self.root)
         else:
@@ -154,8 +162,18 @@ class DatasetWriter:
         """Write the buffered episode, close the files, reopen for the next one."""
         self.dataset.save_episode()
         self.dataset.finalize()
+        old = self._generation
+        self._generation += 1
+        self._use_cache(self._generation)
         self.dataset = self._cls(self.repo_id, root=self.root)
+        shutil.rmtree(self._hf_cache / str(old), ignore_errors=True)
+
+    def _use_cache(self, generation: int) -> None:
+        import datasets
+
+        datasets.config.HF_DATASETS_CACHE = self._hf_cache / str(generation)  # read by each new load
 
     def close(self) -> None:
         self.discard_episode()
         self.dataset.finalize()
+        shutil.rmtree(self._hf_cache, ignore_errors=True)

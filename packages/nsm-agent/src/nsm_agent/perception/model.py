@@ -128,9 +128,9 @@ class BlockPerception:
         Z, base = self._inputs(X)
         # a frame's few blocks: OpenMP's thread start-up costs more than the trees (7.5 ms
         # with 2 threads against 2.8 ms with one, here)
-        from threadpoolctl import threadpool_limits
+        from nsm_agent.threads import single_openmp_thread
 
-        with threadpool_limits(limits=1, user_api="openmp") if len(Z) <= SMALL_BATCH else nullcontext():
+        with single_openmp_thread() if len(Z) <= SMALL_BATCH else nullcontext():
             return base + np.stack([r.predict(Z) for r in self.regressors], axis=1)
 
     def perceive(self, agent_rgb: np.ndarray, wrist_rgb: np.ndarray, state: np.ndarray,

@@ -128,9 +128,9 @@ class SkillExecutor:
         self._queue.clear()
 
     def done_probability(self, features: np.ndarray) -> float:
-        from threadpoolctl import threadpool_limits
+        from nsm_agent.threads import single_openmp_thread
 
-        with threadpool_limits(limits=1, user_api="openmp"):  # one frame: threads cost more than they save
+        with single_openmp_thread():  # one frame: threads cost more than they save
             return float(self.library.terminations[self.substep].predict_proba(features[None])[0, 1])
 
     def step(self, features: np.ndarray) -> np.ndarray | None:
