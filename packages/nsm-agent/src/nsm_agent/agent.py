@@ -6,8 +6,8 @@ with the learned domain's predicates, and plans. Each plan step is one learned o
 executed as four diffusion sub-policies (reach-pick, grasp, reach-place, release) whose
 learned terminations hand over to the next. After a grasp it checks that the block came
 along; a failed grasp or a sub-step that does not terminate in time is recovered by
-backing off with the release skill (open, rise) and planning again from what it then
-sees. After each operator it re-perceives, checks
+backing off (open, rise straight up: a fixed motion, not a skill) and planning again
+from what it then sees. After each operator it re-perceives, checks
 that the rest of the plan still reaches the goal from the perceived state, and replans
 from perception when it does not (a dropped or pushed block). The plan and every replan
 are in :meth:`NSMAgent.episode_record`, which the harness stores in the episode row.
@@ -31,6 +31,8 @@ from nsm_agent.world import block_name, configuration_poses, object_poses, top_o
 __all__ = ["AgentFailure", "NSMAgent", "PerceptionError"]
 
 HOLD = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
+BACK_OFF_HEIGHT = 0.18  # m above the table: inside the demonstrations' start heights (0.96-1.04 m)
+BACK_OFF_STEPS = 60
 
 
 class AgentFailure(RuntimeError):
@@ -57,7 +59,7 @@ class NSMAgent:
     label = "nsm"
 
     def __init__(self, model: str | None = None, planner: str = "auto", seed: int = 0,
-                 substep_timeout: int = 300, max_recoveries: int = 10, median_window: int = 5):
+                 substep_timeout: int = 200, max_recoveries: int = 10, median_window: int = 5):
         from nsm_agent.skills.library import SkillExecutor
 
         for name, value, low in (("seed", seed, 0), ("substep_timeout", substep_timeout, 1),
@@ -117,11 +119,15 @@ class NSMAgent:
         self._perceive(observation)
         if self.done:
             return HOLD.copy()
+        if self._retreat_reason is not None:
+            return self._back_off(observation)
         action = self.executor.step(self._features(observation["state"]))
         while action is None:  # the sub-step's termination fired: hand over
             self._advance(observation)
             if self.done:
                 return HOLD.copy()
+            if self._retreat_reason is not None:
+                return self._back_off(observation)
             action = self.executor.step(self._features(observation["state"]))
         if self.executor.steps > self.substep_timeout:
             self._recover(observation, f"{self.executor.substep} did not terminate in {self.substep_timeout} steps")
@@ -196,13 +202,27 @@ class NSMAgent:
         self._record["events"].append({"step": self.t, "event": kind, "detail": detail})
 
     # -- hand-over between sub-steps -------------------------------------------------------------
+    def _back_off(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Recovery: open and rise straight up to the demonstrations' start heights, then replan.
+
+        A fixed motion, not a learned skill: after a failed sub-step the arm can be anywhere
+        (fingers on a block, below a stack top), where no demonstration starts.
+        """
+        self._retreat_steps += 1
+        dz = self.table_z + BACK_OFF_HEIGHT - float(obs["state"][2])
+        if dz <= 0.01 or self._retreat_steps > BACK_OFF_STEPS:
+            why, self._retreat_reason = self._retreat_reason, None
+            self._replan(why)
+            if self.done:
+                return HOLD.copy()
+            action = self.executor.step(self._features(obs["state"]))
+            return HOLD.copy() if action is None else action
+        action = HOLD.copy()
+        action[2] = np.clip(12.0 * dz, 0.0, 0.6)
+        return action
+
     def _advance(self, obs: Mapping[str, np.ndarray]) -> None:
         current = self.executor.substep
-        if self._retreat_reason is not None:  # a recovery's release ended: plan again from what is seen
-            why, self._retreat_reason = self._retreat_reason, None
-            self._perceive(obs)
-            self._replan(why)
-            return
         if current == "grasp" and not self._holding(obs):
             self._recover(obs, f"grasp of {block_name(self.moved)} failed: it is not in the gripper")
             return
@@ -233,10 +253,10 @@ class NSMAgent:
         return True
 
     def _recover(self, obs: Mapping[str, np.ndarray], why: str) -> None:
-        """A failed sub-step: back off with the release skill (open, rise), then replan."""
+        """A failed sub-step: back off (open, rise; :meth:`_back_off`), then replan from what is seen."""
         self._event("recover", why)
         self.recoveries += 1
         if self.recoveries > self.max_recoveries:
             raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {why}")
         self._retreat_reason = why
-        self.executor.start(SUBSTEPS[-1])
+        self._retreat_steps = 0
