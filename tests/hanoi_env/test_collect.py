@@ -170,7 +170,7 @@ def test_cli_bad_input_exits_2(tmp_path):
     r = run("collect", "--preset", "nope", "--out", str(tmp_path / "a"))
     assert r.returncode == 2 and "invalid choice" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     r = run("collect", "--preset", "nsm-50", "--episodes", "0", "--out", str(tmp_path / "b"))
-    assert r.returncode == 2 and "at least 1" in r.stderr
+    assert r.returncode == 2 and "expected an integer >= 1, got 0" in r.stderr and "at least" not in r.stderr
 
 
 def test_killed_collection_resumes_without_duplicates(tmp_path):

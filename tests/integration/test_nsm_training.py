@@ -56,22 +56,43 @@ def test_training_writes_a_complete_model(tiny_model, tiny_collection):
     assert sorted(model.skills.policies) == ["grasp", "reach_pick", "reach_place", "release"]
 
 
-def test_existing_output_needs_resume_or_overwrite_and_resume_keeps_finished_stages(tiny_model, tiny_collection,
-                                                                                   capsys):
+def test_existing_output_needs_resume_or_overwrite(tiny_model, tiny_collection, capsys):
     assert _train(tiny_collection, tiny_model) == 1
     assert "--resume" in capsys.readouterr().err
-    before = _digest(tiny_model / "skills" / "grasp.safetensors")
-    manifest = json.loads((tiny_model / "manifest.json").read_text())
-    manifest["stages"]["skills"]["status"] = "running"  # as a kill during the skills stage leaves it
-    (tiny_model / "manifest.json").write_text(json.dumps(manifest))
-    assert _train(tiny_collection, tiny_model, "--resume") == 0
-    out = capsys.readouterr().out
-    assert "domain: done earlier, kept" in out and "perception: done earlier, kept" in out
-    assert "skills: reach_pick done earlier, kept" in out  # finished sub-steps are kept too
-    assert _digest(tiny_model / "skills" / "grasp.safetensors") == before
     # another seed is another training: resume refuses it
     assert _train(tiny_collection, tiny_model, "--resume", "--seed", "1") == 1
     assert "config differ" in capsys.readouterr().err
+
+
+def test_a_killed_training_resumes_to_the_same_model_files(tiny_model, tiny_collection, tmp_path, monkeypatch,
+                                                            capsys):
+    """Killed in the skills stage, resumed: finished stages and sub-steps are kept, and the result
+    is byte-identical to an uninterrupted training with the same seed (determinism)."""
+    import nsm_agent.skills.training as skill_training
+
+    real = skill_training.train_termination
+    calls = []
+
+    def crash_on_the_third(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt("simulated kill during reach_place")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(skill_training, "train_termination", crash_on_the_third)
+    out = tmp_path / "killed"
+    with pytest.raises(KeyboardInterrupt):
+        _train(tiny_collection, out)
+    monkeypatch.setattr(skill_training, "train_termination", real)
+    capsys.readouterr()
+    assert _train(tiny_collection, out, "--resume") == 0
+    log = capsys.readouterr().out
+    assert "domain: done earlier, kept" in log and "perception: done earlier, kept" in log
+    assert "skills: reach_pick done earlier, kept" in log and "skills: grasp done earlier, kept" in log
+    for rel in ("domain/domain.pddl", "domain/grounding.json", "perception/perception.joblib",
+                *(f"skills/{s}.safetensors" for s in ("reach_pick", "grasp", "reach_place", "release")),
+                "skills/terminations.joblib"):
+        assert _digest(tiny_model / rel) == _digest(out / rel), rel
 
 
 def test_training_energy_is_measured_through_energy_meter_run(tiny_model, tiny_collection):
@@ -86,15 +107,6 @@ def test_training_energy_is_measured_through_energy_meter_run(tiny_model, tiny_c
     assert name.startswith("training_energy.session")  # a resumed session gets its own document
     doc = json.loads((tiny_model / name).read_text())
     assert doc["format"] == "energy-meter-run" and doc["result"]["duration_s"] > 0
-
-
-def test_same_dataset_and_seed_give_the_same_model_files(tiny_model, tiny_collection, tmp_path):
-    again = tmp_path / "again"
-    assert _train(tiny_collection, again) == 0
-    for rel in ("domain/domain.pddl", "domain/grounding.json", "perception/perception.joblib",
-                *(f"skills/{s}.safetensors" for s in ("reach_pick", "grasp", "reach_place", "release")),
-                "skills/terminations.joblib"):
-        assert _digest(tiny_model / rel) == _digest(again / rel), rel
 
 
 def test_a_dataset_without_labels_is_refused(tmp_path, capsys):

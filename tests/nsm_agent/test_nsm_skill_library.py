@@ -156,3 +156,18 @@ def test_executor_gives_valid_actions_and_hands_over_when_its_termination_fires(
     assert outs[-1] is None
     with pytest.raises(ValueError, match="valid sub-steps"):
         ex.start("wave")
+
+
+def test_perceived_positions_replace_labels_through_the_agents_median():
+    from nsm_agent.skills.demonstrations import perceived_positions
+
+    labels = np.zeros((4, 5, 3))
+    labels[:, 1] = [0.0, 0.0, 0.85]  # block 2 at rest
+    perceived = {"episode": np.array([7, 7, 7, 3]), "frame": np.array([0, 1, 3, 0]), "block": np.array([2, 2, 2, 2]),
+                 "position": np.array([[0.01, 0, 0.85], [0.03, 0, 0.85], [0.02, 0, 0.86], [9, 9, 9]])}
+    out = perceived_positions(labels, 7, perceived, window=3)
+    assert out[0, 1, 0] == pytest.approx(0.01)
+    assert out[1, 1, 0] == pytest.approx(0.02)  # median of 0.01, 0.03
+    assert out[2, 1, 0] == pytest.approx(0.02)  # not seen at frame 2: the last estimates hold
+    assert out[3, 1].tolist() == pytest.approx([0.02, 0.0, 0.85])  # median of the last 3
+    assert np.all(out[:, 0] == 0)  # blocks never perceived keep their labels

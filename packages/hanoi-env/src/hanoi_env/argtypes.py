@@ -16,7 +16,7 @@ def int_at_least(minimum: int) -> Callable[[str], int]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
         if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum} (at least {minimum}), got {value}")
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
         return value
 
     parse.__name__ = f"int >= {minimum}"  # argparse names the type in its messages

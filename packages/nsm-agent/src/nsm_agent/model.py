@@ -10,7 +10,8 @@ Layout (written by ``nsm-agent train``)::
       perception/            block perception (BlockPerception.save)
       skills/                sub-policies and terminations (SkillLibrary.save)
       areas.json             the scene's area boxes (from the collection's node-transition file)
-      training_energy.json   energy-meter window document (``hanoi-bench report --training``)
+      perception_crossfit.npz  cross-fitted perceived positions of the training frames (skills' inputs)
+      training_energy.json   energy-meter run document (``hanoi-bench report --training``)
 
 The default model is the one shipped inside the package (``nsm_agent/models/default``);
 ``NSM_AGENT_MODEL`` or an explicit directory overrides it.

@@ -5,9 +5,11 @@ manifest (see :mod:`nsm_agent.model` for the layout):
 
 1. ``domain``: the PDDL domain and grounding learned (clingo) from the collection's
    node-transition file;
-2. ``perception``: block perception fitted on every frame of every episode (both videos
-   decoded once, per-frame labels as targets);
+2. ``perception``: block perception fitted on every frame of every episode (both camera
+   streams decoded once, per-frame labels as targets), and 2-fold cross-fitted estimates
+   of every frame for the skills;
 3. ``skills``: each demonstration cut into sub-steps by the learned operator's roles,
+   its features computed from those perceived positions (as the agent will see them),
    then one diffusion policy and one termination classifier per sub-step (each saved
    as it finishes, so a killed run loses at most one).
 
@@ -50,6 +52,9 @@ class TrainConfig:
     seed: int = 0
     planner: str = "auto"
     domain_time_limit_s: float = 600.0
+    # one clingo thread: a parallel search returns whichever optimal model a thread finds
+    # first, so the learned predicates' numbering (and the files) would vary between runs
+    domain_threads: int = 1
     skills: SkillTrainingConfig = field(default_factory=SkillTrainingConfig)
 
     def to_dict(self) -> dict[str, Any]:
@@ -177,7 +182,10 @@ def _stage_domain(dataset: Path, out: Path, config: TrainConfig, manifest, progr
     from nsm_agent.world import area_poses_from_node_file
 
     log("domain: learning the PDDL domain from node_transitions.json (clingo)")
-    learned = learn_domain(dataset / "node_transitions.json", time_limit=config.domain_time_limit_s)
+    from nsm_agent.symbolic.learner.search import LearnerConfig
+
+    learned = learn_domain(dataset / "node_transitions.json", time_limit=config.domain_time_limit_s,
+                           config=LearnerConfig(threads=config.domain_threads))
     tmp = out / "domain.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     learned.save(tmp)
@@ -187,26 +195,54 @@ def _stage_domain(dataset: Path, out: Path, config: TrainConfig, manifest, progr
     return {"actions": [a.name for a in learned.domain.actions], "training_graph": learned.report.training_graph}
 
 
+CROSS_FIT = "perception_crossfit.npz"
+
+
 def _stage_perception(dataset: Path, out: Path, config: TrainConfig, manifest, progress, log) -> dict[str, Any]:
+    """Fit perception on every frame; also 2-fold cross-fitted estimates of every training frame.
+
+    The skills learn on what perception will give them at run time: each episode's blocks
+    as seen by a perception model that never saw that episode (its errors, e.g. a block
+    read a few millimetres high while the fingers hide it, are not those of the labels).
+    Written to ``perception_crossfit.npz`` (episode, frame, block id, position).
+    """
+    import numpy as np
     from tqdm import tqdm
 
-    from nsm_agent.perception import BlockPerception, NSMDataset, dataset_samples
+    from nsm_agent.perception import BlockPerception, NSMDataset, episode_samples
 
     ds = NSMDataset(dataset)
-    X, Y, _ = dataset_samples(ds, tqdm(range(len(ds)), desc="perception: decode + segment", unit="ep",
-                                       disable=not progress))
-    log(f"perception: fitting on {len(X)} block-frames")
+    parts = []
+    for i in tqdm(range(len(ds)), desc="perception: decode + segment", unit="ep", disable=not progress):
+        ep = ds.episode(i)
+        X, Y, meta = episode_samples(ep, ds.blocks)
+        parts.append((ep.index, X, Y, meta))
+    X = np.concatenate([p[1] for p in parts])
+    Y = np.concatenate([p[2] for p in parts])
+    episode = np.concatenate([np.full(len(p[1]), p[0]) for p in parts])
+    frame = np.array([m[2] for p in parts for m in p[3]])
+    block = np.array([m[0] for p in parts for m in p[3]])
+    log(f"perception: fitting on {len(X)} block-frames (+ 2 cross-fitted halves for the skills)")
     model = BlockPerception().fit(X, Y, seed=config.seed)
+    fold = np.isin(episode, sorted(set(episode.tolist()))[::2])
+    crossfit = np.zeros_like(Y)
+    for held_out in (fold, ~fold):
+        half = BlockPerception().fit(X[~held_out], Y[~held_out], seed=config.seed)
+        crossfit[held_out] = half.predict(X[held_out])
     tmp = out / "perception.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     model.save(tmp)
     shutil.rmtree(out / "perception", ignore_errors=True)
     os.replace(tmp, out / "perception")
-    return {"block_frames": len(X), "episodes": len(ds)}
+    np.savez(out / CROSS_FIT, episode=episode, frame=frame, block=block, position=crossfit)
+    err = np.linalg.norm(crossfit - Y, axis=1) * 1000
+    return {"block_frames": len(X), "episodes": len(ds), "crossfit_error_mm_median": round(float(np.median(err)), 2),
+            "crossfit_error_mm_p95": round(float(np.percentile(err, 95)), 2)}
 
 
 def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progress, log) -> dict[str, Any]:
     import joblib
+    import numpy as np
     from tqdm import tqdm
 
     from nsm_agent.skills.demonstrations import SUBSTEPS, load_demonstrations
@@ -220,7 +256,10 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
     from nsm_agent.symbolic.learned_domain import LearnedDomain
 
     learned = LearnedDomain.load(out / "domain")
-    demos = load_demonstrations(dataset, learned, planner=config.planner,
+    if not (out / CROSS_FIT).is_file():
+        raise TrainingError(f"{out / CROSS_FIT} is missing: train again with --overwrite")
+    perceived = dict(np.load(out / CROSS_FIT))
+    demos = load_demonstrations(dataset, learned, planner=config.planner, perceived=perceived,
                                 progress=lambda eps: tqdm(eps, desc="skills: cut demonstrations", unit="ep",
                                                           disable=not progress))
     if not demos.demonstrations:

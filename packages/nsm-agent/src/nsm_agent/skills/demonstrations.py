@@ -87,12 +87,35 @@ def _read_frames(root: Path):
     return pd.concat([pq.read_table(f, columns=list(_COLUMNS)).to_pandas() for f in files])
 
 
+def perceived_positions(pos: np.ndarray, episode: int, perceived: dict[str, np.ndarray], window: int) -> np.ndarray:
+    """Block positions (T, 5, 3) as the agent sees them: perceived estimates where a camera saw
+    the block (else the last seen one, else the label), through the agent's causal per-axis
+    median over ``window`` frames."""
+    out = pos.copy()
+    sel = perceived["episode"] == episode
+    frames, blocks, est = perceived["frame"][sel], perceived["block"][sel], perceived["position"][sel]
+    for b in np.unique(blocks):
+        seen = np.full((len(pos), 3), np.nan)
+        mask = blocks == b
+        seen[frames[mask]] = est[mask]
+        history: list[np.ndarray] = []
+        for t in range(len(pos)):
+            if not np.isnan(seen[t, 0]):
+                history = [*history, seen[t]][-window:]
+            if history:
+                out[t, b - 1] = np.median(np.array(history), axis=0)
+    return out
+
+
 def load_demonstrations(root: str | Path, learned, planner: str = "auto",
-                        progress: Callable[[Iterable[int]], Iterable[int]] | None = None) -> DemonstrationSet:
+                        progress: Callable[[Iterable[int]], Iterable[int]] | None = None,
+                        perceived: dict[str, np.ndarray] | None = None, median_window: int = 5) -> DemonstrationSet:
     """Cut every episode of the collection at ``root`` into sub-steps (see the module docstring).
 
     ``learned`` is the :class:`~nsm_agent.symbolic.learned_domain.LearnedDomain` learned from
-    the collection's node-transition file.
+    the collection's node-transition file. Operator roles always come from the labels;
+    features come from ``perceived`` estimates when given (``episode``, ``frame``, ``block``,
+    ``position`` arrays, e.g. cross-fitted perception) through the agent's median filter.
     """
     root = Path(root)
     manifest = json.loads((root / "hanoi_collection.json").read_text())
@@ -128,6 +151,8 @@ def load_demonstrations(root: str | Path, learned, planner: str = "auto",
             out.skipped.append(f"episode {ep}: the learned action {roles.action} has no moved/onto roles")
             continue
         moved_id = int(roles.moved.removeprefix("block"))
+        if perceived is not None:
+            pos = perceived_positions(pos, int(ep), perceived, median_window)
         others = [b for b in present if block_name(b) != roles.moved]
         if roles.onto in areas:
             onto_top = np.broadcast_to(top_of(roles.onto, last), (len(rows), 3))
