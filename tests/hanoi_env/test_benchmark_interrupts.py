@@ -8,6 +8,15 @@ import pytest
 from hanoi_env.benchmark.interrupts import deferred_sigint, raise_if_interrupted
 
 
+@pytest.fixture(autouse=True)
+def default_sigint():
+    """Python's own SIGINT handler, whatever the test process inherited (a shell starts
+    background jobs with SIGINT ignored, where deferring has nothing to do)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 def test_first_sigint_is_deferred_to_the_next_safe_point():
     reached = []
     with pytest.raises(KeyboardInterrupt), deferred_sigint():

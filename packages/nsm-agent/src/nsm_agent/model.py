@@ -10,7 +10,7 @@ Layout (written by ``nsm-agent train``)::
       perception/            block perception (BlockPerception.save)
       skills/                sub-policies and terminations (SkillLibrary.save)
       areas.json             the scene's area boxes (from the collection's node-transition file)
-      perception_crossfit.npz  cross-fitted perceived positions of the training frames (skills' inputs)
+      perception_crossfit.npz  (skill_inputs="crossfit") cross-fitted perceived positions of the training frames
       training_energy.json   energy-meter run document (``hanoi-bench report --training``)
 
 The default model is the one shipped inside the package (``nsm_agent/models/default``);

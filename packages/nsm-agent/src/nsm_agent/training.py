@@ -6,10 +6,10 @@ manifest (see :mod:`nsm_agent.model` for the layout):
 1. ``domain``: the PDDL domain and grounding learned (clingo) from the collection's
    node-transition file;
 2. ``perception``: block perception fitted on every frame of every episode (both camera
-   streams decoded once, per-frame labels as targets), and 2-fold cross-fitted estimates
-   of every frame for the skills;
+   streams decoded once, per-frame labels as targets);
 3. ``skills``: each demonstration cut into sub-steps by the learned operator's roles,
-   its features computed from those perceived positions (as the agent will see them),
+   its features computed from the labelled positions (or, ``skill_inputs="crossfit"``,
+   from cross-fitted perception estimates),
    then one diffusion policy and one termination classifier per sub-step (each saved
    as it finishes, so a killed run loses at most one).
 
@@ -55,6 +55,15 @@ class TrainConfig:
     # one clingo thread: a parallel search returns whichever optimal model a thread finds
     # first, so the learned predicates' numbering (and the files) would vary between runs
     domain_threads: int = 1
+    # what the skills' features are computed from: "labels" (the collection's true block
+    # positions, noised) or "crossfit" (2-fold cross-fitted perception estimates through the
+    # agent's median filter). Measured on Individual Move, seeds 0..49: labels 39/50,
+    # crossfit 30/50 (docs/BENCHMARKS.md), so labels is the default.
+    skill_inputs: str = "labels"
+
+    def __post_init__(self) -> None:
+        if self.skill_inputs not in ("labels", "crossfit"):
+            raise TrainingError(f"skill_inputs must be 'labels' or 'crossfit', got {self.skill_inputs!r}")
     skills: SkillTrainingConfig = field(default_factory=SkillTrainingConfig)
 
     def to_dict(self) -> dict[str, Any]:
@@ -199,12 +208,10 @@ CROSS_FIT = "perception_crossfit.npz"
 
 
 def _stage_perception(dataset: Path, out: Path, config: TrainConfig, manifest, progress, log) -> dict[str, Any]:
-    """Fit perception on every frame; also 2-fold cross-fitted estimates of every training frame.
-
-    The skills learn on what perception will give them at run time: each episode's blocks
-    as seen by a perception model that never saw that episode (its errors, e.g. a block
-    read a few millimetres high while the fingers hide it, are not those of the labels).
-    Written to ``perception_crossfit.npz`` (episode, frame, block id, position).
+    """Fit perception on every frame; with ``skill_inputs="crossfit"`` also 2-fold cross-fitted
+    estimates of every training frame, for skills that learn on what perception gives at run
+    time (each episode's blocks as seen by a model that never saw that episode), written to
+    ``perception_crossfit.npz`` (episode, frame, block id, position).
     """
     import numpy as np
     from tqdm import tqdm
@@ -222,22 +229,29 @@ def _stage_perception(dataset: Path, out: Path, config: TrainConfig, manifest, p
     episode = np.concatenate([np.full(len(p[1]), p[0]) for p in parts])
     frame = np.array([m[2] for p in parts for m in p[3]])
     block = np.array([m[0] for p in parts for m in p[3]])
-    log(f"perception: fitting on {len(X)} block-frames (+ 2 cross-fitted halves for the skills)")
-    model = BlockPerception().fit(X, Y, seed=config.seed)
-    fold = np.isin(episode, sorted(set(episode.tolist()))[::2])
-    crossfit = np.zeros_like(Y)
-    for held_out in (fold, ~fold):
-        half = BlockPerception().fit(X[~held_out], Y[~held_out], seed=config.seed)
-        crossfit[held_out] = half.predict(X[held_out])
+    log(f"perception: fitting on {len(X)} block-frames")
+    from nsm_agent.threads import single_openmp_thread
+
+    with single_openmp_thread():  # the trees' float sums depend on OpenMP's thread count: one, always
+        model = BlockPerception().fit(X, Y, seed=config.seed)
     tmp = out / "perception.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     model.save(tmp)
     shutil.rmtree(out / "perception", ignore_errors=True)
     os.replace(tmp, out / "perception")
-    np.savez(out / CROSS_FIT, episode=episode, frame=frame, block=block, position=crossfit)
-    err = np.linalg.norm(crossfit - Y, axis=1) * 1000
-    return {"block_frames": len(X), "episodes": len(ds), "crossfit_error_mm_median": round(float(np.median(err)), 2),
-            "crossfit_error_mm_p95": round(float(np.percentile(err, 95)), 2)}
+    details: dict[str, Any] = {"block_frames": len(X), "episodes": len(ds)}
+    if config.skill_inputs == "crossfit":
+        fold = np.isin(episode, sorted(set(episode.tolist()))[::2])
+        crossfit = np.zeros_like(Y)
+        for held_out in (fold, ~fold):
+            with single_openmp_thread():
+                half = BlockPerception().fit(X[~held_out], Y[~held_out], seed=config.seed)
+            crossfit[held_out] = half.predict(X[held_out])
+        np.savez(out / CROSS_FIT, episode=episode, frame=frame, block=block, position=crossfit)
+        err = np.linalg.norm(crossfit - Y, axis=1) * 1000
+        details.update(crossfit_error_mm_median=round(float(np.median(err)), 2),
+                       crossfit_error_mm_p95=round(float(np.percentile(err, 95)), 2))
+    return details
 
 
 def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progress, log) -> dict[str, Any]:
@@ -254,11 +268,14 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
         train_termination,
     )
     from nsm_agent.symbolic.learned_domain import LearnedDomain
+    from nsm_agent.threads import single_openmp_thread
 
     learned = LearnedDomain.load(out / "domain")
-    if not (out / CROSS_FIT).is_file():
-        raise TrainingError(f"{out / CROSS_FIT} is missing: train again with --overwrite")
-    perceived = dict(np.load(out / CROSS_FIT))
+    perceived = None
+    if config.skill_inputs == "crossfit":
+        if not (out / CROSS_FIT).is_file():
+            raise TrainingError(f"{out / CROSS_FIT} is missing: train again with --overwrite")
+        perceived = dict(np.load(out / CROSS_FIT))
     demos = load_demonstrations(dataset, learned, planner=config.planner, perceived=perceived,
                                 progress=lambda eps: tqdm(eps, desc="skills: cut demonstrations", unit="ep",
                                                           disable=not progress))
@@ -286,7 +303,8 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
         policy, losses = train_policy(obs, actions, sc, seed=config.seed + k, progress=tick)
         bar.close()
         X, y = termination_samples(demos, substep, sc.termination_positives)
-        term = train_termination(X, y, sc, seed=config.seed + k)
+        with single_openmp_thread():
+            term = train_termination(X, y, sc, seed=config.seed + k)
         joblib.dump({"policy_state": policy.state_dict(), "config": policy.cfg.to_dict(), "termination": term},
                     parts / f"{substep}.joblib")
         manifest["skills"][substep] = {
