@@ -36,13 +36,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shlex
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from hanoi_env.argtypes import float_at_least, int_at_least
 from hanoi_env.benchmark.errors import BenchmarkError, UsageError
 
 __all__ = ["main"]
@@ -78,38 +78,6 @@ def _settings(value: str) -> list[str]:
     if not names:
         raise UsageError("--setting needs at least one setting name")
     return names
-
-
-def int_at_least(minimum: int) -> Callable[[str], int]:
-    """An argparse ``type``: integers >= ``minimum`` ("expected an integer >= 1, got 0")."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
-        return value
-
-    parse.__name__ = f"int >= {minimum}"
-    return parse
-
-
-def float_at_least(minimum: float) -> Callable[[str], float]:
-    """An argparse ``type``: finite numbers >= ``minimum``."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not math.isfinite(value) or value < minimum:
-            raise argparse.ArgumentTypeError(f"expected a finite number >= {minimum:g}, got {text}")
-        return value
-
-    parse.__name__ = f"number >= {minimum:g}"
-    return parse
 
 
 def _positive_float(text: str) -> float:
