@@ -1,9 +1,10 @@
 """FAKE hardware and synthetic sources for the energy-meter tests.
 
-This machine has no GPU and no RAPL, so two pieces of hardware are FAKED here, and only
-these: a FAKE NVML module (``FakeNvml``, injected with ``nvml=``) and FAKE RAPL sysfs trees
-written under ``tmp_path`` (``RaplTree``). ``SyntheticPower``/``SyntheticCounter`` are
-sources following analytic curves, used to check the integration numerics.
+This machine has no GPU and no RAPL, so the hardware is FAKED here, and only this: a FAKE
+NVML module (``FakeNvml``, injected with ``nvml=``), FAKE RAPL sysfs trees written under
+``tmp_path`` (``RaplTree``) and a FAKE ``torch`` module whose CUDA has queued work
+(``FakeTorch``, injected with ``cuda_modules=``). ``SyntheticPower``/``SyntheticCounter``/
+``SyntheticBusy`` are sources following analytic curves, used to check the numerics.
 """
 
 from __future__ import annotations
@@ -69,11 +70,13 @@ class RaplTree:
 
 # --------------------------------------------------------------------------- FAKE NVML
 NOT_SUPPORTED, NO_PERMISSION, DRIVER_NOT_LOADED, LIBRARY_NOT_FOUND, GPU_IS_LOST = 3, 4, 9, 12, 15
+FUNCTION_NOT_FOUND, NOT_FOUND = 13, 6
 _MESSAGES = {
     NOT_SUPPORTED: "Not Supported",
     NO_PERMISSION: "Insufficient Permissions",
     DRIVER_NOT_LOADED: "Driver Not Loaded",
     LIBRARY_NOT_FOUND: "NVML Shared Library Not Found",
+    FUNCTION_NOT_FOUND: "Function Not Found",
     GPU_IS_LOST: "GPU is lost",
 }
 
@@ -106,6 +109,18 @@ class FakeGpu:
     fail_reads: set[int] = field(default_factory=set)  # read numbers that fail once
     reads: int = 0
     start_mj: float = 5_000_000.0
+    #: NVML call name -> error code this GPU raises on it (e.g. GetUUID: NO_PERMISSION)
+    fail_calls: dict[str, int] = field(default_factory=dict)
+    mig_slices: tuple[str, ...] = ()  # MIG instance UUIDs (MIG-...) of this GPU
+    counter_offset_mj: float = 0.0  # set negative to simulate a counter reset
+
+
+@dataclass(frozen=True)
+class FakeMigSlice:
+    """A FAKE MIG instance handle: knows its physical GPU."""
+
+    uuid: str
+    parent: FakeGpu
 
 
 class FakeNvml:
@@ -119,13 +134,32 @@ class FakeNvml:
     NVML_DEVICE_MIG_ENABLE = 1
     NVML_DEVICE_ARCH_AMPERE = 7
 
-    def __init__(self, gpus: list[FakeGpu], clock: Callable[[], float], init_error: int | None = None):
+    def __init__(
+        self,
+        gpus: list[FakeGpu],
+        clock: Callable[[], float],
+        init_error: int | None = None,
+        fail: dict[str, int] | None = None,
+        missing: frozenset[str] = frozenset(),
+    ):
         self.gpus = gpus
         self.clock = clock
         self.t0 = clock()
         self.init_error = init_error
+        self.fail = dict(fail or {})  # module-level call name -> error code (e.g. GetCount)
+        self.missing = missing  # functions this (old) nvidia-ml-py does not have
         self.initialised = 0
         self.shutdowns = 0
+
+    def __getattribute__(self, name: str):
+        if name.startswith("nvml") and name in object.__getattribute__(self, "missing"):
+            raise AttributeError(name)
+        return object.__getattribute__(self, name)
+
+    def _check(self, call: str, gpu: FakeGpu | None = None) -> None:
+        code = self.fail.get(call) if gpu is None else gpu.fail_calls.get(call)
+        if code is not None:
+            raise FakeNVMLError(code)
 
     def nvmlInit(self) -> None:
         if self.init_error is not None:
@@ -136,15 +170,30 @@ class FakeNvml:
         self.shutdowns += 1
 
     def nvmlDeviceGetCount(self) -> int:
+        self._check("nvmlDeviceGetCount")
         return len(self.gpus)
 
     def nvmlDeviceGetHandleByIndex(self, index: int) -> FakeGpu:
+        self._check("nvmlDeviceGetHandleByIndex", self.gpus[index])
         return self.gpus[index]
 
+    def nvmlDeviceGetHandleByUUID(self, uuid: str) -> FakeGpu | FakeMigSlice:
+        for gpu in self.gpus:
+            if gpu.uuid == uuid:
+                return gpu
+            if uuid in gpu.mig_slices:
+                return FakeMigSlice(uuid, gpu)
+        raise FakeNVMLError(NOT_FOUND)
+
+    def nvmlDeviceGetDeviceHandleFromMigDeviceHandle(self, mig: FakeMigSlice) -> FakeGpu:
+        return mig.parent
+
     def nvmlDeviceGetName(self, gpu: FakeGpu) -> bytes:
+        self._check("nvmlDeviceGetName", gpu)
         return gpu.name.encode()  # older pynvml returns bytes
 
     def nvmlDeviceGetUUID(self, gpu: FakeGpu) -> str:
+        self._check("nvmlDeviceGetUUID", gpu)
         return gpu.uuid
 
     def nvmlDeviceGetMigMode(self, gpu: FakeGpu) -> list[int]:
@@ -165,21 +214,24 @@ class FakeNvml:
     def nvmlDeviceGetTotalEnergyConsumption(self, gpu: FakeGpu) -> int:
         if not gpu.has_counter:
             raise FakeNVMLError(NOT_SUPPORTED)
+        self._check("nvmlDeviceGetTotalEnergyConsumption", gpu)
         self._read(gpu)
         t = self.clock()
         if gpu.energy_w_integral is not None:
             joules = gpu.energy_w_integral(self.t0, t)
         else:
             joules = gpu.power_w(t) * (t - self.t0)  # constant power
-        return int(gpu.start_mj + joules * 1000.0)
+        return int(gpu.start_mj + gpu.counter_offset_mj + joules * 1000.0)
 
     def nvmlDeviceGetPowerUsage(self, gpu: FakeGpu) -> int:
         if not gpu.has_power:
             raise FakeNVMLError(NOT_SUPPORTED)
+        self._check("nvmlDeviceGetPowerUsage", gpu)
         self._read(gpu)
         return round(gpu.power_w(self.clock()) * 1000.0)
 
     def nvmlDeviceGetUtilizationRates(self, gpu: FakeGpu) -> SimpleNamespace:
+        self._check("nvmlDeviceGetUtilizationRates", gpu)
         return SimpleNamespace(gpu=gpu.util, memory=10)
 
 
@@ -215,3 +267,49 @@ class SyntheticCounter(Source):
         if self.step_s:
             t = math.floor(t / self.step_s) * self.step_s
         return self.energy(t)
+
+
+class SyntheticBusy(Source):
+    """System-wide CPU busy seconds per CPU at a constant ``fraction`` busy (``cpu:all``)."""
+
+    def __init__(self, fraction: float, clock: Callable[[], float]) -> None:
+        self.fraction = fraction
+        self.clock = clock
+        self.info = SourceInfo("cpu:all", "cpu", Quantity.UTILIZATION, Reading.COUNTER, Provenance.COUNTER,
+                               "synthetic CPU utilisation", "synthetic", "s")
+
+    def read(self) -> float:
+        return self.fraction * self.clock()
+
+
+# --------------------------------------------------------------------------- FAKE torch.cuda
+class FakeCuda:
+    """A FAKE ``torch.cuda``: ``queued_s`` seconds of GPU work finish at ``synchronize()``.
+
+    Synchronising advances ``clock`` by the queued time, as a real host thread blocks while
+    the GPU drains its queue; the FAKE GPUs' energy follows the same clock.
+    """
+
+    def __init__(self, clock: FakeClock, initialised: bool = True) -> None:
+        self.clock = clock
+        self.initialised = initialised
+        self.queued_s = 0.0
+        self.synchronised: list[int | None] = []
+
+    def is_available(self) -> bool:
+        return True
+
+    def is_initialized(self) -> bool:
+        return self.initialised
+
+    def synchronize(self, device: int | None = None) -> None:
+        self.synchronised.append(device)
+        self.clock.advance(self.queued_s)
+        self.queued_s = 0.0
+
+
+class FakeTorch:
+    """A FAKE ``torch`` module holding only ``cuda``."""
+
+    def __init__(self, cuda: FakeCuda) -> None:
+        self.cuda = cuda

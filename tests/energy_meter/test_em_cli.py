@@ -80,7 +80,7 @@ def test_crashing_command_still_writes_the_partial_result(tmp_path, capsys):
     doc = json.loads(out.read_text())
     assert doc["status"] == "failed" and doc["exit_code"] == 3
     assert doc["result"]["totals"]["all"]["energy_j"]["value"] is not None
-    code = main(["run", "-o", str(out), "--", PY, "-c", "import os; os.kill(os.getpid(), 9)"])
+    code = main(["run", "--overwrite", "-o", str(out), "--", PY, "-c", "import os; os.kill(os.getpid(), 9)"])
     assert code == 128 + 9
     assert json.loads(out.read_text())["status"] == "killed by SIGKILL"
 
@@ -113,6 +113,8 @@ def test_unwritable_output_fails_before_the_command_runs(tmp_path, capsys):
         (["show", "/nonexistent.json"], "cannot read /nonexistent.json"),
         (["show", "/proc/version"], "neither JSON nor JSONL"),
         (["run", "--idle", "/proc/version", "--", PY, "-c", "0"], "idle baseline /proc/version is not JSON"),
+        (["run", "--region", "XYZ", "--", PY, "-c", "0"], "unknown region 'XYZ': use an ISO 3166-1"),
+        (["run", "--carbon-intensity", "-1", "--", PY, "-c", "0"], "gCO2e per kWh >= 0"),
     ],
 )
 def test_bad_input_is_a_clear_error(argv, message, capsys, tmp_path, monkeypatch):
@@ -131,10 +133,11 @@ def test_run_without_a_command_is_a_usage_error(capsys):
 
 def test_idle_then_run_gives_net_energy(tmp_path, capsys):
     idle = tmp_path / "idle.json"
-    assert main(["idle", "--seconds", "0.3", "--rate", "50", "-o", str(idle)]) == 0
-    assert "idle power over 0.3 s" in capsys.readouterr().out
+    # --allow-busy: the CPUs of the machine running the tests may be busy with other work
+    assert main(["idle", "--seconds", "0.3", "--rate", "50", "-o", str(idle), "--allow-busy"]) == 0
+    assert "idle power over 0.3 s (CPUs " in capsys.readouterr().out
     out = tmp_path / "r.json"
-    assert main(["run", "--idle", str(idle), "-o", str(out), "--", PY, "-c", "0"]) == 0
+    assert main(["run", "--idle", str(idle), "--allow-busy", "-o", str(out), "--", PY, "-c", "0"]) == 0
     doc = json.loads(out.read_text())
     assert doc["idle"]["format"] == "energy-meter-idle"
     for device in doc["result"]["devices"]:
@@ -191,3 +194,113 @@ def test_sigterm_is_passed_on_and_the_result_written(tmp_path):
     doc = json.loads(out.read_text())
     assert doc["status"] == "killed by SIGTERM" and doc["exit_code"] == 143
     assert "command killed by SIGTERM" in proc.stderr.read()
+
+
+def test_show_into_a_closed_pipe_ends_quietly(tmp_path):
+    """`energy-meter show ... | head` used to end in a BrokenPipeError traceback."""
+    out = tmp_path / "r.json"
+    assert main(["run", "--rate", "50", "-o", str(out), "--", PY, "-c", "0"]) == 0
+    window = json.loads(out.read_text())["result"]
+    (tmp_path / "many.jsonl").write_text("\n".join(json.dumps(window) for _ in range(3000)))
+    proc = subprocess.run(
+        f"{PY} -m energy_meter show {tmp_path / 'many.jsonl'} | head -n 2",
+        shell=True, capture_output=True, text=True, timeout=60,
+    )
+    assert proc.stdout.splitlines()[0].split()[:2] == ["window", "device"]
+    assert "Traceback" not in proc.stderr and "BrokenPipeError" not in proc.stderr
+
+
+def test_run_does_not_overwrite_an_existing_result(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("energy.json").write_text("precious")
+    marker = tmp_path / "ran"
+    assert main(["run", "--", PY, "-c", f"open({str(marker)!r}, 'w')"]) == 2
+    err = capsys.readouterr().err
+    assert "energy.json exists and would be overwritten: pass --overwrite" in err
+    assert Path("energy.json").read_text() == "precious" and not marker.exists()
+    Path("r.csv").write_text("precious")
+    assert main(["run", "-o", "new.json", "--csv", "r.csv", "--", PY, "-c", "0"]) == 2
+    assert "r.csv exists" in capsys.readouterr().err and not Path("new.json").exists()
+    assert main(["run", "--overwrite", "--", PY, "-c", "0"]) == 0
+    assert json.loads(Path("energy.json").read_text())["format"] == "energy-meter-run"
+
+
+def test_busy_idle_baseline_is_refused_unless_allowed(tmp_path, capsys):
+    """The busy check uses a baseline file recorded at 99.6 % CPU (as seen on a shared VM)."""
+    busy = {"format": "energy-meter-idle", "version": 1, "measured_at": "2026-12-16T00:00:00+00:00",
+            "duration_s": 30.0, "power_w": {},
+            "utilization": {"cpu:all": {"value": 99.6, "unit": "%", "provenance": "counter"}}}
+    idle = tmp_path / "idle.json"
+    idle.write_text(json.dumps(busy))
+    out = tmp_path / "r.json"
+    assert main(["run", "--idle", str(idle), "-o", str(out), "--", PY, "-c", "0"]) == 2
+    assert "99.6 % busy" in capsys.readouterr().err and not out.exists()
+    assert main(["run", "--idle", str(idle), "--allow-busy", "-o", str(out), "--", PY, "-c", "0"]) == 0
+    notes = json.loads(out.read_text())["result"]["notes"]
+    assert any("99.6 % busy" in n for n in notes)
+
+
+def test_run_with_carbon_from_a_region_and_from_the_user(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["run", "--cpu", "estimate", "--tdp", "36", "--region", "fra", "-o", str(out), "--",
+                 PY, "-c", "import time; time.sleep(0.2)"]) == 0
+    doc = json.loads(out.read_text())
+    carbon = doc["carbon"]
+    assert carbon["intensity"]["region"] == "FRA" and "France" in carbon["intensity"]["source"]
+    energy_j = doc["result"]["totals"]["all"]["energy_j"]["value"]
+    g = carbon["intensity"]["g_per_kwh"]
+    assert carbon["gross_gco2e"]["value"] == pytest.approx(energy_j / 3.6e6 * g)
+    assert carbon["gross_gco2e"]["provenance"] == "estimated"
+    assert "gCO2e/kWh" in carbon["gross_gco2e"]["note"]
+    assert "carbon: " in capsys.readouterr().err
+    assert main(["show", str(out)]) == 0
+    assert "carbon: " in capsys.readouterr().out
+    assert main(["run", "--overwrite", "--carbon-intensity", "400", "-o", str(out), "--", PY, "-c", "0"]) == 0
+    assert json.loads(out.read_text())["carbon"]["intensity"] == {
+        "g_per_kwh": 400.0, "source": "given by the user", "region": None}
+    assert main(["run", "--overwrite", "-o", str(out), "--", PY, "-c", "0"]) == 0
+    assert json.loads(out.read_text())["carbon"] is None
+    assert main(["regions"]) == 0
+    assert "FRA " in capsys.readouterr().out
+
+
+def test_run_serves_live_power_to_prometheus_on_loopback(tmp_path):
+    pytest.importorskip("prometheus_client")
+    import socket
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "r.json"
+    proc = subprocess.Popen(
+        [PY, "-m", "energy_meter", "run", "--prometheus", str(port), "--rate", "20", "-o", str(out),
+         "--", PY, "-c", "import time; time.sleep(30)"],
+        stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline, body = time.monotonic() + 20, ""
+        while time.monotonic() < deadline and "energy_meter_power_watts{" not in body:
+            try:
+                body = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=2).read().decode()
+            except OSError:
+                time.sleep(0.1)
+        assert 'energy_meter_power_watts{device="cpu:all",kind="cpu",provenance="estimated"}' in body
+        assert "energy_meter_energy_joules_total{" in body
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+    assert json.loads(out.read_text())["status"] == "killed by SIGTERM"
+
+
+def test_run_in_process_mode_measures_the_commands_share(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    code = main(["run", "--tracking", "process", "--cpu", "estimate", "--tdp", "20", "--rate", "20",
+                 "-o", str(out), "--", PY, "-c",
+                 "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.4: pass"])
+    assert code == 0
+    result = json.loads(out.read_text())["result"]
+    (cpu,) = [d for d in result["devices"] if d["kind"] == "cpu"]
+    assert cpu["device"] == "cpu:process" and cpu["energy_j"]["provenance"] == "estimated"
+    assert cpu["energy_j"]["value"] > 0
+    assert result["utilization"]["cpu:process"]["value"] > 0

@@ -7,7 +7,7 @@ import threading
 import time
 
 import pytest
-from em_fakes import FakeGpu, FakeNvml, SyntheticCounter, SyntheticPower
+from em_fakes import NO_PERMISSION, FakeGpu, FakeNvml, SyntheticCounter, SyntheticPower
 
 from energy_meter import (
     ConfigError,
@@ -170,7 +170,8 @@ def test_bad_idle_duration(clock, seconds):
 
 
 def test_result_json_has_stable_keys_and_round_trips(clock):
-    nvml = FakeNvml([FakeGpu(uuid="GPU-a"), FakeGpu(uuid="GPU-b", mig=True)], clock)
+    locked = FakeGpu(uuid="GPU-b", fail_calls={"nvmlDeviceGetHandleByIndex": NO_PERMISSION})
+    nvml = FakeNvml([FakeGpu(uuid="GPU-a"), locked], clock)
     meter = EnergyMeter(nvml=nvml, cpu="estimate", rate_hz=0.01, clock=clock)
     with meter:
         meter.begin("episode-3")
@@ -185,8 +186,9 @@ def test_result_json_has_stable_keys_and_round_trips(clock):
                 "idle_power_w", "idle_energy_j", "net_energy_j"]
     assert all(list(d) == dev_keys for d in doc["devices"])
     assert list(doc["devices"][0]["energy_j"]) == ["value", "unit", "provenance", "approximate", "note"]
-    mig = next(d for d in doc["devices"] if d["device"] == "gpu:1")
-    assert mig["energy_j"]["provenance"] == "unavailable" and "MIG" in mig["energy_j"]["note"]
+    locked = next(d for d in doc["devices"] if d["device"] == "gpu:1")
+    assert locked["energy_j"]["provenance"] == "unavailable"
+    assert "Insufficient Permissions" in locked["energy_j"]["note"]
     assert doc["totals"]["gpu"]["complete"] is False
     assert WindowResult.from_dict(doc) == result
     with pytest.raises(ResultFormatError, match="not an 'energy-meter-window' document"):
@@ -238,3 +240,29 @@ def test_real_meter_on_this_machine_reports_estimates_and_utilisation():
     if "cpu:all" in labels:
         assert labels["cpu:all"] is Provenance.ESTIMATED
     assert json.dumps(busy.to_dict(), allow_nan=False)
+
+
+def test_overlapping_windows_say_they_are_not_additive(clock):
+    """Three concurrent decorator windows each see the whole device: not additive, and said so."""
+    meter = _meter(clock)
+
+    @meter.measure("step")
+    def step():
+        clock.advance(1.0)
+
+    with meter:
+        meter.begin("a")
+        meter.begin("b")
+        clock.advance(1.0)
+        a = meter.end("a")
+        b = meter.end("b")
+        step()
+        meter.begin("alone")
+        clock.advance(1.0)
+        alone = meter.end("alone")
+    assert a.total.energy_j.value == pytest.approx(10.0) == b.total.energy_j.value
+    (note,) = [n for n in a.notes if "overlapped" in n]
+    assert "'b'" in note and "not additive" in note
+    assert any("overlapped window(s) 'a'" in n for n in b.notes)
+    assert not any("overlapped" in n for n in alone.notes + meter.results[2].notes)
+    assert not any("overlapped" in n for n in meter.result.notes)  # the whole run is not a user window

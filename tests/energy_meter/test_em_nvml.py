@@ -5,10 +5,18 @@ from __future__ import annotations
 import math
 
 import pytest
-from em_fakes import DRIVER_NOT_LOADED, LIBRARY_NOT_FOUND, FakeGpu, FakeNvml
+from em_fakes import (
+    DRIVER_NOT_LOADED,
+    FUNCTION_NOT_FOUND,
+    LIBRARY_NOT_FOUND,
+    NO_PERMISSION,
+    FakeGpu,
+    FakeNvml,
+)
 
 from energy_meter import EnergyMeter, Provenance, UnknownDeviceError
 from energy_meter.sources.nvml import (
+    MIG_NOTE,
     MIG_REASON,
     NvmlEnergyCounter,
     NvmlPower,
@@ -51,19 +59,31 @@ def test_gpu_with_neither_counter_nor_power_is_unavailable(clock):
     assert found.unavailable[0].affects_totals
 
 
-def test_mig_enabled_gpu_and_mig_slices_are_not_measurable(clock):
+def test_mig_enabled_gpu_is_measured_whole_and_says_so(clock):
     gpus = [FakeGpu(uuid="GPU-aaaa", mig=True), FakeGpu(uuid="GPU-bbbb", mig=None)]
     found = discover_nvml(nvml=FakeNvml(gpus, clock), environ={})
-    assert list(_energy_sources(found)) == ["gpu:1"]
-    (mig,) = found.unavailable
-    assert mig.device == "gpu:0" and mig.reason == MIG_REASON
-    assert "nvidia-smi -i 0 -mig 0" in mig.fix
+    assert list(_energy_sources(found)) == ["gpu:0", "gpu:1"]
+    assert found.unavailable == []
+    mig = _energy_sources(found)["gpu:0"]
+    assert MIG_NOTE in mig.info.notes and "all its MIG instances" in MIG_NOTE
+    assert f"gpu:0: {MIG_NOTE}" in found.notes
+    assert MIG_NOTE not in _energy_sources(found)["gpu:1"].info.notes
 
-    env = {"CUDA_VISIBLE_DEVICES": "MIG-1234-5678,GPU-bbbb"}
+
+def test_mig_slices_measure_their_physical_gpu_once(clock):
+    gpus = [FakeGpu(uuid="GPU-aaaa", mig=True, mig_slices=("MIG-1111", "MIG-2222")),
+            FakeGpu(uuid="GPU-bbbb", mig=None)]
+    env = {"CUDA_VISIBLE_DEVICES": "MIG-1111,MIG-2222"}
     found = discover_nvml(nvml=FakeNvml(gpus, clock), environ=env)
-    assert [u.device for u in found.unavailable] == ["gpu:0"]
-    assert "MIG slice MIG-1234-5678" in found.unavailable[0].name
-    assert list(_energy_sources(found)) == ["gpu:1"]
+    (source,) = _energy_sources(found).values()
+    assert source.info.device == "gpu:0" and source.info.serial == "GPU-aaaa"
+    assert any("MIG slice MIG-1111 of NVML GPU 0" in n for n in source.info.notes)
+    (second,) = found.unavailable
+    assert second.device == "gpu:1" and not second.affects_totals
+    assert "same physical GPU as gpu:0" in second.reason
+    # a slice NVML cannot place is unavailable, with the reason
+    found = discover_nvml(nvml=FakeNvml(gpus, clock), environ={"CUDA_VISIBLE_DEVICES": "MIG-9999"})
+    assert found.unavailable[0].reason == MIG_REASON and found.unavailable[0].affects_totals
 
 
 @pytest.mark.parametrize(
@@ -95,6 +115,10 @@ def test_gpu_ids_follow_cuda_numbering(clock):
     assert source.info.device == "gpu:0" and source.info.name.startswith("B (NVML 1")
     found = discover_nvml(nvml=FakeNvml(gpus, clock), environ={})
     assert any("CUDA_DEVICE_ORDER" in n for n in found.notes)
+    # GPUs named by UUID have one order only: no CUDA_DEVICE_ORDER note
+    by_uuid = discover_nvml(nvml=FakeNvml(gpus, clock), environ={"CUDA_VISIBLE_DEVICES": "GPU-b,GPU-a"})
+    assert [s.info.serial for s in _energy_sources(by_uuid).values()] == ["GPU-b", "GPU-a"]
+    assert not any("CUDA_DEVICE_ORDER" in n for n in by_uuid.notes)
 
 
 def test_unknown_device_index_is_a_clear_error(clock):
@@ -190,3 +214,77 @@ def test_transient_nvml_error_keeps_the_counter_difference(clock):
     assert energy.provenance is Provenance.COUNTER
     assert "1 failed read(s) in the window; the counter difference is unaffected" in energy.note
     assert math.isclose(result.device("gpu:0").mean_power_w.value, 100.0, rel_tol=1e-6)
+
+
+# ------------------------------------------------------------------ NVML errors at discovery
+@pytest.mark.parametrize("call", ["nvmlDeviceGetHandleByIndex", "nvmlDeviceGetUUID", "nvmlDeviceGetName"])
+@pytest.mark.parametrize("code", [NO_PERMISSION, FUNCTION_NOT_FOUND])
+def test_one_inaccessible_gpu_does_not_stop_discovery(clock, call, code):
+    """A permission-restricted GPU (FAKE NVML failing on one call): the others, and the CPU, go on."""
+    locked = FakeGpu(uuid="GPU-lock", fail_calls={call: code})
+    nvml = FakeNvml([FakeGpu(uuid="GPU-open"), locked], clock)
+    found = discover_nvml(nvml=nvml, environ={"CUDA_DEVICE_ORDER": "PCI_BUS_ID"})
+    sources = _energy_sources(found)
+    assert "gpu:0" in sources
+    message = "Insufficient Permissions" if code == NO_PERMISSION else "Function Not Found"
+    if call == "nvmlDeviceGetHandleByIndex":
+        (entry,) = found.unavailable
+        assert entry.device == "gpu:1" and entry.affects_totals
+        assert f"NVML cannot open this GPU: nvmlDeviceGetHandleByIndex failed: {message}" in entry.reason
+        assert "CUDA_VISIBLE_DEVICES" in entry.fix
+    else:  # the GPU can still be read; what could not be learnt is in its name
+        assert "gpu:1" in sources
+        assert f"{call} failed: {message}" in sources["gpu:1"].info.name
+    meter = EnergyMeter(nvml=FakeNvml([FakeGpu(uuid="GPU-open"), locked], clock), cpu="estimate",
+                        rate_hz=0.01, clock=clock)
+    with meter:
+        meter.begin("w")
+        clock.advance(1.0)
+        result = meter.end("w")
+    assert result.device("gpu:0").energy_j.value == pytest.approx(100.0)
+    assert result.device("cpu:all").energy_j.provenance is Provenance.ESTIMATED
+
+
+def test_gpu_count_failure_is_reported_and_the_cpu_still_measured(clock):
+    nvml = FakeNvml([FakeGpu()], clock, fail={"nvmlDeviceGetCount": NO_PERMISSION})
+    found = discover_nvml(nvml=nvml, environ={})
+    (entry,) = found.unavailable
+    assert "cannot count GPUs: nvmlDeviceGetCount failed: Insufficient Permissions" in entry.reason
+    meter = EnergyMeter(nvml=FakeNvml([FakeGpu()], clock, fail={"nvmlDeviceGetCount": NO_PERMISSION}),
+                        cpu="estimate", rate_hz=0.01, clock=clock)
+    with meter:
+        result = meter.snapshot()
+    assert result.device("cpu:all").energy_j.available
+    assert not result.gpu.complete
+
+
+def test_old_driver_without_the_energy_counter_falls_back_to_power(clock):
+    gpu = FakeGpu(fail_calls={"nvmlDeviceGetTotalEnergyConsumption": FUNCTION_NOT_FOUND})
+    source = _energy_sources(discover_nvml(nvml=FakeNvml([gpu], clock), environ={}))["gpu:0"]
+    assert isinstance(source, NvmlPower)
+    assert "Function Not Found" in source.info.notes[0]
+    # an nvidia-ml-py so old that the functions do not exist at all
+    old = FakeNvml([FakeGpu()], clock, missing=frozenset(
+        {"nvmlDeviceGetTotalEnergyConsumption", "nvmlDeviceGetMigMode", "nvmlDeviceGetArchitecture"}))
+    source = _energy_sources(discover_nvml(nvml=old, environ={}))["gpu:0"]
+    assert isinstance(source, NvmlPower) and "is not in this nvidia-ml-py" in source.info.notes[0]
+
+
+def test_counter_reset_inside_a_window_is_a_reported_break(clock):
+    gpu = FakeGpu(uuid="GPU-a")
+    meter = EnergyMeter(nvml=FakeNvml([gpu], clock), cpu="none", rate_hz=0.01, clock=clock)
+    with meter:
+        meter.begin("across")
+        clock.advance(1.0)
+        meter.sampler.sample()
+        gpu.counter_offset_mj = -4_000_000.0  # driver reload: the counter restarts lower
+        clock.advance(1.0)
+        meter.sampler.sample()
+        meter.begin("after")
+        clock.advance(1.0)
+        after = meter.end("after")
+        across = meter.end("across")
+    energy = across.device("gpu:0").energy_j
+    assert energy.provenance is Provenance.UNAVAILABLE
+    assert "went backwards" in energy.note and "reset" in energy.note
+    assert after.device("gpu:0").energy_j.value == pytest.approx(100.0)

@@ -208,3 +208,53 @@ def test_unreadable_dram_zone_makes_the_total_incomplete(rapl_tree, clock, monke
     assert not result.total.complete
     assert result.total.excluded[0].startswith("dram:0: ")
     assert result.total.energy_j.value == pytest.approx(4.0)
+
+
+# ---------------------------------------------------------------- multi-die and TPMI zones
+def test_multi_die_packages_are_measured_per_die(rapl_tree, clock):
+    """Intel multi-die packages (FAKE tree): one counter per die, all of them summed."""
+    rapl_tree.zone("intel-rapl:0", "package-0-die-0", 1_000_000)
+    rapl_tree.zone("intel-rapl:0:0", "dram", 100)
+    rapl_tree.zone("intel-rapl:1", "package-0-die-1", 7_000_000)
+    found = discover("none", "auto", rapl_root=rapl_tree.root)
+    energy = sorted(s.info.device for s in found.sources if s.info.quantity == "energy")
+    assert energy == ["cpu:0-die-0", "cpu:0-die-1", "dram:0-die-0"]  # no estimate fallback
+    meter = EnergyMeter(gpus="none", cpu="auto", rapl_root=rapl_tree.root, rate_hz=0.01, clock=clock)
+    with meter:
+        meter.begin("w")
+        clock.advance(1.0)
+        rapl_tree.set("intel-rapl:0", 1_000_000 + 5_000_000)
+        rapl_tree.set("intel-rapl:1", 7_000_000 + 6_000_000)
+        result = meter.end("w")
+    assert result.cpu.energy_j.value == pytest.approx(11.0)
+    assert result.cpu.energy_j.provenance is Provenance.COUNTER
+
+
+def test_die_zones_repeating_one_package_counter_are_counted_once(rapl_tree, clock):
+    """Some AMD kernels (FAKE tree): every die zone reads the same package counter."""
+    for die in range(4):
+        rapl_tree.zone(f"intel-rapl:{die}", f"package-0-die-{die}", 42_000_000)
+    found = discover_rapl(rapl_tree.root)
+    assert _devices(found) == ["cpu:0"]
+    assert sum("reads the same package counter" in n for n in found.notes) == 3
+    meter = EnergyMeter(gpus="none", cpu="rapl", rapl_root=rapl_tree.root, rate_hz=0.01, clock=clock)
+    with meter:
+        meter.begin("w")
+        clock.advance(1.0)
+        for die in range(4):
+            rapl_tree.set(f"intel-rapl:{die}", 42_000_000 + 9_000_000)
+        result = meter.end("w")
+    assert result.cpu.energy_j.value == pytest.approx(9.0)  # not 36
+
+
+def test_tpmi_zones_are_used_and_not_doubled_with_msr(rapl_tree):
+    rapl_tree.zone("intel-rapl-tpmi:0", "package-0", 10)
+    rapl_tree.zone("intel-rapl-tpmi:1", "package-1", 20)
+    found = discover_rapl(rapl_tree.root)
+    assert _devices(found) == ["cpu:0", "cpu:1"]
+    assert {s.zone.interface for s in found.sources} == {"intel-rapl-tpmi"}
+    rapl_tree.zone("intel-rapl:0", "package-0", 10)
+    found = discover_rapl(rapl_tree.root)
+    assert _devices(found) == ["cpu:0", "cpu:1"]
+    assert next(s for s in found.sources if s.info.device == "cpu:0").zone.interface == "intel-rapl"
+    assert any("intel-rapl-tpmi:0" in n and "not summed twice" in n for n in found.notes)

@@ -6,7 +6,7 @@ import csv
 import json
 
 import pytest
-from em_fakes import FakeGpu, FakeNvml
+from em_fakes import NO_PERMISSION, FakeGpu, FakeNvml
 
 from energy_meter import EnergyMeter, OutputError
 from energy_meter.report import (
@@ -22,7 +22,8 @@ from energy_meter.report import (
 
 @pytest.fixture
 def results(clock):
-    nvml = FakeNvml([FakeGpu(uuid="GPU-a"), FakeGpu(uuid="GPU-b", mig=True)], clock)
+    locked = FakeGpu(uuid="GPU-b", fail_calls={"nvmlDeviceGetHandleByIndex": NO_PERMISSION})
+    nvml = FakeNvml([FakeGpu(uuid="GPU-a"), locked], clock)
     meter = EnergyMeter(nvml=nvml, cpu="estimate", tdp_w=10.0, rate_hz=0.01, clock=clock)
     with meter:
         meter.begin("episode-1")
@@ -49,7 +50,7 @@ def test_table_shows_provenance_and_reasons(results):
     assert "200 J" in gpu0 and "counter" in gpu0 and "40.0 %" in gpu0
     gpu1 = next(line for line in lines if " gpu:1 " in line)
     assert "unavailable [1]" in gpu1
-    assert any(line.startswith("[1] MIG mode is enabled") for line in lines)
+    assert any(line.startswith("[1] NVML cannot open this GPU") for line in lines)
     assert any("total gpu" in line and "(incomplete)" in line for line in lines)
     assert "note: CPU figures are estimates from utilisation, not measurements" in lines
 
@@ -65,7 +66,21 @@ def test_csv_has_one_row_per_device_and_total(tmp_path, results):
     assert episode[0]["energy_j_provenance"] == "counter"
     assert episode[1]["energy_j_provenance"] == "estimated"
     assert episode[2]["energy_j"] == "" and episode[2]["energy_j_provenance"] == "unavailable"
-    assert episode[3]["complete"] == "False" and "MIG" in episode[3]["note"]
+    assert episode[3]["complete"] == "False" and "Insufficient Permissions" in episode[3]["note"]
+    assert episode[5]["row"] == "total:dram" and episode[5]["complete"] == "False"
+
+
+def test_csv_total_of_a_kind_with_nothing_measured_is_not_complete(tmp_path, clock):
+    """No GPU here: total:gpu has unavailable figures, so it must not say complete=True."""
+    meter = EnergyMeter(gpus="none", cpu="estimate", tdp_w=10.0, rate_hz=0.01, clock=clock)
+    with meter:
+        clock.advance(1.0)
+    path = write_csv([meter.result], tmp_path / "r.csv")
+    rows = {r["row"]: r for r in csv.DictReader(path.open())}
+    assert rows["total:gpu"]["energy_j_provenance"] == "unavailable"
+    assert rows["total:gpu"]["complete"] == "False"
+    assert rows["total:cpu"]["complete"] == "True" and rows["total:all"]["complete"] == "True"
+    assert meter.result.to_dict()["totals"]["gpu"]["complete"] is False
 
 
 def test_json_and_jsonl(tmp_path, results):

@@ -12,6 +12,8 @@ idle and net energy. Quick start::
 """
 
 from energy_meter.errors import (
+    BaselineMismatchError,
+    BusyBaselineError,
     ConfigError,
     CounterDiscontinuity,
     EnergyMeterError,
@@ -30,6 +32,8 @@ from energy_meter.result import DeviceResult, Figure, TotalResult, WindowResult
 __version__ = "0.1.0"
 
 __all__ = [
+    "BaselineMismatchError",
+    "BusyBaselineError",
     "ConfigError",
     "CounterDiscontinuity",
     "DeviceResult",

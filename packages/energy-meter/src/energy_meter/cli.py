@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from energy_meter import __version__
-from energy_meter.errors import EnergyMeterError, ResultFormatError
+from energy_meter.carbon import GridIntensity, region_intensity, regions
+from energy_meter.errors import BusyBaselineError, EnergyMeterError, OutputError, ResultFormatError
 from energy_meter.idle import IdleBaseline
 from energy_meter.meter import EnergyMeter
 from energy_meter.provenance import Provenance
@@ -24,7 +26,7 @@ from energy_meter.report import (
 )
 from energy_meter.result import WindowResult
 from energy_meter.runner import RUN_FORMAT, run_command
-from energy_meter.sources import CPU_CHOICES, parse_gpus
+from energy_meter.sources import CPU_CHOICES, CPU_CURVES, TRACKING_MODES, parse_gpus
 from energy_meter.sources.rapl import DEFAULT_ROOT
 
 
@@ -37,6 +39,12 @@ def _add_device_options(parser: argparse.ArgumentParser) -> None:
                         help="CPU TDP in watts for the estimate (default: from the TDP table)")
     parser.add_argument("--cpu-idle", type=float, default=None, metavar="W",
                         help="CPU idle power in watts for the estimate (default: 10%% of TDP)")
+    parser.add_argument("--cpu-curve", default="linear", choices=tuple(CPU_CURVES),
+                        help="CPU estimate's power curve: linear (default) or cubic "
+                             "(CodeCarbon's machine mode, TDP x (0.1 + 0.9 load^3))")
+    parser.add_argument("--tracking", default="machine", choices=TRACKING_MODES,
+                        help="machine: every process counts (default); process: the CPU "
+                             "estimate is this process tree's share (for run: the command's)")
     parser.add_argument("--rapl-root", default=str(DEFAULT_ROOT), help=argparse.SUPPRESS)
 
 
@@ -49,7 +57,18 @@ def _meter(args: argparse.Namespace, idle: IdleBaseline | None = None) -> Energy
     return EnergyMeter(
         rate_hz=getattr(args, "rate", 10.0), gpus=parse_gpus(args.gpus), cpu=args.cpu,
         tdp_w=args.tdp, cpu_idle_w=args.cpu_idle, rapl_root=args.rapl_root, idle=idle,
+        tracking=args.tracking, cpu_curve=args.cpu_curve,
     )
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid port {text!r}: use an integer 0-65535") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"invalid port {port}: use an integer 0-65535")
+    return port
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,6 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_rate(idle)
     idle.add_argument("--seconds", type=float, default=30.0, help="how long to measure (default 30)")
     idle.add_argument("-o", "--output", help="write the baseline as JSON (for run --idle)")
+    idle.add_argument("--allow-busy", action="store_true",
+                      help="keep a baseline taken while the CPUs were busy (flagged), instead of refusing it")
 
     run = sub.add_parser("run", help="measure a whole command: energy-meter run -- CMD ARGS...")
     _add_device_options(run)
@@ -77,6 +98,20 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("-o", "--output", default="energy.json",
                      help="result JSON (default energy.json); written even if the command fails")
     run.add_argument("--csv", help="also write the result as CSV")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace existing output files (by default an existing one is an error)")
+    run.add_argument("--allow-busy", action="store_true",
+                     help="use an idle baseline taken while the CPUs were busy (flagged in the result)")
+    carbon = run.add_mutually_exclusive_group()
+    carbon.add_argument("--carbon-intensity", type=float, metavar="G_PER_KWH",
+                        help="grid carbon intensity in gCO2e/kWh, for carbon figures")
+    carbon.add_argument("--region", metavar="ISO3",
+                        help="grid carbon intensity from the shipped yearly table, by country "
+                             "code (e.g. FRA; `energy-meter regions` lists them)")
+    run.add_argument("--prometheus", type=_port, metavar="PORT",
+                     help="serve live power as Prometheus metrics on PORT while the command runs")
+    run.add_argument("--prometheus-addr", default="127.0.0.1", metavar="ADDR",
+                     help="address for --prometheus (default 127.0.0.1, loopback only)")
     group = run.add_mutually_exclusive_group()
     group.add_argument("--idle", metavar="IDLE.json", help="idle baseline from `energy-meter idle -o`")
     group.add_argument("--idle-seconds", type=float, metavar="N",
@@ -87,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     show = sub.add_parser("show", help="print the table of a result JSON (run, window or JSONL)")
     show.add_argument("result")
+
+    sub.add_parser("regions", help="list the shipped grid carbon intensities (for run --region)")
 
     plot = sub.add_parser("plot", help="draw the power trace of a run result (needs matplotlib)")
     plot.add_argument("result")
@@ -100,6 +137,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return _COMMANDS[args.command](args, parser)
+    except BrokenPipeError:
+        # the reader went away (`energy-meter show r.json | head`): not an error of ours.
+        # Point stdout at devnull so the interpreter's final flush does not fail again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, as a shell reports a command killed by it
     except EnergyMeterError as err:
         print(f"energy-meter: error: {err}", file=sys.stderr)
         return 2
@@ -122,15 +165,16 @@ def _cmd_devices(args: argparse.Namespace, parser: argparse.ArgumentParser) -> i
 def describe_devices(info: dict[str, Any]) -> str:
     """Human summary of :meth:`EnergyMeter.devices`, ending with a plain-words verdict."""
     lines = ["Measured here:"]
+    w = max([8, *(len(e["device"]) for e in info["sources"] + info["unavailable"])])
     for src in info["sources"]:
-        lines.append(f"  {src['device']:<8} {src['quantity']:<11} {src['provenance']:<10} {src['name']}")
-        lines.append(f"  {'':<8} {src['method']}")
-        lines += [f"  {'':<8} note: {note}" for note in src["notes"]]
+        lines.append(f"  {src['device']:<{w}} {src['quantity']:<11} {src['provenance']:<10} {src['name']}")
+        lines.append(f"  {'':<{w}} {src['method']}")
+        lines += [f"  {'':<{w}} note: {note}" for note in src["notes"]]
     lines.append("Not measurable here:" if info["unavailable"] else "Not measurable here: nothing")
     for entry in info["unavailable"]:
-        lines.append(f"  {entry['device']:<8} {entry['name']}: {entry['reason']}")
+        lines.append(f"  {entry['device']:<{w}} {entry['name']}: {entry['reason']}")
         if entry["fix"]:
-            lines.append(f"  {'':<8} fix: {entry['fix']}")
+            lines.append(f"  {'':<{w}} fix: {entry['fix']}")
     lines += [f"note: {note}" for note in info["notes"]]
     energy = [s for s in info["sources"] if s["quantity"] == "energy"]
     gpus = [s for s in energy if s["kind"] == "gpu"]
@@ -150,32 +194,63 @@ def _cmd_idle(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if args.output:
         check_writable(args.output)
     with _meter(args) as meter:
-        baseline = meter.measure_idle(args.seconds)
-    print(f"idle power over {baseline.duration_s:.1f} s:")
-    for device, figure in baseline.power_w.items():
-        value = format_quantity(figure.value, "W")
-        print(f"  {device:<8} {value:>10}  {figure.provenance.value}"
-              + (f" ({figure.note})" if figure.note else ""))
+        try:
+            baseline = meter.measure_idle(args.seconds, refuse_busy=not args.allow_busy)
+        except BusyBaselineError as err:
+            _print_baseline(err.baseline)
+            raise
+    _print_baseline(baseline)
     if args.output:
         write_json(baseline.to_dict(), args.output)
         print(f"written to {args.output}")
     return 0
 
 
+def _print_baseline(baseline: IdleBaseline) -> None:
+    util = baseline.cpu_utilization_pct
+    busy = "" if util is None else f" (CPUs {util:.1f} % busy meanwhile)"
+    print(f"idle power over {baseline.duration_s:.1f} s{busy}:")
+    for device, figure in baseline.power_w.items():
+        value = format_quantity(figure.value, "W")
+        print(f"  {device:<8} {value:>10}  {figure.provenance.value}"
+              + (f" ({figure.note})" if figure.note else ""))
+    for note in baseline.notes:
+        print(f"warning: {note}", file=sys.stderr)
+
+
 def _cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     command = args.cmd[1:] if args.cmd[:1] == ["--"] else args.cmd
     if not command:
         parser.error("run needs a command: energy-meter run [options] -- CMD ARGS...")
-    check_writable(args.output)
-    if args.csv:
-        check_writable(args.csv)
+    for path in (args.output, args.csv):
+        if path is None:
+            continue
+        check_writable(path)
+        if Path(path).exists() and not args.overwrite:
+            raise OutputError(
+                f"{path} exists and would be overwritten: pass --overwrite, or choose another "
+                "file with -o/--csv"
+            )
+    if args.carbon_intensity is not None:
+        carbon: GridIntensity | None = GridIntensity.given(args.carbon_intensity)
+    else:
+        carbon = region_intensity(args.region) if args.region else None
     idle = IdleBaseline.load(args.idle) if args.idle else None
+    if idle is not None and idle.busy_reason() and not args.allow_busy:
+        raise BusyBaselineError(
+            f"{args.idle}: {idle.busy_reason()}. Measure it again on a quiet machine, or pass "
+            "--allow-busy to use it anyway", idle,
+        )
     meter = _meter(args, idle)
     outcome = run_command(command, meter, args.output, idle_seconds=args.idle_seconds,
-                          checkpoint_s=args.checkpoint)
+                          checkpoint_s=args.checkpoint, refuse_busy_idle=not args.allow_busy,
+                          carbon=carbon, prometheus_port=args.prometheus,
+                          prometheus_addr=args.prometheus_addr)
     if args.csv:
         write_csv([outcome.result], args.csv)
     print(format_table([outcome.result]), file=sys.stderr)
+    if outcome.document["carbon"] is not None:
+        print(format_carbon(outcome.document["carbon"]), file=sys.stderr)
     print(f"command {outcome.status} (exit {outcome.exit_code}); result written to {args.output}",
           file=sys.stderr)
     if outcome.document["error"]:
@@ -206,6 +281,25 @@ def load_results(path: str) -> list[WindowResult]:
 
 def _cmd_show(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     print(format_table(load_results(args.result)))
+    doc = read_json(args.result) if args.result.endswith(".json") else None
+    if isinstance(doc, dict) and doc.get("format") == RUN_FORMAT and doc.get("carbon"):
+        print(format_carbon(doc["carbon"]))
+    return 0
+
+
+def format_carbon(doc: dict[str, Any]) -> str:
+    """One line of a run document's ``carbon`` part."""
+    gross, net = doc["gross_gco2e"], doc["net_gco2e"]
+    text = "-" if gross["value"] is None else f"{gross['value']:.4g} gCO2e"
+    if net["value"] is not None:
+        text += f" (net of idle: {net['value']:.4g} gCO2e)"
+    intensity = doc["intensity"]
+    return f"carbon: {text}, at {intensity['g_per_kwh']:g} gCO2e/kWh ({intensity['source']})"
+
+
+def _cmd_regions(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    for code, entry in regions().items():
+        print(f"{code}  {entry['g_per_kwh']:>8.1f} gCO2e/kWh  {entry['year']}  {entry['country']}")
     return 0
 
 
@@ -223,6 +317,7 @@ _COMMANDS = {
     "idle": _cmd_idle,
     "run": _cmd_run,
     "show": _cmd_show,
+    "regions": _cmd_regions,
     "plot": _cmd_plot,
 }
 

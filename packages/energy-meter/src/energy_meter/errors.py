@@ -40,6 +40,18 @@ class CounterDiscontinuity(SourceReadError):
         self.value = value
 
 
+class BaselineMismatchError(ConfigError):
+    """An idle baseline measured on another host or another device than the one measured now."""
+
+
+class BusyBaselineError(EnergyMeterError):
+    """An idle baseline taken while the CPUs were busy with other work (``baseline`` has it)."""
+
+    def __init__(self, message: str, baseline: object) -> None:
+        super().__init__(message)
+        self.baseline = baseline
+
+
 class WindowError(EnergyMeterError):
     """Misuse of measurement windows: ending one never begun, beginning one twice, meter not running."""
 

@@ -170,8 +170,12 @@ class TotalResult:
 
     @property
     def complete(self) -> bool:
-        """True when every device of this kind was measured."""
-        return not self.excluded
+        """True when this kind has devices and every one of them was measured.
+
+        A kind with no device measured here (no GPU) is not complete: its figures are
+        unavailable, and a reader must not take them as a measured zero.
+        """
+        return bool(self.devices) and not self.excluded
 
     @classmethod
     def combine(cls, kind: str, devices: Iterable[DeviceResult]) -> TotalResult:

@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from energy_meter import __version__
+from energy_meter.carbon import GridIntensity, carbon_document
+from energy_meter.errors import ConfigError
 from energy_meter.meter import EnergyMeter
 from energy_meter.report import write_json
 from energy_meter.result import FORMAT_VERSION, WindowResult
@@ -58,8 +60,9 @@ def run_document(
     exit_code: int | None,
     started_at: str,
     error: str | None = None,
+    carbon: GridIntensity | None = None,
 ) -> dict[str, Any]:
-    """The ``energy-meter-run`` document."""
+    """The ``energy-meter-run`` document (``carbon`` is null without a grid intensity)."""
     return {
         "format": RUN_FORMAT,
         "version": FORMAT_VERSION,
@@ -73,6 +76,7 @@ def run_document(
         "devices": meter.devices(),
         "idle": None if meter.idle is None else meter.idle.to_dict(),
         "result": result.to_dict(),
+        "carbon": None if carbon is None else carbon_document(result.total, carbon),
         "power_trace": meter.power_trace(),
     }
 
@@ -84,27 +88,47 @@ def run_command(
     *,
     idle_seconds: float | None = None,
     checkpoint_s: float = 60.0,
+    refuse_busy_idle: bool = False,
+    carbon: GridIntensity | None = None,
+    prometheus_port: int | None = None,
+    prometheus_addr: str = "127.0.0.1",
 ) -> RunOutcome:
     """Start ``meter``, optionally measure idle, run ``command``, stop, write ``output``.
 
     While the command runs, SIGINT is left to the command (the terminal sends it to both)
-    and SIGTERM is passed on to it; either way the result is written.
+    and SIGTERM is passed on to it; either way the result is written. With
+    ``refuse_busy_idle`` an idle baseline measured on busy CPUs stops the run before the
+    command starts (:class:`~energy_meter.errors.BusyBaselineError`). ``carbon`` adds
+    gCO2e figures; ``prometheus_port`` serves live power meanwhile (loopback by default).
     """
     if not command:
         raise ValueError("no command given")
     started_at = datetime.now(UTC).isoformat()
+    server = None
+    if prometheus_port is not None:
+        from energy_meter.prometheus import serve
+
+        try:
+            server, _thread = serve(meter, prometheus_port, prometheus_addr)
+        except OSError as err:
+            raise ConfigError(
+                f"cannot serve Prometheus metrics on {prometheus_addr}:{prometheus_port}: "
+                f"{err.strerror or err} (choose another --prometheus port)"
+            ) from err
     meter.start()
     try:
         if idle_seconds:
-            meter.measure_idle(idle_seconds)
-        returncode, error = _supervise(command, meter, output, started_at, checkpoint_s)
+            meter.measure_idle(idle_seconds, refuse_busy=refuse_busy_idle)
+        returncode, error = _supervise(command, meter, output, started_at, checkpoint_s, carbon)
     finally:
         if meter.running:
             meter.stop()
+        if server is not None:
+            server.shutdown()
     status, exit_code = _status(returncode)
     assert meter.result is not None
     doc = run_document(command, meter, meter.result, status, exit_code if returncode is not None else None,
-                       started_at, error)
+                       started_at, error, carbon)
     if output is not None:
         write_json(doc, output)
     return RunOutcome(status, exit_code, meter.result, doc)
@@ -116,6 +140,7 @@ def _supervise(
     output: Path | str | None,
     started_at: str,
     checkpoint_s: float,
+    carbon: GridIntensity | None = None,
 ) -> tuple[int | None, str | None]:
     try:
         child = subprocess.Popen(list(command))
@@ -131,7 +156,8 @@ def _supervise(
                 return child.wait(timeout=checkpoint_s), None
             except subprocess.TimeoutExpired:
                 if output is not None:
-                    partial = run_document(command, meter, meter.snapshot(), "running", None, started_at)
+                    partial = run_document(command, meter, meter.snapshot(), "running", None,
+                                           started_at, carbon=carbon)
                     write_json(partial, output)
     finally:
         if handlers:

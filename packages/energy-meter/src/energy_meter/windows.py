@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from bisect import bisect_left, bisect_right
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
 from energy_meter.errors import WindowError
@@ -20,12 +20,17 @@ EXACT_UPDATES = 10
 
 @dataclass(frozen=True)
 class OpenWindow:
-    """A window that was begun: its key, display name and start (monotonic and wall clock)."""
+    """A window that was begun: its key, display name and start (monotonic and wall clock).
+
+    ``overlaps`` collects the names of the other user windows open at the same time.
+    """
 
     key: str
     name: str
     t0: float
     wall0: datetime
+    user: bool = True
+    overlaps: set[str] = field(default_factory=set, compare=False)
 
 
 class WindowRegistry:
@@ -42,13 +47,22 @@ class WindowRegistry:
         """Keys of the open windows, in the order they were begun."""
         return list(self._open)
 
-    def begin(self, key: str, t0: float, name: str | None = None) -> OpenWindow:
-        """Open window ``key`` at ``t0``; :class:`WindowError` if it is already open."""
+    def begin(self, key: str, t0: float, name: str | None = None, user: bool = True) -> OpenWindow:
+        """Open window ``key`` at ``t0``; :class:`WindowError` if it is already open.
+
+        ``user`` windows record each other in ``overlaps`` (the whole-run and idle windows
+        are not user windows).
+        """
         if key in self._open:
             raise WindowError(
                 f"window {key!r} is already open; end it first or choose another name"
             )
-        window = OpenWindow(key, key if name is None else name, t0, datetime.now(UTC))
+        window = OpenWindow(key, key if name is None else name, t0, datetime.now(UTC), user)
+        if user:
+            for other in self._open.values():
+                if other.user:
+                    other.overlaps.add(window.name)
+                    window.overlaps.add(other.name)
         self._open[key] = window
         return window
 

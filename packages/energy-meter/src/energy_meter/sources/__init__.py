@@ -9,6 +9,7 @@ from pathlib import Path
 from types import ModuleType
 
 from energy_meter.errors import ConfigError, SourceUnavailableError
+from energy_meter.provenance import Provenance
 from energy_meter.sources.base import (
     Discovery,
     Quantity,
@@ -17,17 +18,28 @@ from energy_meter.sources.base import (
     SourceInfo,
     Unavailable,
 )
-from energy_meter.sources.cpu_estimate import CpuEstimate, CpuPowerModel, resolve_model
+from energy_meter.sources.cpu_estimate import (
+    CPU_CURVES,
+    TRACKING_MODES,
+    CpuEstimate,
+    CpuPowerModel,
+    check_choice,
+    resolve_model,
+)
 from energy_meter.sources.nvml import discover_nvml
 from energy_meter.sources.rapl import DEFAULT_ROOT, discover_rapl
-from energy_meter.sources.utilization import CpuUtilization
+from energy_meter.sources.utilization import CpuUtilization, ProcessTreeTimes, ProcessUtilization
 
 __all__ = [
     "CPU_CHOICES",
+    "CPU_CURVES",
+    "TRACKING_MODES",
     "CpuEstimate",
     "CpuPowerModel",
     "CpuUtilization",
     "Discovery",
+    "ProcessTreeTimes",
+    "ProcessUtilization",
     "Quantity",
     "Reading",
     "Source",
@@ -68,15 +80,30 @@ def discover(
     nvml: ModuleType | None = None,
     environ: Mapping[str, str] | None = None,
     clock: Callable[[], float] = time.monotonic,
+    tracking: str = "machine",
+    cpu_curve: str = "linear",
+    pid: int | None = None,
 ) -> Discovery:
     """Every source that can be read here, and every device that cannot (with the reason).
 
     ``cpu``: ``"auto"`` (RAPL where readable, else the estimate), ``"rapl"`` (RAPL or an
     error), ``"estimate"`` (always the estimate) or ``"none"``. System-wide CPU
-    utilisation is always sampled.
+    utilisation is always sampled. ``tracking="process"`` also samples the CPU time of
+    process ``pid`` (default: this one) and its descendants, and makes the CPU estimate
+    that tree's share (device ``cpu:process``); RAPL and NVML stay whole-device.
+    ``cpu_curve``: ``"linear"`` or ``"cubic"`` (CodeCarbon's machine mode), see
+    :mod:`energy_meter.sources.cpu_estimate`.
     """
     if cpu not in CPU_CHOICES:
         raise ConfigError(f"unknown CPU source {cpu!r}: valid choices are {', '.join(CPU_CHOICES)}")
+    check_choice(tracking, TRACKING_MODES, "CPU tracking mode")
+    check_choice(cpu_curve, CPU_CURVES, "CPU power curve")
+    tree = ProcessTreeTimes(pid) if tracking == "process" else None
+
+    def estimate() -> CpuEstimate:
+        model = resolve_model(tdp_w, cpu_idle_w, curve=cpu_curve)
+        return CpuEstimate(model, clock=clock, tracking=tracking, process_times=tree)
+
     selection = parse_gpus(gpus)
     found = Discovery()
     if selection != "none" and selection != []:
@@ -94,11 +121,19 @@ def discover(
         if not measured_cpu:
             rapl.unavailable = [replace(u, affects_totals=False) for u in rapl.unavailable]
             found.extend(rapl)
-            model = resolve_model(tdp_w, cpu_idle_w)
-            found.sources.append(CpuEstimate(model, clock=clock))
+            found.sources.append(estimate())
         else:
             found.extend(rapl)
     elif cpu == "estimate":
-        found.sources.append(CpuEstimate(resolve_model(tdp_w, cpu_idle_w), clock=clock))
+        found.sources.append(estimate())
     found.sources.append(CpuUtilization())
+    if tree is not None:
+        found.sources.append(ProcessUtilization(tree))
+        if any(s.info.provenance is not Provenance.ESTIMATED for s in found.sources
+               if s.info.quantity is Quantity.ENERGY):
+            found.notes.append(
+                f"process tracking: RAPL and NVML figures cover whole devices (every process); "
+                f"the share of CPU time used by process {tree.pid} and its descendants is "
+                "utilization['cpu:process']"
+            )
     return found

@@ -46,6 +46,7 @@ class SourceInfo:
     update_period_s: float | None = None  # nominal: how often the value changes
     wrap_period_s: float | None = None  # shortest time in which the counter can wrap
     notes: tuple[str, ...] = ()
+    serial: str | None = None  # a stable hardware identity where one exists (GPU UUID)
 
     @property
     def id(self) -> str:
@@ -71,6 +72,7 @@ class SourceInfo:
             "update_period_s": self.update_period_s,
             "wrap_period_s": self.wrap_period_s,
             "notes": list(self.notes),
+            "serial": self.serial,
         }
 
 

@@ -3,8 +3,13 @@
 Energy comes from ``nvmlDeviceGetTotalEnergyConsumption`` (millijoules since driver load,
 Volta and newer) where the GPU supports it, else from polling ``nvmlDeviceGetPowerUsage``
 (on Ampere and newer a 1-second average). Devices follow ``CUDA_VISIBLE_DEVICES``: ``gpu:K``
-is the K-th GPU CUDA sees, the one PyTorch calls ``cuda:K``. MIG-enabled GPUs and MIG
-slices are reported as unavailable: NVML has no per-slice power or energy.
+is the K-th GPU CUDA sees, the one PyTorch calls ``cuda:K``. NVML has no per-slice power
+or energy, so a MIG-enabled GPU, or a MIG slice named in ``CUDA_VISIBLE_DEVICES``, is
+measured as its whole physical GPU (as Zeus does), and the figure says it covers all the
+GPU's instances. Discovery never stops at one NVML error: a GPU that cannot be opened,
+named or identified (permission-restricted clusters, old drivers without a function) is
+reported unavailable with the error, and every other device is still measured. An energy
+counter that goes backwards (driver reload, GPU reset) is a reported break, not a low figure.
 """
 
 from __future__ import annotations
@@ -15,15 +20,23 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
-from energy_meter.errors import SourceReadError, UnknownDeviceError
+from energy_meter.errors import CounterDiscontinuity, SourceReadError, UnknownDeviceError
 from energy_meter.provenance import Provenance
 from energy_meter.sources.base import Discovery, Quantity, Reading, Source, SourceInfo, Unavailable
 
 #: NVML power readings are averaged over one second on Ampere and newer.
 AMPERE_POWER_AVERAGE_S = 1.0
 MIG_REASON = (
-    "MIG mode is enabled: NVML reports power and energy only for the whole physical GPU, "
-    "shared by all its MIG slices, so no slice can be measured on its own"
+    "MIG slice whose physical GPU NVML cannot find: NVML reports power and energy only for "
+    "the whole physical GPU, shared by all its MIG slices"
+)
+MIG_NOTE = (
+    "MIG mode is enabled: NVML has no per-instance energy, so this figure covers the whole "
+    "physical GPU, all its MIG instances (other users' work on them included)"
+)
+ACCESS_FIX = (
+    "ask the administrator for access to this GPU's /dev/nvidia* device, or leave it out "
+    "with CUDA_VISIBLE_DEVICES or --gpus"
 )
 
 
@@ -44,6 +57,21 @@ def _error_code(nvml: ModuleType, err: BaseException) -> int | None:
     return getattr(err, "value", None) if isinstance(err, nvml.NVMLError) else None
 
 
+def nvml_call(nvml: ModuleType, fn_name: str, *args: Any) -> tuple[Any, str | None]:
+    """``(result, None)``, or ``(None, reason)`` when the call fails or the function is missing.
+
+    Old drivers raise NVML's "Function Not Found"; old nvidia-ml-py releases lack the
+    function altogether. Both are reasons, never crashes.
+    """
+    fn = getattr(nvml, fn_name, None)
+    if fn is None:
+        return None, f"{fn_name} is not in this nvidia-ml-py"
+    try:
+        return fn(*args), None
+    except nvml.NVMLError as err:
+        return None, f"{fn_name} failed: {err}"
+
+
 @dataclass(frozen=True)
 class VisibleGpu:
     """One GPU as CUDA numbers it: ``cuda_index`` K, NVML index, or a MIG slice."""
@@ -52,11 +80,17 @@ class VisibleGpu:
     nvml_index: int | None  # None for a MIG slice
     token: str  # the CUDA_VISIBLE_DEVICES entry, or the index when unset
 
+    @property
+    def by_uuid(self) -> bool:
+        """Whether ``CUDA_VISIBLE_DEVICES`` named this GPU by UUID (no ordering ambiguity)."""
+        return not self.token.lstrip("-").isdigit()
+
 
 def visible_gpus(
-    env_value: str | None, uuids: Sequence[str]
+    env_value: str | None, uuids: Sequence[str | None]
 ) -> tuple[list[VisibleGpu], list[str]]:
-    """Map ``CUDA_VISIBLE_DEVICES`` onto NVML indices (``uuids[i]`` is NVML device i's UUID).
+    """Map ``CUDA_VISIBLE_DEVICES`` onto NVML indices (``uuids[i]``: NVML device i's UUID,
+    None where it could not be read).
 
     Like CUDA, parsing stops at the first entry that names no device. Returns the visible
     GPUs in CUDA order and notes on ignored entries.
@@ -83,12 +117,14 @@ def visible_gpus(
                 )
                 break
         else:
-            matches = [i for i, uuid in enumerate(uuids) if uuid.startswith(token)]
+            matches = [i for i, uuid in enumerate(uuids) if uuid is not None and uuid.startswith(token)]
             if len(matches) != 1:
+                unknown = sum(uuid is None for uuid in uuids)
                 notes.append(
                     f"CUDA_VISIBLE_DEVICES entry {token!r} matches "
                     f"{'no' if not matches else 'more than one'} GPU UUID; CUDA ignores it "
                     "and every entry after it"
+                    + (f" ({unknown} GPU UUID(s) could not be read)" if unknown else "")
                 )
                 break
             nvml_index = matches[0]
@@ -116,10 +152,27 @@ class _NvmlChannel(Source):
 
 
 class NvmlEnergyCounter(_NvmlChannel):
-    """Total energy counter (mJ) of one GPU, in J."""
+    """Total energy counter (mJ since the driver loaded) of one GPU, in J.
+
+    The counter never wraps in practice (64-bit millijoules), so a decrease means it was
+    reset (driver reload, GPU reset): that raises :class:`CounterDiscontinuity`, which the
+    sampler records as a break, and windows across it are reported unavailable.
+    """
+
+    def __init__(self, nvml: ModuleType, handle: Any, info: SourceInfo) -> None:
+        super().__init__(nvml, handle, info)
+        self._last_mj: int | None = None
 
     def read(self) -> float:
-        return self._call("nvmlDeviceGetTotalEnergyConsumption") / 1000.0
+        raw = self._call("nvmlDeviceGetTotalEnergyConsumption")
+        last, self._last_mj = self._last_mj, raw
+        if last is not None and raw < last:
+            raise CounterDiscontinuity(
+                f"{self.info.device}: NVML energy counter went backwards ({last} -> {raw} mJ): "
+                "it was reset (driver reload or GPU reset)",
+                raw / 1000.0,
+            )
+        return raw / 1000.0
 
 
 class NvmlPower(_NvmlChannel):
@@ -137,26 +190,39 @@ class NvmlUtilization(_NvmlChannel):
 
 
 def _supported(nvml: ModuleType, fn_name: str, handle: Any) -> tuple[bool, str | None]:
-    try:
-        getattr(nvml, fn_name)(handle)
-    except nvml.NVMLError as err:
-        return False, str(err)
-    return True, None
+    _value, error = nvml_call(nvml, fn_name, handle)
+    if error is None:
+        return True, None
+    return False, error.removeprefix(f"{fn_name} failed: ")
 
 
 def _mig_enabled(nvml: ModuleType, handle: Any) -> bool:
-    try:
-        current, _pending = nvml.nvmlDeviceGetMigMode(handle)
-    except nvml.NVMLError:
-        return False  # not a MIG-capable GPU
-    return current == nvml.NVML_DEVICE_MIG_ENABLE
+    modes, error = nvml_call(nvml, "nvmlDeviceGetMigMode", handle)
+    if error is not None:
+        return False  # not a MIG-capable GPU (or a driver without MIG)
+    return modes[0] == getattr(nvml, "NVML_DEVICE_MIG_ENABLE", 1)
 
 
 def _is_ampere_or_newer(nvml: ModuleType, handle: Any) -> bool | None:
-    try:
-        return nvml.nvmlDeviceGetArchitecture(handle) >= nvml.NVML_DEVICE_ARCH_AMPERE
-    except (nvml.NVMLError, AttributeError):
+    arch, error = nvml_call(nvml, "nvmlDeviceGetArchitecture", handle)
+    if error is not None or not hasattr(nvml, "NVML_DEVICE_ARCH_AMPERE"):
         return None
+    return arch >= nvml.NVML_DEVICE_ARCH_AMPERE
+
+
+def _mig_parent(nvml: ModuleType, token: str, uuids: Sequence[str | None]) -> int | None:
+    """NVML index of the physical GPU of MIG slice ``token``, or None if NVML cannot say."""
+    mig, error = nvml_call(nvml, "nvmlDeviceGetHandleByUUID", token)
+    if error is not None:
+        return None
+    parent, error = nvml_call(nvml, "nvmlDeviceGetDeviceHandleFromMigDeviceHandle", mig)
+    if error is not None:
+        return None
+    uuid, error = nvml_call(nvml, "nvmlDeviceGetUUID", parent)
+    if error is not None:
+        return None
+    text = _text(uuid)
+    return next((i for i, u in enumerate(uuids) if u == text), None)
 
 
 def discover_nvml(
@@ -188,12 +254,19 @@ def discover_nvml(
             reason += " (no NVIDIA driver here, or libnvidia-ml.so is not mounted into this container)"
         return _no_gpus(found, reason, requested)
     found.closers.append(nvml.nvmlShutdown)
-    count = nvml.nvmlDeviceGetCount()
-    handles = [nvml.nvmlDeviceGetHandleByIndex(i) for i in range(count)]
-    uuids = [_text(nvml.nvmlDeviceGetUUID(h)) for h in handles]
+    count, error = nvml_call(nvml, "nvmlDeviceGetCount")
+    if error is not None:
+        found.unavailable.append(
+            Unavailable("gpu", "gpu", "NVIDIA GPU", f"NVML started but cannot count GPUs: {error}",
+                        fix=ACCESS_FIX)
+        )
+        return found
+    gpus_seen = [_open_gpu(nvml, i) for i in range(count)]
+    uuids = [g.uuid for g in gpus_seen]
     visible, notes = visible_gpus(environ.get("CUDA_VISIBLE_DEVICES"), uuids)
     found.notes.extend(notes)
-    if len([g for g in visible if g.nvml_index is not None]) > 1 and (
+    physical = [g for g in visible if g.nvml_index is not None]
+    if len(physical) > 1 and not all(g.by_uuid for g in physical) and (
         environ.get("CUDA_DEVICE_ORDER") != "PCI_BUS_ID"
     ):
         found.notes.append(
@@ -218,9 +291,33 @@ def discover_nvml(
                 f"NVML sees {count} GPU(s), none visible to CUDA here", affects_totals=False,
             )
         )
+    measured: dict[int, str] = {}  # NVML index -> the device id measuring it whole
     for gpu in visible:
-        _add_gpu(found, nvml, gpu, handles, uuids)
+        _add_gpu(found, nvml, gpu, gpus_seen, measured)
     return found
+
+
+@dataclass(frozen=True)
+class _SeenGpu:
+    """What discovery could learn about NVML device ``index``; ``error`` if it cannot be opened."""
+
+    index: int
+    handle: Any
+    uuid: str | None
+    name: str
+    error: str | None = None
+
+
+def _open_gpu(nvml: ModuleType, index: int) -> _SeenGpu:
+    handle, error = nvml_call(nvml, "nvmlDeviceGetHandleByIndex", index)
+    if error is not None:
+        return _SeenGpu(index, None, None, f"NVIDIA GPU (NVML {index})", error)
+    uuid, uuid_error = nvml_call(nvml, "nvmlDeviceGetUUID", handle)
+    uuid = None if uuid_error else _text(uuid)
+    name, name_error = nvml_call(nvml, "nvmlDeviceGetName", handle)
+    name = f"NVIDIA GPU (name unavailable: {name_error})" if name_error else _text(name)
+    identity = uuid if uuid is not None else f"UUID unavailable: {uuid_error}"
+    return _SeenGpu(index, handle, uuid, f"{name} (NVML {index}, {identity})")
 
 
 def _no_gpus(found: Discovery, reason: str, requested: list[int] | None) -> Discovery:
@@ -236,28 +333,43 @@ def _add_gpu(
     found: Discovery,
     nvml: ModuleType,
     gpu: VisibleGpu,
-    handles: Sequence[Any],
-    uuids: Sequence[str],
+    seen: Sequence[_SeenGpu],
+    measured: dict[int, str],
 ) -> None:
     device = f"gpu:{gpu.cuda_index}"
-    if gpu.nvml_index is None:
+    extra_notes: list[str] = []
+    index = gpu.nvml_index
+    if index is None:  # a MIG slice: measure its physical GPU, once
+        index = _mig_parent(nvml, gpu.token, [g.uuid for g in seen])
+        if index is None:
+            found.unavailable.append(Unavailable(device, "gpu", f"MIG slice {gpu.token}", MIG_REASON))
+            return
+        if index in measured:
+            found.unavailable.append(
+                Unavailable(device, "gpu", f"MIG slice {gpu.token} of NVML {index}",
+                            f"same physical GPU as {measured[index]}, which is measured whole there "
+                            "(NVML has no per-slice energy)", affects_totals=False)
+            )
+            return
+        extra_notes.append(f"{device} is MIG slice {gpu.token} of NVML GPU {index}")
+    entry = seen[index]
+    if entry.error is not None:
         found.unavailable.append(
-            Unavailable(device, "gpu", f"MIG slice {gpu.token}", MIG_REASON)
+            Unavailable(device, "gpu", entry.name, f"NVML cannot open this GPU: {entry.error}",
+                        fix=ACCESS_FIX)
         )
         return
-    handle = handles[gpu.nvml_index]
-    name = f"{_text(nvml.nvmlDeviceGetName(handle))} (NVML {gpu.nvml_index}, {uuids[gpu.nvml_index]})"
-    if _mig_enabled(nvml, handle):
-        found.unavailable.append(
-            Unavailable(device, "gpu", name, MIG_REASON,
-                        fix=f"disable MIG to measure this GPU: sudo nvidia-smi -i {gpu.nvml_index} -mig 0")
-        )
-        return
+    handle, name = entry.handle, entry.name
+    if gpu.nvml_index is None or _mig_enabled(nvml, handle):
+        extra_notes.append(MIG_NOTE)
+        found.notes.append(f"{device}: {MIG_NOTE}")
+    measured[index] = device
     counter_ok, counter_err = _supported(nvml, "nvmlDeviceGetTotalEnergyConsumption", handle)
     if counter_ok:
         info = SourceInfo(
             device, "gpu", Quantity.ENERGY, Reading.COUNTER, Provenance.COUNTER, name,
             "NVML total energy counter (nvmlDeviceGetTotalEnergyConsumption)", "J",
+            notes=tuple(extra_notes), serial=entry.uuid,
         )
         found.sources.append(NvmlEnergyCounter(nvml, handle, info))
     else:
@@ -270,14 +382,14 @@ def _add_gpu(
             )
         else:
             ampere = _is_ampere_or_newer(nvml, handle)
-            notes = [f"no energy counter ({counter_err}): power readings are integrated"]
+            notes = [*extra_notes, f"no energy counter ({counter_err}): power readings are integrated"]
             if ampere:
                 notes.append("power readings are 1 s averages on this GPU (Ampere or newer)")
             info = SourceInfo(
                 device, "gpu", Quantity.ENERGY, Reading.GAUGE, Provenance.INTEGRATED, name,
                 "NVML power polling (nvmlDeviceGetPowerUsage), trapezoidal integration", "W",
                 update_period_s=AMPERE_POWER_AVERAGE_S if ampere else None,
-                notes=tuple(notes),
+                notes=tuple(notes), serial=entry.uuid,
             )
             found.sources.append(NvmlPower(nvml, handle, info))
     util_ok, util_err = _supported(nvml, "nvmlDeviceGetUtilizationRates", handle)
@@ -285,6 +397,7 @@ def _add_gpu(
         info = SourceInfo(
             device, "gpu", Quantity.UTILIZATION, Reading.GAUGE, Provenance.INTEGRATED, name,
             "NVML utilisation (nvmlDeviceGetUtilizationRates), time mean", "%",
+            serial=entry.uuid,
         )
         found.sources.append(NvmlUtilization(nvml, handle, info))
     else:

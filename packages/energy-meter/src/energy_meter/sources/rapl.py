@@ -1,14 +1,20 @@
 """CPU package and DRAM energy from the RAPL powercap tree in sysfs (Intel and AMD).
 
 Zones overlap: ``psys`` (platform) contains the packages and ``core``/``uncore`` sit inside
-their package, so only ``package-N`` zones (one per socket) and ``dram`` zones (not part of
-the package domain) are used. ``intel-rapl-mmio`` zones duplicate the MSR ones and are
-skipped when both exist. Counters wrap at ``max_energy_range_uj``; the sampler reads each
-counter at least twice per shortest wrap period (range / :data:`ASSUMED_MAX_POWER_W`).
+their package, so only package zones and ``dram`` zones (not part of the package domain)
+are used. A package zone is ``package-N`` (one per socket, device ``cpu:N``) or, when the
+kernel sees several dies in a package, ``package-N-die-M`` (device ``cpu:N-die-M``). Some
+kernels (AMD) create one die zone per die that all read the same package counter: die zones
+of one package whose counters read the same value are measured once, as ``cpu:N``. Zones
+come from three interfaces: ``intel-rapl`` (MSR), ``intel-rapl-tpmi`` (TPMI, newer Xeons)
+and ``intel-rapl-mmio``; where two of them expose the same package, the first in that order
+is used and the others are skipped. Counters wrap at ``max_energy_range_uj``; the sampler
+reads each counter at least twice per shortest wrap period (range / :data:`ASSUMED_MAX_POWER_W`).
 """
 
 from __future__ import annotations
 
+import itertools
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,7 +34,10 @@ PERMISSION_REASON = (
     "Platypus power side channel)"
 )
 
-_ZONE_DIR = re.compile(r"^(intel-rapl|intel-rapl-mmio):(\d+(?::\d+)*)$")
+_ZONE_DIR = re.compile(r"^(intel-rapl|intel-rapl-tpmi|intel-rapl-mmio):(\d+(?::\d+)*)$")
+_PACKAGE = re.compile(r"package-(\d+)(?:-die-(\d+))?")
+#: Preference among interfaces exposing the same zone (lower first).
+INTERFACE_ORDER = {"intel-rapl": 0, "intel-rapl-tpmi": 1, "intel-rapl-mmio": 2}
 
 TextReader = Callable[[Path], str]
 
@@ -42,7 +51,7 @@ class RaplZone:
     """One zone directory of the powercap tree."""
 
     path: Path
-    interface: str  # "intel-rapl" (MSR) or "intel-rapl-mmio"
+    interface: str  # "intel-rapl" (MSR), "intel-rapl-tpmi" or "intel-rapl-mmio"
     numbers: tuple[int, ...]  # (0,) for intel-rapl:0, (0, 2) for intel-rapl:0:2
     name: str  # contents of the ``name`` file: package-0, dram, core, uncore, psys
 
@@ -181,13 +190,14 @@ def discover_rapl(root: Path | str = DEFAULT_ROOT, read: TextReader = _read_text
         return found
 
     chosen: dict[str, tuple[RaplZone, str]] = {}  # device id -> zone, kind
-    parent_socket: dict[tuple[str, int], int] = {}
+    parent_suffix: dict[tuple[str, int], str] = {}  # (interface, zone number) -> "0" or "0-die-1"
     for zone in (z for z in zones if len(z.numbers) == 1):
-        package = re.fullmatch(r"package-(\d+)", zone.name)
+        package = _PACKAGE.fullmatch(zone.name)
         if package:
-            socket = int(package.group(1))
-            parent_socket[(zone.interface, zone.numbers[0])] = socket
-            device = f"cpu:{socket}"
+            socket, die = package.groups()
+            suffix = socket if die is None else f"{socket}-die-{die}"
+            parent_suffix[(zone.interface, zone.numbers[0])] = suffix
+            device = f"cpu:{suffix}"
         elif zone.name == "dram":
             device = f"dram:{zone.numbers[0]}"
         else:
@@ -204,8 +214,9 @@ def discover_rapl(root: Path | str = DEFAULT_ROOT, read: TextReader = _read_text
                 f"skipped {zone.zone_id} ({zone.name}): contained in its package zone"
             )
             continue
-        socket = parent_socket.get((zone.interface, zone.numbers[0]), zone.numbers[0])
-        _choose(found, chosen, zone, f"dram:{socket}", "dram")
+        suffix = parent_suffix.get((zone.interface, zone.numbers[0]), str(zone.numbers[0]))
+        _choose(found, chosen, zone, f"dram:{suffix}", "dram")
+    _merge_shared_die_counters(found, chosen, read)
 
     denied: list[tuple[str, RaplZone]] = []
     for device, (zone, kind) in sorted(chosen.items()):
@@ -242,13 +253,67 @@ def _choose(
     device: str,
     kind: str,
 ) -> None:
-    """Keep one zone per device, preferring the MSR interface over MMIO duplicates."""
+    """Keep one zone per device, preferring MSR over TPMI over MMIO duplicates."""
     previous = chosen.get(device)
     if previous is None:
         chosen[device] = (zone, kind)
         return
-    keep, drop = (previous[0], zone) if previous[0].interface == "intel-rapl" else (zone, previous[0])
+    rank = INTERFACE_ORDER.__getitem__
+    keep, drop = (
+        (previous[0], zone) if rank(previous[0].interface) <= rank(zone.interface) else (zone, previous[0])
+    )
     chosen[device] = (keep, kind)
     found.notes.append(
         f"skipped {drop.zone_id} ({drop.name}): same counter as {keep.zone_id}, not summed twice"
     )
+
+
+def _raw_or_none(zone: RaplZone, read: TextReader) -> int | None:
+    try:
+        return int(read(zone.path / "energy_uj").strip())
+    except (OSError, ValueError):
+        return None
+
+
+#: Two die zones whose counters, read back to back, differ by less than this are one counter.
+SHARED_COUNTER_TOLERANCE_UJ = 1_000_000
+
+
+def _merge_shared_die_counters(
+    found: Discovery, chosen: dict[str, tuple[RaplZone, str]], read: TextReader
+) -> None:
+    """Measure once the die zones of a package that all read one package counter.
+
+    Some kernels (AMD) create a ``package-N-die-M`` zone per die, each reading the same
+    per-package counter. Read the dies back to back and the first again: one shared
+    counter reads non-decreasing values within a moment's energy of each other, separate
+    counters (Intel multi-die packages) read unrelated totals.
+    """
+    groups: dict[tuple[str, str], list[str]] = {}
+    for device in chosen:
+        prefix, _, suffix = device.partition(":")
+        if "-die-" in suffix:
+            groups.setdefault((prefix, suffix.split("-die-")[0]), []).append(device)
+    for (prefix, socket), devices in sorted(groups.items()):
+        if len(devices) < 2:
+            continue
+        devices.sort(key=lambda d: int(d.rsplit("-die-", 1)[1]))
+        zones = [chosen[d][0] for d in devices]
+        values = [_raw_or_none(z, read) for z in zones]
+        again = _raw_or_none(zones[0], read)
+        if None in values or again is None:
+            continue
+        sequence = [*values, again]
+        shared = all(b >= a for a, b in itertools.pairwise(sequence)) and (
+            again - values[0] < SHARED_COUNTER_TOLERANCE_UJ
+        )
+        if not shared:
+            continue
+        keep_zone, kind = chosen.pop(devices[0])
+        for device in devices[1:]:
+            dropped = chosen.pop(device)[0]
+            found.notes.append(
+                f"skipped {dropped.zone_id} ({dropped.name}): reads the same package counter "
+                f"as {keep_zone.zone_id} ({keep_zone.name}), measured once as {prefix}:{socket}"
+            )
+        chosen[f"{prefix}:{socket}"] = (keep_zone, kind)
