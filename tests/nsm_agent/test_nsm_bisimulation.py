@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import pytest
+
 from nsm_agent.symbolic.bisimulation import (
     bisimulation_blocks,
     merge_observed,
     minimal_bisimulation,
 )
-from nsm_agent.symbolic.graph import Edge, Node, TransitionGraph
+from nsm_agent.symbolic.graph import Edge, Node, TransitionGraph, read_node_transitions
 
 
 def _with_twins(graph: TransitionGraph) -> TransitionGraph:
@@ -79,3 +83,19 @@ def test_labels_split_nodes_that_observations_do_not() -> None:
     assert bisimulation_blocks(g) == [[0], [1], [2]]
     g2 = TransitionGraph("t", "feasible", [], nodes, [Edge(0, "x", 1), Edge(2, "x", 1)])
     assert bisimulation_blocks(g2) == [[0, 2], [1]]
+
+
+def test_on_the_real_file_bisimulation_merges_nothing() -> None:
+    """What the README says: starting from the recorded states, on nsm-50 the quotient is
+    the graph itself (feasible graphs have one node per state; demonstration graphs are
+    merged by state first)."""
+    real = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "nsm-50" / "node_transitions.json"
+    if not real.is_file():
+        pytest.skip("tests/fixtures/nsm-50 is not checked out")
+    for g in read_node_transitions(real).graphs:
+        g = merge_observed(g) if g.kind == "demonstrations" else g
+        assert len({n.state for n in g.nodes}) == len(g.nodes)
+        blocks = bisimulation_blocks(g)
+        assert all(len(b) == 1 for b in blocks), g.name
+        q = minimal_bisimulation(g)
+        assert (len(q.nodes), len(q.edges)) == (len(g.nodes), len(g.edges))

@@ -1,6 +1,8 @@
 """``nsm-agent`` command line.
 
-    nsm-agent learn-domain --graph node_transitions.json --out DIR [--time-limit S]
+    nsm-agent learn-domain --graph node_transitions.json --out DIR [--time-limit S] [--seed S]
+                           [--verify-up-to N] [--verify-graphs FILE ...]
+                           [--learn-from feasible|demonstrations] [--demonstrations K] [--bias B ...]
     nsm-agent plan --domain domain.pddl --problem problem.pddl [--planner auto] [--search S]
     nsm-agent ground --model DIR --state state.json [--goal goal.json] [--out problem.pddl]
     nsm-agent planners
@@ -19,16 +21,18 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from nsm_agent.symbolic import held_out
 from nsm_agent.symbolic.graph import GraphFormatError
 from nsm_agent.symbolic.grounding import GroundingError
-from nsm_agent.symbolic.learned_domain import LearnedDomain, learn_domain
+from nsm_agent.symbolic.learned_domain import BIASES, SOURCES, LearnedDomain, learn_domain
 from nsm_agent.symbolic.learner.search import LearnerConfig, NoModelError
 from nsm_agent.symbolic.learner.solver import available_threads
 from nsm_agent.symbolic.learner.verify import VerificationError
 from nsm_agent.symbolic.pddl_io import PDDLError
 from nsm_agent.symbolic.planners import PLANNERS, PlannerError, installed_planners, plan
 
-ERRORS = (GraphFormatError, NoModelError, VerificationError, PDDLError, PlannerError, GroundingError, FileNotFoundError)
+ERRORS = (GraphFormatError, NoModelError, VerificationError, PDDLError, PlannerError, GroundingError, FileNotFoundError,
+          held_out.HeldOutError)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -45,6 +49,20 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--objects", choices=("observed", "abstract"), default="observed")
     learn.add_argument("--max-predicates", type=int, default=3)
     learn.add_argument("--max-action-arity", type=int, default=3)
+    learn.add_argument("--seed", type=_non_negative, default=0, help="clingo's random seed (default 0)")
+    learn.add_argument("--learn-from", choices=SOURCES, default="feasible",
+                       help="feasible: the file's complete graphs (default); demonstrations: the "
+                            "demonstrated edges alone, read open-world (feasible graphs held out)")
+    learn.add_argument("--demonstrations", type=_positive, default=None,
+                       help="with --learn-from demonstrations: the first K episodes only")
+    learn.add_argument("--bias", choices=BIASES, nargs="+", default=(),
+                       help="with --learn-from demonstrations: geometric (an atom's truth is a function of "
+                            "its objects' observed contact relation), specific (most specific preconditions)")
+    learn.add_argument("--verify-up-to", type=_positive, default=None, metavar="N",
+                       help="also verify on a complete graph of every block count up to N "
+                            "(from --verify-graphs, else written by `hanoi-env collect`)")
+    learn.add_argument("--verify-graphs", type=Path, nargs="+", default=(), metavar="FILE",
+                       help="node-transition files whose feasible graphs to verify on")
 
     p = sub.add_parser("plan", help="plan with a PDDL domain and problem, and validate the plan")
     p.add_argument("--domain", required=True, type=Path)
@@ -117,7 +135,20 @@ def _objects(path: Path) -> dict:
     return objects
 
 
+def _held_out(args: argparse.Namespace) -> list[held_out.HeldOutGraph]:
+    """Held-out complete graphs: up to ``--verify-up-to`` blocks, else those of ``--verify-graphs``."""
+    if args.verify_up_to is None:
+        files = (g for f in args.verify_graphs for g in held_out.feasible_graphs(f))
+        return list(held_out.largest_per_size(files).values())
+    have = held_out.feasible_graphs(args.graph)
+    return held_out.graphs_up_to(args.verify_up_to, have, args.verify_graphs, seed=args.seed)
+
+
 def _learn(args: argparse.Namespace) -> int:
+    if args.demonstrations is not None and args.learn_from != "demonstrations":
+        raise ValueError("--demonstrations K needs --learn-from demonstrations")
+    if args.bias and args.learn_from != "demonstrations":
+        raise ValueError("--bias needs --learn-from demonstrations")
     config = LearnerConfig(
         max_predicates=args.max_predicates,
         max_action_arity=args.max_action_arity,
@@ -125,14 +156,22 @@ def _learn(args: argparse.Namespace) -> int:
         attempt_time_limit=args.attempt_time_limit,
         optimise_time=args.optimise_time,
         threads=args.threads,
+        seed=args.seed,
     )
-    learned = learn_domain(args.graph, args.out, time_limit=args.time_limit, config=config)
+    learned = learn_domain(args.graph, args.out, time_limit=args.time_limit, config=config,
+                           source=args.learn_from, demonstrations=args.demonstrations, held_out=_held_out(args),
+                           biases=args.bias)
     r = learned.report
     print(f"learned {learned.domain.summary()}")
-    print(f"on {r.training_graph} ({r.training_size[0]} nodes, {r.training_size[1]} edges) in {r.timings['total_seconds']:.1f} s")
+    print(f"on {r.training_graph} ({r.training_size[0]} nodes, {r.training_size[1]} edges) in {r.timings['total_seconds']:.1f} s"
+          + (f" (canonical among {r.equally_simple} equally simple)" if r.canonical else " (not all equally simple domains enumerated)"))
     for m in r.meanings:
         print(f"  {m}")
-    print(f"verified on {len(r.checks)} graphs; wrote {', '.join(sorted(p.name for p in args.out.iterdir()))} to {args.out}")
+    print(f"verified on {len(r.checks)} graphs")
+    for c in r.held_out:
+        verdict = "isomorphic" if c.isomorphic else f"NOT isomorphic ({c.reason})"
+        print(f"held out: {c.name} ({c.blocks} blocks, {c.nodes} nodes, {c.edges} edges): {verdict} in {c.seconds:.2f} s")
+    print(f"wrote {', '.join(sorted(p.name for p in args.out.iterdir()))} to {args.out}")
     return 0
 
 

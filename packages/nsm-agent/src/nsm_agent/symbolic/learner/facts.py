@@ -14,11 +14,23 @@ from nsm_agent.symbolic.graph import TransitionGraph
 from nsm_agent.symbolic.learner.anchors import EdgeAnchor, RoleHypothesis, candidate_bindings
 
 
-def graph_facts(graph: TransitionGraph, n_objects: int | None = None) -> str:
-    """``node/1``, ``edge/4``, ``label/1`` and ``obj/1`` facts."""
+def graph_facts(graph: TransitionGraph, n_objects: int | None = None, absent: bool = True) -> str:
+    """``node/1``, ``edge/4``, ``label/1``, ``obj/1`` and ``absent/2`` facts.
+
+    ``absent(N,X)``: the graph's object X has no pose in node N (it is not in that
+    node's scene); only with ``absent`` and the graph's own objects (abstract objects,
+    ``n_objects``, are not the graph's).
+    """
     labels = {label: i for i, label in enumerate(graph.labels)}
     k = len(graph.objects) if n_objects is None else n_objects
     out = [f"node({n.index})." for n in graph.nodes]
+    if absent and k == len(graph.objects):
+        out += [
+            f"absent({n.index},{x})."
+            for n in graph.nodes
+            for x, o in enumerate(graph.objects, start=1)
+            if o not in n.objects
+        ]
     out += [f"edge({i},{e.source},{labels[e.label]},{e.target})." for i, e in enumerate(graph.edges)]
     out += [f"label({i})." for i in labels.values()]
     out += [f"obj({x})." for x in range(1, k + 1)]

@@ -6,6 +6,12 @@ objects (abstract mode only), total number of predicates, number of statics amon
 action arity. Each attempt is one time-limited clingo run; the first satisfiable one is
 optimised for a short while (``schema.lp``'s ``#minimize``: low predicate arities, few
 parameters, few atoms) and decoded into a :class:`~nsm_agent.symbolic.domain.Domain`.
+
+Among equally simple domains the answer is fixed by a rule, not by clingo's thread race:
+once the optimum is proven, every optimal domain is enumerated (models projected onto
+the schema atoms) and the one with the smallest canonical spelling is taken
+(:mod:`.canonical`); the same graph and settings then give the same domain, byte for
+byte, on any number of threads.
 """
 
 from __future__ import annotations
@@ -19,13 +25,15 @@ import clingo
 
 from nsm_agent.symbolic.domain import ActionSchema, Atom, Domain, Predicate, Valuation
 from nsm_agent.symbolic.graph import TransitionGraph
-from nsm_agent.symbolic.learner import facts
+from nsm_agent.symbolic.learner import canonical, facts
 from nsm_agent.symbolic.learner.anchors import RoleHypothesis, edge_anchors
+from nsm_agent.symbolic.learner.signature import signature_facts
 from nsm_agent.symbolic.learner.solver import Status, available_threads, solve
 from nsm_agent.symbolic.learner.verify import decode_valuation
 
 ObjectMode = Literal["observed", "abstract"]
 TIME_OUT = "the time limit ran out"
+SCHEMA_ATOMS = ("arity/2", "fluent/1", "static/1", "larity/2", "pre/4", "add/4", "del/4", "neq/3")
 
 
 @dataclass(frozen=True)
@@ -62,7 +70,11 @@ class LearnerConfig:
     ``objects``: ``"observed"`` uses the graph's own objects, tied to each edge by the
     objects that observably take part in it (:mod:`.anchors`); ``"abstract"`` lets the
     solver invent ``min_objects`` .. K interchangeable objects with no such tie, as in
-    Bonet & Geffner (2020) (much slower on graphs of 27 nodes and more).
+    Bonet & Geffner (2020) (much slower on graphs of 27 nodes and more). ``seed`` is
+    clingo's; ``canonical`` enumerates the equally simple domains once the optimum is
+    proven and takes the canonical one (:mod:`.canonical`), so that the output does not
+    depend on the thread race (or on the seed, when the enumeration completes within
+    ``optimise_time``).
     """
 
     max_predicates: int = 3
@@ -74,6 +86,8 @@ class LearnerConfig:
     optimise_time: float = 10.0
     threads: int = field(default_factory=available_threads)
     configuration: str = "auto"
+    seed: int = 0
+    canonical: bool = True
 
     def __post_init__(self) -> None:
         if self.objects not in ("observed", "abstract"):
@@ -90,6 +104,8 @@ class LearnerConfig:
             raise ValueError("attempt_time_limit must be positive and optimise_time not negative")
         if self.threads < 1:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
+        if self.seed < 0:
+            raise ValueError(f"seed must not be negative, got {self.seed}")
 
 
 class NoModelError(RuntimeError):
@@ -118,6 +134,8 @@ class SchemaModel:
     attempts: list[Attempt]
     seconds: float
     valuation: Valuation  # of the training graph, over the learner's objects
+    equally_simple: int = 1  # optimal domains enumerated (the canonical one was taken)
+    canonical: bool = False  # chosen among all of them (the enumeration completed)
 
 
 def hyperparameters(config: LearnerConfig, graph: TransitionGraph) -> Iterator[Hyperparameters]:
@@ -133,15 +151,42 @@ def hyperparameters(config: LearnerConfig, graph: TransitionGraph) -> Iterator[H
 
 
 def learn_schema(
-    graph: TransitionGraph, config: LearnerConfig, deadline: float | None = None, name: str = "nsm-learned"
+    graph: TransitionGraph,
+    config: LearnerConfig,
+    deadline: float | None = None,
+    name: str = "nsm-learned",
+    open_world: bool = False,
+    geometric: bool = False,
+    specific: bool = False,
 ) -> SchemaModel:
-    """Find the simplest domain that reproduces ``graph`` (raises :class:`NoModelError`)."""
+    """Find the simplest domain that reproduces ``graph`` (raises :class:`NoModelError`).
+
+    By default the graph is complete: each node's applicable ground actions are exactly
+    its edges. ``open_world`` reads it as a record of what was seen (demonstrations): every
+    edge must be a ground action leading to its target, and distinct nodes must differ,
+    but a ground action without an edge is "not seen", not "impossible". With the
+    observed objects, an object absent from a node's scene takes part in no atom or
+    action there (``absent/2`` facts). Two biases for that reading: ``geometric``, an
+    atom's truth is a function of its objects' observed relation (``geometric.lp``,
+    :mod:`.signature`); ``specific``, every parameter atom true before all of an action's
+    edges is a precondition (``specific.lp``).
+    """
     start = time.monotonic()
     deadline = deadline if deadline is not None else start + 10 * config.attempt_time_limit
     if not graph.edges:
         raise NoModelError(graph.name, [], "the graph has no edges, so there is nothing to learn")
     encodings = ["schema.lp", "transitions.lp", "distinct.lp"]
     observed = config.objects == "observed"
+    if (open_world or geometric or specific) and not observed:
+        raise ValueError("open-world learning needs objects='observed' (the demonstrations' own objects)")
+    if (geometric or specific) and not open_world:
+        raise ValueError("geometric and specific are biases of open-world learning (open_world=True)")
+    extra = ""
+    if geometric:
+        encodings.append("geometric.lp")
+        extra = signature_facts(graph)
+    if specific:
+        encodings.append("specific.lp")
     anchors = edge_anchors(graph) if observed else None
     if not observed:
         encodings.append("symmetry.lp")
@@ -155,9 +200,11 @@ def learn_schema(
         roles = RoleHypothesis(moved=1) if observed else None
         text = "\n".join(
             [
-                facts.graph_facts(graph, hyper.objects),
+                facts.graph_facts(graph, hyper.objects, absent=observed),
                 bindings.facts(),
                 facts.candidate_facts(graph, anchors, bindings, roles),
+                "partial." if open_world else "",
+                extra,
             ]
         )
         outcome = solve(
@@ -169,11 +216,16 @@ def learn_schema(
             optimise_time=config.optimise_time,
             threads=config.threads,
             configuration=config.configuration,
+            seed=config.seed,
+            project=SCHEMA_ATOMS if config.canonical else (),
         )
         attempts.append(Attempt(graph.name, hyper, outcome.status, outcome.seconds))
         if outcome.has_model:
-            domain = decode_domain(outcome.symbols, graph, name)
+            models = outcome.optimal_models or [outcome.symbols]
+            raw = [decode_domain(symbols, graph, name) for symbols in models]
+            chosen, domain, renaming = canonical.choose(raw, fix_first=observed)
             objects = graph.objects if observed else [f"o{i}" for i in range(1, hyper.objects + 1)]
+            valuation = decode_valuation(models[chosen], raw[chosen], graph, objects)
             return SchemaModel(
                 domain=domain,
                 graph=graph,
@@ -182,7 +234,9 @@ def learn_schema(
                 cost=outcome.cost,
                 attempts=attempts,
                 seconds=time.monotonic() - start,
-                valuation=decode_valuation(outcome.symbols, domain, graph, objects),
+                valuation=renaming.valuation(valuation),
+                equally_simple=len(models),
+                canonical=outcome.enumerated,
             )
     raise NoModelError(graph.name, attempts)
 

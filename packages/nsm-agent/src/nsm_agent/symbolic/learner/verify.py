@@ -4,7 +4,12 @@ The same ``transitions.lp`` as the learner, with the domain given as facts, the 
 own objects, each edge offered only the bindings that bind its observed participants in
 the roles the domain's actions have learned (:mod:`.anchors`), and, among the valuations
 that reproduce the graph, the one with the fewest true atoms (``canonical.lp``), so that
-atoms no transition constrains are false.
+atoms no transition constrains are false. Where several valuations have that fewest
+number (open-world graphs have many), one clingo thread with its fixed seed makes the
+choice reproducible (threads would race), and with it the grounding trained on it.
+Core-guided optimisation (``--opt-strategy=usc``) proves the fewest atoms on one thread
+in well under a second where branch-and-bound needed more than 120 s (25 demonstrations,
+open world); on the 5-block graph one thread is as fast as two.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from nsm_agent.symbolic.domain import Domain, Fact, Roles, Valuation
 from nsm_agent.symbolic.graph import TransitionGraph
 from nsm_agent.symbolic.learner import facts
 from nsm_agent.symbolic.learner.anchors import EdgeAnchor, RoleHypothesis, edge_anchors
-from nsm_agent.symbolic.learner.solver import available_threads, solve
+from nsm_agent.symbolic.learner.solver import solve
 
 
 class VerificationError(RuntimeError):
@@ -40,7 +45,7 @@ def find_valuation(
     time_limit: float = 120.0,
     threads: int | None = None,
 ) -> Valuation:
-    """A valuation under which ``domain`` reproduces ``graph`` exactly.
+    """A valuation under which ``domain`` reproduces ``graph`` exactly (``threads``: 1 by default).
 
     Exactly: the ground actions applicable in each node map one-to-one onto its
     outgoing edges with the right label and successor, and distinct nodes get distinct
@@ -104,7 +109,8 @@ def _solve(
         time_limit=time_limit,
         optimise=True,
         optimise_time=time_limit,
-        threads=threads or available_threads(),
+        threads=threads or 1,
+        options=("--opt-strategy=usc",),
     )
     if outcome.status == "unsat":
         what = "distinct nodes that get distinct valuations" if "distinct.lp" in encodings else ""

@@ -1,6 +1,8 @@
 % transitions.lp -- a domain reproduces a graph (shared by the learner and the verifier).
 %
 % Input facts: node(N), edge(E,N,L,M) (edges numbered 0..), obj(X) (objects 1..K),
+% absent(N,X) (object X is not in node N's scene: demonstration graphs over several
+% block sets; complete graphs have none),
 % ground-action bindings barity(B,A), bval(B,I,X) (parameter I of binding B is object X;
 % bval(B,0,0) pads), each edge's candidate bindings cand(E,B) or free(E), and the
 % domain: arity/2, fluent/1, static/1, larity/2, pre/4, add/4, del/4, neq/3 (chosen by
@@ -12,7 +14,8 @@ gatom(P,0,0) :- arity(P,0).
 gatom(P,X,0) :- arity(P,1), obj(X).
 gatom(P,X,Y) :- arity(P,2), obj(X), obj(Y).
 
-{ hold(N,P,X,Y) } :- node(N), fluent(P), gatom(P,X,Y).
+{ hold(N,P,X,Y) } :- node(N), fluent(P), gatom(P,X,Y), not absent(N,X), not absent(N,Y).
+#defined absent/2.
 { sval(P,X,Y) } :- static(P), gatom(P,X,Y).
 
 % Ground actions: bindings of the label's arity that respect its inequalities.
@@ -20,7 +23,9 @@ neqviol(L,B) :- neq(L,I,J), bval(B,I,X), bval(B,J,X).
 okb(L,B) :- larity(L,A), barity(B,A), not neqviol(L,B).
 
 % A ground action is applicable in N when all its preconditions hold there.
-app(N,L,B) :- node(N), okb(L,B),
+% (An object absent from N's scene takes part in no atom of N and no action there.)
+absentb(N,B) :- absent(N,X), bval(B,I,X), I > 0.
+app(N,L,B) :- node(N), okb(L,B), not absentb(N,B),
               hold(N,P,X,Y) : pre(L,P,I,J), fluent(P), bval(B,I,X), bval(B,J,Y);
               sval(P,X,Y) : pre(L,P,I,J), static(P), bval(B,I,X), bval(B,J,Y).
 
