@@ -57,7 +57,7 @@ def main() -> None:
     for name, diffusion in VARIANTS:
         cfg = SkillTrainingConfig(iterations=args.iterations, diffusion=diffusion)
         t0 = time.perf_counter()
-        policy, _ = train_policy(obs, act, cfg, seed=0)
+        policy, _ = train_policy(obs, act, cfg, seed=0, substep=args.substep)
         seconds = time.perf_counter() - t0
         o = torch.as_tensor(obs_t, dtype=torch.float32)
         pred = policy.sample(o, generator=torch.Generator().manual_seed(0)).numpy()

@@ -17,7 +17,12 @@ from nsm_agent.skills.demonstrations import (  # noqa: E402
     DemonstrationSet,
     segment_boundaries,
 )
-from nsm_agent.skills.features import FEATURE_NAMES, skill_features, skill_features_batch  # noqa: E402
+from nsm_agent.skills.features import (  # noqa: E402
+    FEATURE_NAMES,
+    SUBSTEP_FEATURES,
+    skill_features,
+    skill_features_batch,
+)
 from nsm_agent.skills.library import SkillExecutor, SkillFileError, SkillLibrary  # noqa: E402
 from nsm_agent.skills.training import (  # noqa: E402
     SkillTrainingConfig,
@@ -98,7 +103,7 @@ def _toy_demos(n: int = 6, seed: int = 0) -> DemonstrationSet:
 def test_policy_and_termination_samples_come_from_their_segments():
     demos = _toy_demos()
     obs, acts = policy_samples(demos, "grasp", n_obs_steps=4, horizon=16)
-    assert obs.shape == (6 * 8, 4, len(FEATURE_NAMES)) and acts.shape == (6 * 8, 16, 7)
+    assert obs.shape == (6 * 8, 4, len(SUBSTEP_FEATURES["grasp"])) and acts.shape == (6 * 8, 16, 7)
     assert np.all(acts[..., 6] == 1.0)  # only the grasp segment's frames (gripper closed)
     _, y = termination_samples(demos, "reach_pick", positives=3)
     assert y.sum() == 6 * 3 and len(y) == 6 * (12 + 3)
@@ -113,9 +118,9 @@ def _tiny_library(iterations: int = 60) -> SkillLibrary:
     lib = SkillLibrary()
     for k, s in enumerate(SUBSTEPS):
         obs, acts = policy_samples(demos, s, 4, 16)
-        lib.policies[s], _ = train_policy(obs, acts, cfg, seed=k)
+        lib.policies[s], _ = train_policy(obs, acts, cfg, seed=k, substep=s)
         X, y = termination_samples(demos, s, 3)
-        lib.terminations[s] = train_termination(X, y, cfg, seed=k)
+        lib.terminations[s] = train_termination(X, y, cfg, seed=k, substep=s)
     return lib
 
 
@@ -151,7 +156,7 @@ def test_executor_gives_valid_actions_and_hands_over_when_its_termination_fires(
         assert np.all(np.abs(a) <= 1.0) and a[6] == -1.0
     # in the next sub-step's state the termination fires after `confirm` frames
     there = np.zeros(len(FEATURE_NAMES))
-    there[1] = 1.0
+    there[:2] = [0.1, 1.0]  # the first frame of the toy grasp segment
     outs = [ex.step(there) for _ in range(4)]
     assert outs[-1] is None
     with pytest.raises(ValueError, match="valid sub-steps"):
@@ -171,3 +176,88 @@ def test_perceived_positions_replace_labels_through_the_agents_median():
     assert out[2, 1, 0] == pytest.approx(0.02)  # not seen at frame 2: the last estimates hold
     assert out[3, 1].tolist() == pytest.approx([0.02, 0.0, 0.85])  # median of the last 3
     assert np.all(out[:, 0] == 0)  # blocks never perceived keep their labels
+
+
+def test_reach_pick_and_grasp_do_not_see_where_the_block_goes():
+    """Per-sub-step inputs: reaching for the moved block is the same whatever its support is."""
+    lib = _tiny_library(10)
+    onto = [FEATURE_NAMES.index(n) for n in ("onto_dx", "onto_dy", "onto_dz")]
+    for s in SUBSTEPS:
+        assert lib.policies[s].cfg.obs_dim == len(SUBSTEP_FEATURES[s])
+    assert not any(n.startswith("onto_") for n in SUBSTEP_FEATURES["reach_pick"] + SUBSTEP_FEATURES["grasp"])
+    assert set(SUBSTEP_FEATURES["reach_place"]) == set(FEATURE_NAMES)
+    a_feat = np.zeros(len(FEATURE_NAMES))
+    a_feat[0] = 0.1
+    b_feat = a_feat.copy()
+    b_feat[onto] = [0.3, -0.2, 0.05]
+    runs = []
+    for f in (a_feat, b_feat):
+        ex = SkillExecutor(lib, seed=3)
+        ex.start("reach_pick")
+        runs.append([ex.step(f) for _ in range(5)])
+    assert all(np.array_equal(x, y) for x, y in zip(*runs, strict=True))
+    ex = SkillExecutor(lib, seed=3)
+    ex.start("reach_place")
+    assert ex.done_probability(a_feat) >= 0.0  # full features accepted for every sub-step
+
+
+def test_displaced_copies_of_hand_over_frames_are_far_from_the_target():
+    from nsm_agent.skills.training import displaced_negatives
+
+    names = SUBSTEP_FEATURES["reach_pick"]
+    X = np.zeros((20, len(names)))
+    cfg = SkillTrainingConfig()
+    far = displaced_negatives(X, "reach_pick", cfg, np.random.default_rng(0))
+    assert len(far) == 20 * cfg.termination_displaced_copies
+    r = np.hypot(far[:, names.index("moved_dx")], far[:, names.index("moved_dy")])
+    assert np.all((r >= 0.03) & (r <= 0.40))
+    place = SUBSTEP_FEATURES["reach_place"]
+    far = displaced_negatives(np.zeros((5, len(place))), "reach_place", cfg, np.random.default_rng(0))
+    assert np.all(far[:, place.index("moved_dx")] == 0)  # the support moves, not the held block
+    assert np.all(np.hypot(far[:, place.index("onto_dx")], far[:, place.index("onto_dy")]) >= 0.03)
+
+
+def test_fine_copies_resolve_the_last_millimetres():
+    from nsm_agent.skills.diffusion import DiffusionConfig, DiffusionPolicy
+
+    policy = DiffusionPolicy(DiffusionConfig(obs_dim=3, action_dim=2, backbone="mlp", width=16, layers=1,
+                                             fine_features=(0, 2), fine_scale=0.03))
+    policy.fit_normalisation(np.array([[-0.4, 0.0, -0.4], [0.4, 1.0, 0.4]]), np.array([[-1.0, -1.0], [1.0, 1.0]]))
+    enc = policy._encode(torch.tensor([[0.003, 0.5, -0.5]]))
+    assert enc.shape == (1, 5)
+    assert enc[0, 3].item() == pytest.approx(0.1)  # 3 mm is a tenth of the fine range
+    assert enc[0, 4].item() == -1.0  # clipped
+    assert abs(enc[0, 0].item()) < 0.02  # and a hundredth of the coarse one
+    with pytest.raises(ValueError, match="fine_features"):
+        DiffusionConfig(obs_dim=3, action_dim=2, fine_features=(5,))
+
+
+def test_a_mirrored_demonstration_is_the_mirror_scene_seen_by_the_features():
+    """mirrored() equals computing the features in the world mirrored across y = 0."""
+    from scipy.spatial.transform import Rotation
+
+    from nsm_agent.skills.demonstrations import mirrored
+
+    rng = np.random.default_rng(0)
+    M = np.diag([1.0, -1.0, 1.0])
+    rots = Rotation.from_euler("xyz", rng.uniform(-0.4, 0.4, (6, 3))) * Rotation.from_rotvec([np.pi, 0, 0])
+    eef = rng.uniform([-0.1, -0.3, 0.85], [0.1, 0.3, 1.0], (6, 3))
+    moved = rng.uniform([-0.1, -0.3, 0.82], [0.1, 0.3, 0.9], (6, 3))
+    onto = rng.uniform([-0.1, -0.3, 0.8], [0.1, 0.3, 0.9], (6, 3))
+    fingers = rng.uniform(0.0, 0.04, (6, 2))
+    highest = np.full(6, 0.85)
+
+    def feats(sign: float, R) -> np.ndarray:
+        m = np.diag([1.0, sign, 1.0])
+        state = np.c_[eef @ m, R.as_rotvec(), fingers]
+        return skill_features_batch(state, moved @ m, 0.025, onto @ m, highest, 0.8)
+
+    mirror_rots = Rotation.from_matrix(M @ rots.as_matrix() @ M)
+    actions = rng.uniform(-1, 1, (6, 7))
+    demo = Demonstration(0, ("move", "block1", "block2", "left"), "block1", "left", feats(1.0, rots), actions,
+                         {s: (0, 6) for s in SUBSTEPS})
+    m = mirrored(demo)
+    np.testing.assert_allclose(m.features, feats(-1.0, mirror_rots), atol=1e-9)
+    assert np.array_equal(m.actions[:, [0, 2, 4, 6]], actions[:, [0, 2, 4, 6]])
+    assert np.array_equal(m.actions[:, [1, 3, 5]], -actions[:, [1, 3, 5]])
+    np.testing.assert_allclose(mirrored(m).features, demo.features)

@@ -15,7 +15,9 @@ are the research code's (``FACTS.md``):
 Progress rule. Let ``C`` be the last settled valid configuration (every block on an area
 or a block) and ``d(C)`` its optimal distance to the goal. A *pick* is progress when the
 grasped block has, in ``C``, a legal move that lowers ``d``; a *place* is progress when the
-blocks settle in a configuration ``C'`` with ``d(C') = d(C) - 1``. So whenever the optimal
+blocks settle in a configuration ``C'`` with ``d(C') = d(C) - 1`` (a block let go above its
+support is followed until it lands: settled blocks that form no valid configuration yet
+leave ``C`` pending, not lost). So whenever the optimal
 continuation is not unique, any move that reduces the optimal distance counts. The number
 of completed sub-tasks is the high-water mark of ``2 * (d(C0) - d(C)) + [holding a block
 whose pick was progress]``; ``subtasks_total = 2 * d(C0)``. A block that settles on a
@@ -114,6 +116,8 @@ class ProgressTracker:
     completed: int = field(init=False, default=0)
     violation: str | None = field(init=False, default=None)
     steps_since_progress: int = field(init=False, default=0)
+    # a block let go that had not yet landed in a valid configuration when it first settled
+    landing: int | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self._command_key: tuple | None = None
@@ -161,22 +165,41 @@ class ProgressTracker:
         grasped = [b for b in view.grasped if b in view.block_pos]
         if self.held is None and len(grasped) == 1:
             self.held = grasped[0]
+            self.landing = None
             self.pick_counted = self._progressing_pick(self.held)
         elif self.held is not None and self.held not in view.grasped:
-            settled = all(view.block_speed[b] < SETTLED_SPEED for b in view.block_pos)
-            if settled:
+            if self._all_settled(view):
                 self._settle(view)
+        elif self.landing is not None and self._all_settled(view):
+            self._land(view)
         score = 2 * (self.d0 - self.distance(self.config)) + int(self.held is not None and self.pick_counted)
         gained = max(0, score - self.completed)
         self.completed = max(self.completed, score)
         self.steps_since_progress = 0 if gained else self.steps_since_progress + 1
         return gained
 
+    @staticmethod
+    def _all_settled(view: WorldView) -> bool:
+        return all(view.block_speed[b] < SETTLED_SPEED for b in view.block_pos)
+
     def _settle(self, view: WorldView) -> None:
         block = self.held
         assert block is not None
         self.held = None
         self.pick_counted = False
+        self.landing = block
+        self._land(view)
+
+    def _land(self, view: WorldView) -> None:
+        """Take the configuration the released block landed in, once the blocks form one.
+
+        Slow enough to count as settled is not yet resting: a block let go a few millimetres
+        above its support is still on its way down (and on nothing) at that step, so the
+        tracker keeps looking until the blocks form a valid configuration or the block is
+        grasped again.
+        """
+        block = self.landing
+        assert block is not None
         sup = supports(view)
         s = sup.get(block)
         if isinstance(s, int) and s < block:
@@ -187,6 +210,7 @@ class ProgressTracker:
         new = configuration_from_supports(sup)
         if new is not None:
             self.config = new
+            self.landing = None
 
     def info(self) -> dict:
         return {

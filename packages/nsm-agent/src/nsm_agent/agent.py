@@ -33,6 +33,9 @@ __all__ = ["AgentFailure", "NSMAgent", "PerceptionError"]
 HOLD = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
 BACK_OFF_HEIGHT = 0.18  # m above the table: inside the demonstrations' start heights (0.96-1.04 m)
 BACK_OFF_STEPS = 60
+# Grip site to block centre (m) within which the fingers hide a block from both cameras: in
+# the shipped model's runs estimates of a resting block drifted 5-10 mm as the hand closed in.
+OCCLUSION_RADIUS = 0.06
 
 
 class AgentFailure(RuntimeError):
@@ -50,7 +53,9 @@ class NSMAgent:
     directory; default ``$NSM_AGENT_MODEL`` or the shipped one), ``planner`` (``auto``,
     ``fast-downward``, ``pyperplan``, ``metric-ff``), ``seed``, ``substep_timeout`` (control
     steps before a sub-step counts as failed), ``max_recoveries`` (replans and retries per
-    episode before it gives up), ``median_window`` (frames in each block's position median).
+    episode before it gives up), ``median_window`` (frames in each block's position median),
+    ``occlusion_radius`` (metres: a block the agent does not hold keeps its estimate while the
+    grip site is this close to it; 0 turns it off).
     """
 
     privileged = False
@@ -59,14 +64,19 @@ class NSMAgent:
     label = "nsm"
 
     def __init__(self, model: str | None = None, planner: str = "auto", seed: int = 0,
-                 substep_timeout: int = 200, max_recoveries: int = 10, median_window: int = 5):
+                 substep_timeout: int = 200, max_recoveries: int = 10, median_window: int = 5,
+                 occlusion_radius: float = OCCLUSION_RADIUS):
         from nsm_agent.skills.library import SkillExecutor
 
         for name, value, low in (("seed", seed, 0), ("substep_timeout", substep_timeout, 1),
                                  ("max_recoveries", max_recoveries, 0), ("median_window", median_window, 1)):
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"nsm agent: {name} must be an integer >= {low}, got {value!r}")
+        if isinstance(occlusion_radius, bool) or not isinstance(occlusion_radius, int | float) or \
+                not 0.0 <= occlusion_radius <= 0.5:
+            raise ValueError(f"nsm agent: occlusion_radius must be a number of metres in [0, 0.5], got {occlusion_radius!r}")
         self.median_window = median_window
+        self.occlusion_radius = float(occlusion_radius)
         import torch
 
         torch.set_num_threads(1)  # batch-1 inference: more threads only add synchronisation
@@ -104,6 +114,7 @@ class NSMAgent:
         self._retreat_reason: str | None = None
         self.executor.reseed(self.seed * 1_000_003 + int(info.get("episode_seed", 0)))
         self._record = {"plans": [], "events": []}
+        self.moved: int | None = None
         goal_poses = configuration_poses(info["goal"], self.half, self.model.areas)
         self.goal_facts = self.model.domain.ground_goal(goal_poses)
         self._perceive(observation, require_all=True)
@@ -141,11 +152,18 @@ class NSMAgent:
         A block at rest does not move, and single frames can be wrong where the gripper
         hides a block from one camera; the median of a short window drops such outliers
         at a lag of a couple of frames, which a block carried at the arm's speed tolerates.
+        A block the agent does not hold keeps its estimate while the grip site is within
+        ``occlusion_radius`` of it: there the fingers hide it from both cameras and the
+        estimates drift, while a block nobody holds stays where it was seen.
         """
         seen = self.model.perception.perceive(obs["agentview_image"], obs["wrist_image"], obs["state"],
                                               self.blocks.values())
+        eef = np.asarray(obs["state"][:3], dtype=np.float64)
+        held = self.moved if self._holding_now() else None
         for b, p in seen.items():
-            if p.found:
+            near = (b != held and b in self.positions
+                    and np.linalg.norm(self.positions[b] - eef) < self.occlusion_radius)
+            if p.found and not near:
                 window = self._estimates.setdefault(b, [])
                 window.append(np.asarray(p.position, dtype=np.float64))
                 del window[:-self.median_window]
@@ -155,6 +173,10 @@ class NSMAgent:
             if lost:
                 names = ", ".join(f"block {b} ({self.blocks[b]['colour']})" for b in lost)
                 raise PerceptionError(f"perception cannot find {names} in either camera")
+
+    def _holding_now(self) -> bool:
+        """Whether the moved block may be in the hand (from the grasp on; the grasp sub-step lifts it)."""
+        return self._retreat_reason is None and self.executor.substep in ("grasp", "reach_place", "release")
 
     def _poses(self) -> dict[str, dict[str, Any]]:
         return object_poses(self.positions, self.half, self.model.areas)

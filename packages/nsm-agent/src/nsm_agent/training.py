@@ -259,8 +259,9 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
     import numpy as np
     from tqdm import tqdm
 
-    from nsm_agent.skills.demonstrations import SUBSTEPS, load_demonstrations
+    from nsm_agent.skills.demonstrations import SUBSTEPS, load_demonstrations, mirrored
     from nsm_agent.skills.diffusion import DiffusionConfig
+    from nsm_agent.skills.features import FEATURE_NAMES
     from nsm_agent.skills.training import (
         policy_samples,
         termination_samples,
@@ -283,10 +284,13 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
         raise TrainingError(f"no usable demonstration in {dataset}: {demos.skipped[:3]}")
     for note in demos.skipped:
         log(f"skills: left out {note}")
+    n_demos = len(demos.demonstrations)
+    if config.skills.mirror:
+        demos.demonstrations += [mirrored(d) for d in demos.demonstrations]
     parts = out / "skills.parts"
     parts.mkdir(exist_ok=True)
     sc = config.skills
-    shape = DiffusionConfig(obs_dim=1, action_dim=1, **sc.diffusion)
+    shape = DiffusionConfig(obs_dim=len(FEATURE_NAMES), action_dim=7, **sc.diffusion)
     for k, substep in enumerate(SUBSTEPS):
         if manifest["skills"].get(substep, {}).get("status") == "done" and (parts / f"{substep}.joblib").is_file():
             log(f"skills: {substep} done earlier, kept")
@@ -300,11 +304,11 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
             if it % 50 == 0:
                 bar.set_postfix(loss=f"{loss:.4f}")
 
-        policy, losses = train_policy(obs, actions, sc, seed=config.seed + k, progress=tick)
+        policy, losses = train_policy(obs, actions, sc, seed=config.seed + k, progress=tick, substep=substep)
         bar.close()
         X, y = termination_samples(demos, substep, sc.termination_positives)
         with single_openmp_thread():
-            term = train_termination(X, y, sc, seed=config.seed + k)
+            term = train_termination(X, y, sc, seed=config.seed + k, substep=substep)
         joblib.dump({"policy_state": policy.state_dict(), "config": policy.cfg.to_dict(), "termination": term},
                     parts / f"{substep}.joblib")
         manifest["skills"][substep] = {
@@ -315,7 +319,7 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
         }
         _write_json(out / MANIFEST, manifest)
     library = _assemble(parts, SUBSTEPS)
-    library.summary = {"demonstrations": len(demos.demonstrations), "skipped": demos.skipped,
+    library.summary = {"demonstrations": n_demos, "mirrored": config.skills.mirror, "skipped": demos.skipped,
                        "per_substep": manifest["skills"]}
     tmp = out / "skills.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -323,7 +327,7 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
     shutil.rmtree(out / "skills", ignore_errors=True)
     os.replace(tmp, out / "skills")
     shutil.rmtree(parts)
-    return {"demonstrations": len(demos.demonstrations), "skipped": len(demos.skipped)}
+    return {"demonstrations": n_demos, "mirrored": config.skills.mirror, "skipped": len(demos.skipped)}
 
 
 def _assemble(parts: Path, substeps) -> Any:

@@ -30,7 +30,7 @@ import numpy as np
 from nsm_agent.skills.features import skill_features_batch
 from nsm_agent.world import Poses, area_poses_from_node_file, block_name, object_poses, top_of
 
-__all__ = ["SUBSTEPS", "Demonstration", "DemonstrationSet", "load_demonstrations", "segment_boundaries"]
+__all__ = ["SUBSTEPS", "Demonstration", "DemonstrationSet", "load_demonstrations", "mirrored", "segment_boundaries"]
 
 SUBSTEPS: tuple[str, ...] = ("reach_pick", "grasp", "reach_place", "release")
 _EXPECTED = ((0, -1.0), (0, 1.0), (1, 1.0), (1, -1.0))  # (sub-task, gripper sign) per sub-step
@@ -57,6 +57,30 @@ class DemonstrationSet:
     skipped: list[str] = field(default_factory=list)  # "episode K: why"
     table_z: float = 0.0
     areas: Poses = field(default_factory=dict)
+
+
+# The mirror y -> -y of the world (the areas lie symmetric about y = 0): M = diag(1, -1, 1).
+# Positions' y and the hand rotation's entries R_ij with exactly one index y change sign
+# (R' = M R M); an angular command is a pseudovector, w' = det(M) M w = (-wx, wy, -wz).
+_MIRROR_FEATURES = ("moved_dy", "onto_dy", "r10", "r01", "r21")
+_MIRROR_ACTION = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0])
+
+
+def mirrored(demo: Demonstration) -> Demonstration:
+    """The demonstration seen in a mirror across the plane y = 0 (data augmentation).
+
+    Every feature is relative to the hand or a height, so the mirrored move is one the
+    same arm can make in the same scene mirrored; it fills in starts the collection drew
+    on one side only (a game's next pick begins over the area it last placed on, up to
+    40 cm away, where 50 demonstrations give a handful of samples per side).
+    """
+    from nsm_agent.skills.features import FEATURE_NAMES
+
+    features = demo.features.copy()
+    for name in _MIRROR_FEATURES:
+        features[:, FEATURE_NAMES.index(name)] *= -1.0
+    return Demonstration(demo.episode, demo.step, demo.moved, demo.onto, features, demo.actions * _MIRROR_ACTION,
+                         dict(demo.segments))
 
 
 def segment_boundaries(subtask: np.ndarray, gripper: np.ndarray) -> list[tuple[tuple[int, float], int, int]]:

@@ -43,8 +43,20 @@ class DiffusionConfig:
     beta_schedule: str = "squaredcos_cap_v2"
     backbone: str = "transformer"
     prediction: str = "epsilon"  # what the network predicts: "epsilon" (the noise) or "sample" (the clean chunk)
+    # Observation columns also fed at fine resolution, clip(x / fine_scale, -1, 1): relative
+    # positions span tens of centimetres, so the min-max scaling leaves the last few
+    # millimetres of a reach a few hundredths of the unit range; these copies spread the
+    # range where the demonstrator's commands are not saturated over the whole unit range.
+    fine_features: tuple[int, ...] = ()
+    fine_scale: float = 0.03
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "fine_features", tuple(int(i) for i in self.fine_features))
+        bad = [i for i in self.fine_features if not 0 <= i < self.obs_dim]
+        if bad:
+            raise ValueError(f"fine_features {bad} are not observation columns 0..{self.obs_dim - 1}")
+        if not self.fine_scale > 0:
+            raise ValueError(f"fine_scale must be > 0, got {self.fine_scale!r}")
         if self.backbone not in BACKBONES:
             raise ValueError(f"unknown backbone {self.backbone!r}; valid backbones are {list(BACKBONES)}")
         if self.prediction not in ("epsilon", "sample"):
@@ -53,7 +65,14 @@ class DiffusionConfig:
             raise ValueError(f"n_action_steps must be in [1, horizon={self.horizon}], got {self.n_action_steps}")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["fine_features"] = list(self.fine_features)
+        return d
+
+    @property
+    def input_dim(self) -> int:
+        """Width of one encoded observation frame (the columns plus their fine copies)."""
+        return self.obs_dim + len(self.fine_features)
 
 
 BACKBONES = ("transformer", "mlp")
@@ -79,7 +98,7 @@ class NoisePredictor(nn.Module):
         super().__init__()
         w = cfg.width
         self.cfg = cfg
-        self.obs_in = nn.Linear(cfg.obs_dim, w)
+        self.obs_in = nn.Linear(cfg.input_dim, w)
         self.act_in = nn.Linear(cfg.action_dim, w)
         self.step = _StepEmbedding(w)
         self.pos = nn.Parameter(torch.zeros(1, 1 + cfg.n_obs_steps + cfg.horizon, w))
@@ -103,7 +122,7 @@ class MLPNoisePredictor(nn.Module):
         w = cfg.width
         self.cfg = cfg
         self.step = _StepEmbedding(w)
-        self.cond = nn.Sequential(nn.Linear(cfg.n_obs_steps * cfg.obs_dim + w, 2 * w), nn.SiLU(), nn.Linear(2 * w, 2 * w))
+        self.cond = nn.Sequential(nn.Linear(cfg.n_obs_steps * cfg.input_dim + w, 2 * w), nn.SiLU(), nn.Linear(2 * w, 2 * w))
         self.inp = nn.Linear(cfg.horizon * cfg.action_dim, w)
         self.blocks = nn.ModuleList(
             nn.Sequential(nn.LayerNorm(w), nn.Linear(w, 2 * w), nn.SiLU(), nn.Linear(2 * w, w)) for _ in range(cfg.layers)
@@ -149,6 +168,14 @@ class DiffusionPolicy(nn.Module):
             low.copy_(torch.as_tensor(lo - pad, dtype=torch.float32))
             high.copy_(torch.as_tensor(hi + pad, dtype=torch.float32))
 
+    def _encode(self, obs: torch.Tensor) -> torch.Tensor:
+        """Observations in unit range, plus the fine copies of :attr:`DiffusionConfig.fine_features`."""
+        o = self._to_unit(obs, self.obs_low, self.obs_high)
+        if not self.cfg.fine_features:
+            return o
+        fine = torch.clamp(obs[..., list(self.cfg.fine_features)] / self.cfg.fine_scale, -1.0, 1.0)
+        return torch.cat([o, fine], dim=-1)
+
     @staticmethod
     def _to_unit(x, low, high):
         return 2 * (x - low) / (high - low) - 1
@@ -161,7 +188,7 @@ class DiffusionPolicy(nn.Module):
     def loss(self, obs: torch.Tensor, actions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """DDPM noise-prediction loss for a batch (obs (B, n_obs, obs_dim), actions (B, horizon, action_dim))."""
         x0 = self._to_unit(actions, self.act_low, self.act_high)
-        o = self._to_unit(obs, self.obs_low, self.obs_high)
+        o = self._encode(obs)
         noise = torch.randn(x0.shape, generator=generator, device=x0.device)
         t = torch.randint(0, self.cfg.train_steps, (x0.shape[0],), generator=generator, device=x0.device)
         noisy = self.train_scheduler.add_noise(x0, noise, t)
@@ -172,7 +199,7 @@ class DiffusionPolicy(nn.Module):
     @torch.no_grad()
     def sample(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """Actions (B, horizon, action_dim) in the data's units, by DDIM with ``inference_steps`` steps."""
-        o = self._to_unit(obs, self.obs_low, self.obs_high)
+        o = self._encode(obs)
         x = torch.randn((obs.shape[0], self.cfg.horizon, self.cfg.action_dim), generator=generator, device=obs.device)
         sched = self.sample_scheduler
         sched.set_timesteps(self.cfg.inference_steps)

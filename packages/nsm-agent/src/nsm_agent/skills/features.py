@@ -16,6 +16,12 @@ onto, plus proprioception, so one set of skills serves 3, 4 and 5 blocks:
 
 The clearance is a maximum over all blocks, not a parameter: it has the same meaning
 for any number of blocks, and it is what the demonstrator's transit height depends on.
+
+Each sub-step sees the parameter objects it acts on (:data:`SUBSTEP_FEATURES`): reaching
+for and grasping the moved block do not depend on where it will go, so ``onto_*`` is left
+out of those two; placing and releasing see both (the held block's offset and the
+support). With 50 demonstrations, a reach-pick policy that also saw ``onto_*`` descended
+in place when a game's arm start met a support it had seen only from elsewhere.
 """
 
 from __future__ import annotations
@@ -24,16 +30,31 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["FEATURE_NAMES", "POSITION_FEATURES", "skill_features", "skill_features_batch"]
+__all__ = ["FEATURE_NAMES", "FINE_FEATURES", "POSITION_FEATURES", "SUBSTEP_FEATURES", "SUBSTEP_TARGET",
+           "feature_columns", "skill_features", "skill_features_batch"]
 
 FEATURE_NAMES: tuple[str, ...] = (
     "moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "moved_half",
     "eef_height", "clearance", "aperture", "r00", "r10", "r20", "r01", "r11", "r21",
 )
-# Columns that carry perceived positions (noised during training, as perception errs)
-POSITION_FEATURES: tuple[int, ...] = tuple(
-    FEATURE_NAMES.index(n) for n in ("moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "clearance")
-)
+# Features that carry perceived positions (noised during training, as perception errs)
+POSITION_NAMES: tuple[str, ...] = ("moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "clearance")
+POSITION_FEATURES: tuple[int, ...] = tuple(FEATURE_NAMES.index(n) for n in POSITION_NAMES)
+# Relative positions the policies also see at fine resolution (DiffusionConfig.fine_features)
+FINE_FEATURES: tuple[str, ...] = ("moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz")
+_PICK = tuple(n for n in FEATURE_NAMES if not n.startswith("onto_"))
+SUBSTEP_FEATURES: dict[str, tuple[str, ...]] = {
+    "reach_pick": _PICK, "grasp": _PICK, "reach_place": FEATURE_NAMES, "release": FEATURE_NAMES,
+}
+# The parameter object whose relative position decides that a sub-step is over
+SUBSTEP_TARGET: dict[str, str] = {"reach_pick": "moved", "grasp": "moved", "reach_place": "onto", "release": "onto"}
+
+
+def feature_columns(substep: str) -> list[int]:
+    """Indices into :data:`FEATURE_NAMES` of what ``substep``'s policy and termination see."""
+    if substep not in SUBSTEP_FEATURES:
+        raise ValueError(f"unknown sub-step {substep!r}; valid sub-steps are {list(SUBSTEP_FEATURES)}")
+    return [FEATURE_NAMES.index(n) for n in SUBSTEP_FEATURES[substep]]
 
 
 def _rotation_columns(rotvec: np.ndarray) -> np.ndarray:

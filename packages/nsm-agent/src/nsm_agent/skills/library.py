@@ -3,7 +3,7 @@
 Files (in ``MODEL_DIR/skills/``)::
 
     skills.json                 format, version, torch/sklearn versions, feature names,
-                                per sub-step: diffusion config, training summary
+                                per sub-step: its input columns, diffusion config, training summary
     <substep>.safetensors       the diffusion policy's weights (normalisation included)
     terminations.joblib         the termination classifiers (scikit-learn; loaded only
                                 by the scikit-learn version that wrote them)
@@ -26,12 +26,12 @@ from typing import Any
 import numpy as np
 
 from nsm_agent.skills.demonstrations import SUBSTEPS
-from nsm_agent.skills.features import FEATURE_NAMES
+from nsm_agent.skills.features import FEATURE_NAMES, SUBSTEP_FEATURES, feature_columns
 
 __all__ = ["FORMAT", "VERSION", "SkillExecutor", "SkillFileError", "SkillLibrary"]
 
 FORMAT = "nsm-skills"
-VERSION = 1
+VERSION = 2  # 2: per-sub-step input columns, fine-resolution position inputs
 META = "skills.json"
 TERMINATIONS = "terminations.joblib"
 
@@ -63,6 +63,7 @@ class SkillLibrary:
         meta = {
             "format": FORMAT, "version": VERSION, "torch": torch.__version__.split("+")[0],
             "sklearn": sklearn.__version__, "features": list(FEATURE_NAMES), "substeps": list(self.policies),
+            "inputs": {n: list(SUBSTEP_FEATURES[n]) for n in self.policies},
             "configs": {n: p.cfg.to_dict() for n, p in self.policies.items()}, "summary": self.summary,
         }
         (d / META).write_text(json.dumps(meta, indent=1))
@@ -84,7 +85,8 @@ class SkillLibrary:
         if meta.get("format") != FORMAT or meta.get("version") != VERSION:
             raise SkillFileError(f"{d / META}: not an {FORMAT} version {VERSION} file "
                                  f"(found {meta.get('format')!r} version {meta.get('version')!r})")
-        if meta.get("features") != list(FEATURE_NAMES):
+        if meta.get("features") != list(FEATURE_NAMES) or \
+                meta.get("inputs") != {n: list(SUBSTEP_FEATURES[n]) for n in SUBSTEPS}:
             raise SkillFileError(f"{d}: trained on other features than this nsm-agent computes; retrain the skills")
         if meta.get("sklearn") != sklearn.__version__:
             raise SkillFileError(f"{d}: termination classifiers written with scikit-learn {meta.get('sklearn')}, "
@@ -116,6 +118,7 @@ class SkillExecutor:
         self._history: deque[np.ndarray] = deque()
         self._queue: deque[np.ndarray] = deque()
         self._votes = 0
+        self._columns: list[int] = []
 
     def reseed(self, seed: int) -> None:
         self._generator.manual_seed(seed)
@@ -124,14 +127,17 @@ class SkillExecutor:
         if substep not in self.library.policies:
             raise ValueError(f"unknown sub-step {substep!r}; valid sub-steps are {list(self.library.policies)}")
         self.substep, self.steps, self._votes = substep, 0, 0
+        self._columns = feature_columns(substep)
         self._history = deque(maxlen=self.library.policies[substep].cfg.n_obs_steps)
         self._queue.clear()
 
     def done_probability(self, features: np.ndarray) -> float:
+        """The termination classifier's probability that the sub-step is over (all features in)."""
         from nsm_agent.threads import single_openmp_thread
 
+        x = np.asarray(features, dtype=np.float64)[self._columns]
         with single_openmp_thread():  # one frame: threads cost more than they save
-            return float(self.library.terminations[self.substep].predict_proba(features[None])[0, 1])
+            return float(self.library.terminations[self.substep].predict_proba(x[None])[0, 1])
 
     def step(self, features: np.ndarray) -> np.ndarray | None:
         """The next action (7,), or None when the sub-step's termination fires."""
@@ -139,12 +145,13 @@ class SkillExecutor:
 
         if self.substep is None:
             raise RuntimeError("SkillExecutor.step() before start()")
-        features = np.asarray(features, dtype=np.float64)
+        done = self.done_probability(features) > self.threshold
+        features = np.asarray(features, dtype=np.float64)[self._columns]
         if not self._history:
             self._history.extend([features] * self._history.maxlen)
         else:
             self._history.append(features)
-        self._votes = self._votes + 1 if self.done_probability(features) > self.threshold else 0
+        self._votes = self._votes + 1 if done else 0
         if self._votes >= self.confirm:
             return None
         if not self._queue:
