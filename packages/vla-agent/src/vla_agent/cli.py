@@ -1,0 +1,203 @@
+"""``vla-agent``: fine-tune, serve and inspect VLA policies for the Hanoi benchmark.
+
+    vla-agent finetune --dataset DIR --policy smolvla --mode e2e --out OUT [--lora-r R]
+    vla-agent serve --policy OUT/policy --port 8000
+    vla-agent backbone OUT [--preset tiny]          # a SmolVLA backbone built offline
+    vla-agent annotate DIR --mode e2e --image upright --command-style paper
+    vla-agent info DIR                              # a policy directory's files, conventions, checks
+
+Episodes run through the harness: ``hanoi-bench run --agent vla-e2e --agent-opt policy=OUT/policy``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from vla_agent.conventions import (
+    COMMAND_STYLES,
+    E2E_PROMPT,
+    GRIPPER_CONVENTIONS,
+    IMAGE_CONVENTIONS,
+    MODES,
+)
+
+__all__ = ["main"]
+
+
+def _positive(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
+    return n
+
+
+def _key_value(item: str) -> tuple[str, str]:
+    key, sep, value = item.partition("=")
+    if not sep or not key.replace(".", "_").isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {item!r}")
+    return key, value
+
+
+def _parser() -> argparse.ArgumentParser:
+    from vla_agent.finetune import PAPER, POLICIES
+
+    p = argparse.ArgumentParser(prog="vla-agent", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    f = sub.add_parser("finetune", help="fine-tune a policy on a hanoi-env collection with LeRobot (LoRA where supported)",
+                       description="Fine-tune through lerobot-train. Defaults follow the paper's pi0 fine-tuning: "
+                                   f"{PAPER['steps']} steps, batch {PAPER['batch_size']}, cosine schedule with "
+                                   f"{PAPER['warmup_steps']} warm-up steps, peak LR {PAPER['lr']}, action horizon "
+                                   f"{PAPER['action_horizon']}, LoRA rank 16 (SmolVLA, pi0, pi05). Writes OUT/policy "
+                                   "(the agent's and `serve`'s input) and, under energy-meter, OUT/training_energy.json.")
+    f.add_argument("--dataset", type=Path, required=True, help="a `hanoi-env collect` output (LeRobot v3.0)")
+    f.add_argument("--policy", choices=POLICIES, default="smolvla")
+    f.add_argument("--mode", choices=MODES, default="e2e", help="e2e: the constant prompt; pg: the sub-task commands")
+    f.add_argument("--out", type=Path, required=True)
+    lora = f.add_mutually_exclusive_group()
+    lora.add_argument("--lora-r", type=_positive, default=None, help="LoRA rank (default 16 for smolvla/pi0/pi05)")
+    lora.add_argument("--full", action="store_true", help="full fine-tuning instead of LoRA")
+    f.add_argument("--steps", type=_positive, default=PAPER["steps"], help=f"training steps (default {PAPER['steps']})")
+    f.add_argument("--batch-size", type=_positive, default=PAPER["batch_size"], help=f"(default {PAPER['batch_size']})")
+    f.add_argument("--lr", type=float, default=PAPER["lr"], help=f"peak learning rate of the cosine schedule (default {PAPER['lr']})")
+    f.add_argument("--warmup-steps", type=int, default=PAPER["warmup_steps"], help=f"(default {PAPER['warmup_steps']})")
+    f.add_argument("--action-horizon", type=_positive, default=PAPER["action_horizon"],
+                   help=f"actions per chunk (default {PAPER['action_horizon']})")
+    f.add_argument("--save-freq", type=_positive, default=5000, help="checkpoint every N steps (default 5000)")
+    f.add_argument("--log-freq", type=_positive, default=100, help="log the loss every N steps (default 100)")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    f.add_argument("--num-workers", type=int, default=0, help="data loader workers (default 0)")
+    f.add_argument("--base", default=None, help="pretrained policy to fine-tune (directory or Hub id, e.g. lerobot/smolvla_base)")
+    f.add_argument("--vlm", default=None, help="SmolVLA without --base: the VLM backbone (Hub id, or a `vla-agent backbone` directory)")
+    f.add_argument("--prompt", default=E2E_PROMPT, help=f"the e2e prompt (default {E2E_PROMPT!r}, the env's)")
+    f.add_argument("--command-style", choices=COMMAND_STYLES, default=None, help="pg: restyle the commands (default: the dataset's)")
+    f.add_argument("--image-convention", choices=IMAGE_CONVENTIONS, default=None,
+                   help="the dataset's image convention (required for datasets not from hanoi-env collect)")
+    f.add_argument("--policy-opt", action="append", type=_key_value, default=[], metavar="KEY=VALUE",
+                   help="a LeRobot policy config field (repeatable), e.g. num_steps=10")
+    f.add_argument("--resume", action="store_true", help="continue the training in OUT from its last checkpoint")
+    f.add_argument("--no-energy", action="store_true", help="do not measure energy (default: under `energy-meter run` when installed)")
+
+    s = sub.add_parser("serve", help="serve a policy directory over openpi's websocket policy protocol")
+    s.add_argument("--policy", type=Path, required=True, help="a policy directory (OUT/policy of `finetune`)")
+    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--host", default="0.0.0.0")
+    s.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    s.add_argument("--seed", type=int, default=0, help="seeds the policy's sampling noise once at start")
+
+    b = sub.add_parser("backbone", help="write a SmolVLA vision-language backbone built from configuration (offline)")
+    b.add_argument("out", type=Path)
+    from vla_agent.backbones import PRESETS
+
+    b.add_argument("--preset", choices=list(PRESETS), default="tiny")
+
+    a = sub.add_parser("annotate", help="write vla_conventions.json into a LeRobot policy directory trained elsewhere")
+    a.add_argument("policy", type=Path)
+    a.add_argument("--mode", choices=MODES, required=True)
+    a.add_argument("--image", choices=IMAGE_CONVENTIONS, required=True)
+    a.add_argument("--command-style", choices=COMMAND_STYLES, required=True)
+    a.add_argument("--gripper", choices=GRIPPER_CONVENTIONS, default="close_positive")
+    a.add_argument("--replan-interval", type=_positive, default=50)
+    a.add_argument("--prompt", default=E2E_PROMPT)
+
+    i = sub.add_parser("info", help="check a policy directory and print what it records")
+    i.add_argument("policy", type=Path)
+    i.add_argument("--load", action="store_true", help="also build the policy and verify its weights")
+    return p
+
+
+def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from vla_agent.finetune import LORA_POLICIES, FinetuneConfig, energy_wrapped, finetune
+
+    wrapped = energy_wrapped(args.out, args.resume, args.no_energy, argv)
+    if wrapped is not None:
+        return wrapped
+    lora_r = None if args.full or args.policy not in LORA_POLICIES else (args.lora_r or 16)
+    if args.lora_r is not None and args.policy not in LORA_POLICIES:
+        lora_r = args.lora_r  # FinetuneConfig names the problem
+    cfg = FinetuneConfig(
+        dataset=args.dataset, out=args.out, policy=args.policy, mode=args.mode, lora_r=lora_r, steps=args.steps,
+        batch_size=args.batch_size, lr=args.lr, warmup_steps=args.warmup_steps, action_horizon=args.action_horizon,
+        save_freq=args.save_freq, log_freq=args.log_freq, seed=args.seed, device=args.device,
+        num_workers=args.num_workers, base=args.base, vlm=args.vlm, prompt=args.prompt,
+        command_style=args.command_style, image_convention=args.image_convention, policy_options=dict(args.policy_opt),
+    )
+    policy = finetune(cfg, resume=args.resume)
+    print(f"policy: {policy} (run it: hanoi-bench run --agent vla-{args.mode} --agent-opt policy={policy})")
+    return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from vla_agent.backends.lerobot import LeRobotBackend
+    from vla_agent.server import PolicyServer
+
+    backend = LeRobotBackend(args.policy, device=args.device)
+    backend.reset(seed=args.seed)
+    server = PolicyServer(backend, args.host, args.port)
+    meta = backend.metadata
+    print(f"serving {meta['policy_type']} ({meta['parameters']:,} parameters, {meta['device']}) from {args.policy} "
+          f"on ws://{server.host}:{server.port}", file=sys.stderr, flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        server.shutdown()
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    from vla_agent.checkpoint import inspect_checkpoint
+
+    info = inspect_checkpoint(args.policy)
+    out = {"directory": str(info.directory), "policy_type": info.policy_type, "peft": info.peft,
+           "base": str(info.base) if info.base else None, "vlm": str(info.vlm) if info.vlm else None,
+           "chunk_size": info.chunk_size, "conventions": info.conventions.to_dict()}
+    if args.load:
+        from vla_agent.backends.lerobot import load_policy, verify_weights
+
+        loaded = load_policy(args.policy)
+        out["parameters"] = loaded.parameter_count()
+        out["verified_tensors"] = verify_weights(loaded)
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from vla_agent.checkpoint import CheckpointError
+    from vla_agent.conventions import ConventionError, Conventions
+    from vla_agent.finetune import FinetuneError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "finetune":
+            return _finetune(args, argv)
+        if args.command == "serve":
+            return _serve(args)
+        if args.command == "backbone":
+            from vla_agent.backbones import build_backbone
+
+            print(build_backbone(args.out, args.preset))
+            return 0
+        if args.command == "annotate":
+            if not (args.policy / "config.json").is_file():
+                raise CheckpointError(f"{args.policy / 'config.json'} is missing: not a LeRobot policy directory")
+            path = Conventions(mode=args.mode, image=args.image, command_style=args.command_style, gripper=args.gripper,
+                               replan_interval=args.replan_interval, prompt=args.prompt).save(args.policy)
+            print(path)
+            return 0
+        return _info(args)
+    except (CheckpointError, ConventionError, FinetuneError, OSError, ValueError) as err:  # ConventionError is a ValueError; named for readers
+        print(f"vla-agent: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

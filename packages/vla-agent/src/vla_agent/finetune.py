@@ -1,0 +1,415 @@
+"""``vla-agent finetune``: LeRobot's training (``lerobot-train``) on a ``hanoi-env collect`` dataset.
+
+What it does, in order, all under ``OUT``:
+
+1. ``dataset_view/``: a view of the dataset for the mode, not a copy. ``data/``, ``images/``
+   and ``videos/`` are symbolic links to the dataset's; only ``meta/tasks.parquet`` is
+   rewritten, row for row, so every frame's ``task`` is the constant prompt (``e2e``) or
+   its sub-task command in the requested command style (``pg``). LeRobot reads a frame's
+   task as ``tasks.iloc[task_index]``, so the frames themselves are untouched.
+2. ``base/``: the policy training starts from: ``--base DIR`` (a pretrained LeRobot
+   policy; required for pi0/pi05), else one built from configuration with only the env's
+   observations as inputs (:func:`build_base`): SmolVLA on ``--vlm`` (a backbone directory
+   or Hub id; ``vla-agent backbone`` writes one offline), ACT and Diffusion from scratch.
+   LeRobot's PEFT needs it: it refuses to wrap a policy without a pretrained path.
+3. ``train/``: ``lerobot-train --policy.path=base`` (through :mod:`vla_agent.lerobot_train`,
+   which fixes LeRobot 0.4.4's LoRA resume) (LoRA through ``--peft.*`` for SmolVLA,
+   pi0, pi05 unless ``--full``; ACT and Diffusion train fully), checkpoints
+   every ``--save-freq`` steps, ``--resume`` continues from ``train/checkpoints/last``.
+   LeRobot shows the progress bar and logs the loss; ``train.log`` keeps everything.
+4. ``policy/``: the last checkpoint's ``pretrained_model`` with ``vla_conventions.json``
+   (the mode, prompt, the dataset's image convention and command style, the gripper
+   sign measured on the dataset, the replan interval), ``base/`` and ``vlm/`` copied in:
+   a directory the agent and ``vla-agent serve`` load (:mod:`vla_agent.checkpoint`).
+
+Under ``energy-meter run`` when energy-meter is installed (``--no-energy`` to skip), the
+command measures itself and writes ``OUT/training_energy.json`` (``.sessionN.json`` for
+resumed sessions): the document ``hanoi-bench report --training LABEL=FILE`` reads for
+Table I. vla-agent never imports energy-meter: it runs its CLI.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vla_agent.checkpoint import LANGUAGE_FREE, PI0_FAMILY
+from vla_agent.conventions import (
+    COMMAND_STYLES,
+    E2E_PROMPT,
+    IMAGE_CONVENTIONS,
+    MODES,
+    Conventions,
+    infer_gripper_convention,
+    restyle_command,
+)
+
+__all__ = [
+    "LORA_POLICIES",
+    "PAPER",
+    "POLICIES",
+    "FinetuneConfig",
+    "FinetuneError",
+    "dataset_conventions",
+    "finetune",
+    "lerobot_train_args",
+    "make_view",
+]
+
+POLICIES = ("smolvla", "pi0", "pi05", "act", "diffusion")
+LORA_POLICIES = ("smolvla", "pi0", "pi05")
+# The paper's pi0 fine-tuning (openpi's pi0 LoRA config): 30k steps, batch 32, cosine decay
+# with 1000 warm-up steps from a 2.5e-5 peak to 2.5e-6, action horizon 50, AdamW
+# (betas 0.9/0.95, weight decay 1e-10, gradient clip 1.0).
+PAPER = {"steps": 30_000, "batch_size": 32, "lr": 2.5e-5, "decay_lr": 2.5e-6, "warmup_steps": 1000,
+         "action_horizon": 50, "betas": (0.9, 0.95), "weight_decay": 1e-10, "grad_clip_norm": 1.0}
+MANIFEST = "finetune.json"
+CHILD_ENV = "VLA_AGENT_FINETUNE_CHILD"
+
+
+class FinetuneError(RuntimeError):
+    """Fine-tuning cannot start or did not finish (the message says which and why)."""
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Everything ``vla-agent finetune`` takes (defaults: the paper's, see :data:`PAPER`)."""
+
+    dataset: Path
+    out: Path
+    policy: str = "smolvla"
+    mode: str = "e2e"
+    lora_r: int | None = 16  # None: full fine-tuning
+    steps: int = PAPER["steps"]
+    batch_size: int = PAPER["batch_size"]
+    lr: float = PAPER["lr"]
+    warmup_steps: int = PAPER["warmup_steps"]
+    action_horizon: int = PAPER["action_horizon"]
+    save_freq: int = 5000
+    log_freq: int = 100
+    seed: int = 0
+    device: str = "cpu"
+    num_workers: int = 0
+    base: str | None = None
+    vlm: str | None = None
+    prompt: str = E2E_PROMPT
+    command_style: str | None = None  # None: the dataset's
+    image_convention: str | None = None  # None: the dataset's (this project's: upright)
+    policy_options: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.policy not in POLICIES:
+            raise FinetuneError(f"--policy must be one of {list(POLICIES)}, got {self.policy!r}")
+        if self.mode not in MODES:
+            raise FinetuneError(f"--mode must be one of {list(MODES)}, got {self.mode!r}")
+        if self.lora_r is not None and self.policy not in LORA_POLICIES:
+            raise FinetuneError(f"--lora-r: LoRA applies to {list(LORA_POLICIES)}; {self.policy} trains fully (pass --full)")
+        if self.policy in LANGUAGE_FREE and self.mode == "pg":
+            raise FinetuneError(f"{self.policy} reads no language, so it cannot follow sub-task commands: use --mode e2e")
+        for name in ("steps", "batch_size", "action_horizon", "save_freq", "log_freq"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise FinetuneError(f"--{name.replace('_', '-')} must be a positive integer, got {value!r}")
+        if self.lora_r is not None and self.lora_r < 1:
+            raise FinetuneError(f"--lora-r must be a positive integer, got {self.lora_r!r}")
+        if self.command_style is not None and self.command_style not in COMMAND_STYLES:
+            raise FinetuneError(f"--command-style must be one of {list(COMMAND_STYLES)}, got {self.command_style!r}")
+        if self.image_convention is not None and self.image_convention not in IMAGE_CONVENTIONS:
+            raise FinetuneError(f"--image-convention must be one of {list(IMAGE_CONVENTIONS)}, got {self.image_convention!r}")
+
+
+# -- the dataset -------------------------------------------------------------------------------
+
+
+def _read_info(dataset: Path) -> dict[str, Any]:
+    info_path = dataset / "meta" / "info.json"
+    if not info_path.is_file():
+        raise FinetuneError(f"{dataset} is not a LeRobot dataset ({info_path} is missing); make one with `hanoi-env collect`")
+    info = json.loads(info_path.read_text())
+    feats = info.get("features", {})
+    want = {"observation.state": [8], "action": [7]}
+    for key, shape in want.items():
+        if key not in feats or list(feats[key]["shape"]) != shape:
+            got = feats.get(key, {}).get("shape")
+            raise FinetuneError(f"{dataset}: feature {key!r} must have shape {shape} (the env's), got {got}")
+    return info
+
+
+def dataset_conventions(dataset: Path, image_convention: str | None, command_style: str | None) -> tuple[str, str]:
+    """The image convention and command style of a dataset's frames and tasks.
+
+    A ``hanoi-env collect`` dataset (``hanoi_collection.json``) holds upright images and the
+    env's ("paper") commands. Any other dataset must say: pass both options (the paper's
+    released dataset: ``openpi`` images, ``released`` commands).
+    """
+    ours = (dataset / "hanoi_collection.json").is_file()
+    if ours:
+        if image_convention not in (None, "upright"):
+            raise FinetuneError(
+                f"{dataset} is a hanoi-env collection: its images are upright; a checkpoint trained on it is "
+                f"'upright' (--image-convention {image_convention!r} would mislabel it)"
+            )
+        return "upright", "paper"
+    if image_convention is None or command_style is None:
+        raise FinetuneError(
+            f"{dataset} is not a hanoi-env collection, so its image convention and command style are unknown: "
+            f"pass --image-convention {{{','.join(IMAGE_CONVENTIONS)}}} and --command-style {{{','.join(COMMAND_STYLES)}}}"
+        )
+    return image_convention, command_style
+
+
+def make_view(dataset: Path, view: Path, tasks: Callable[[str], str]) -> Path:
+    """A view of ``dataset`` whose task strings are ``tasks(original)`` (module docstring, step 1)."""
+    import pandas as pd
+
+    dataset, view = Path(dataset).resolve(), Path(view)
+    if view.exists():
+        shutil.rmtree(view)
+    (view / "meta").mkdir(parents=True)
+    for name in os.listdir(dataset):
+        src = dataset / name
+        if name == "meta":
+            continue
+        os.symlink(src, view / name, target_is_directory=src.is_dir())
+    for name in os.listdir(dataset / "meta"):
+        src = dataset / "meta" / name
+        if name == "tasks.parquet":
+            continue
+        if src.is_dir():
+            os.symlink(src, view / "meta" / name, target_is_directory=True)
+        else:
+            shutil.copy2(src, view / "meta" / name)
+    table = pd.read_parquet(dataset / "meta" / "tasks.parquet")
+    table = table.sort_values("task_index")
+    if list(table["task_index"]) != list(range(len(table))):
+        raise FinetuneError(f"{dataset}: meta/tasks.parquet's task_index is not 0..{len(table) - 1}")
+    table.index = pd.Index([tasks(str(t)) for t in table.index], name=table.index.name)
+    table.to_parquet(view / "meta" / "tasks.parquet")
+    return view
+
+
+def _gripper_convention(dataset: Path) -> str:
+    import numpy as np
+    import pandas as pd
+
+    files = sorted((dataset / "data").rglob("*.parquet"))
+    if not files:
+        raise FinetuneError(f"{dataset}/data holds no parquet files")
+    frames = pd.concat([pd.read_parquet(f, columns=["observation.state", "action"]) for f in files])
+    return infer_gripper_convention(np.stack(frames["action"].to_numpy()), np.stack(frames["observation.state"].to_numpy()))
+
+
+# -- the base policy ---------------------------------------------------------------------------
+
+
+def _coerce(value: str) -> Any:
+    try:
+        return json.loads(value)
+    except json.JSONDecodeError:
+        return value
+
+
+POLICY_INPUTS = ("observation.state", "observation.images.image", "observation.images.wrist_image")
+
+
+def build_base(policy_type: str, view: Path, out: Path, action_horizon: int, options: dict[str, str],
+               vlm: str | None = None) -> Path:
+    """A fresh ``policy_type`` policy for the dataset's features, saved as a LeRobot checkpoint.
+
+    Its inputs are only the env's observations (:data:`POLICY_INPUTS`): a collection also
+    holds ``observation.symbolic_state`` and, for nsm presets, ``label.*`` ground truth,
+    which LeRobot would otherwise make inputs of a policy built from the dataset. SmolVLA
+    builds on the VLM ``vlm``; ACT and Diffusion on a ResNet trained from scratch unless
+    ``options`` name ``pretrained_backbone_weights`` (offline-safe). Diffusion gets one
+    observation step (vla-agent sends one observation per request) and a horizon that
+    holds ``action_horizon`` actions.
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+    from lerobot.datasets.utils import dataset_to_policy_features
+    from lerobot.policies.factory import (
+        get_policy_class,
+        make_policy_config,
+        make_pre_post_processors,
+    )
+
+    meta = LeRobotDatasetMetadata("local/vla-agent-view", root=view)
+    features = dataset_to_policy_features(meta.features)
+    kwargs: dict[str, Any] = {"push_to_hub": False, "device": "cpu",
+                              "input_features": {k: v for k, v in features.items() if k in POLICY_INPUTS},
+                              "output_features": {k: v for k, v in features.items() if k == "action"}}
+    if policy_type == "smolvla":
+        if vlm is None:
+            raise FinetuneError("SmolVLA without --base needs --vlm (a Hub id, or a `vla-agent backbone` directory)")
+        has_weights = any((Path(vlm) / n).is_file() for n in ("model.safetensors", "model.safetensors.index.json"))
+        kwargs.update(vlm_model_name=vlm, load_vlm_weights=has_weights or not Path(vlm).exists(),
+                      chunk_size=action_horizon, n_action_steps=action_horizon)
+    elif policy_type == "act":
+        kwargs.update(chunk_size=action_horizon, n_action_steps=action_horizon, pretrained_backbone_weights=None)
+    elif policy_type == "diffusion":
+        factor = 2 ** len(_coerce(options.get("down_dims", "[512, 1024, 2048]")))  # the U-Net's downsampling
+        horizon = factor * -(-action_horizon // factor)  # LeRobot wants a multiple of it
+        kwargs.update(n_obs_steps=1, horizon=horizon, n_action_steps=action_horizon, pretrained_backbone_weights=None)
+    else:
+        raise FinetuneError(f"--policy {policy_type} fine-tunes a pretrained policy: pass --base")
+    kwargs.update({k: _coerce(v) for k, v in options.items()})
+    try:
+        config = make_policy_config(policy_type, **kwargs)
+    except (TypeError, ValueError) as err:
+        raise FinetuneError(f"{policy_type} config: {err}") from err
+    policy = get_policy_class(policy_type)(config)
+    out.mkdir(parents=True, exist_ok=True)
+    policy.save_pretrained(out)
+    pre, post = make_pre_post_processors(config, dataset_stats=meta.stats)
+    pre.save_pretrained(out)
+    post.save_pretrained(out)
+    return out
+
+
+# -- lerobot-train -----------------------------------------------------------------------------
+
+
+def lerobot_train_args(cfg: FinetuneConfig, view: Path, base: Path, train_dir: Path) -> list[str]:
+    """The ``lerobot-train`` arguments for ``cfg`` (module docstring, step 3)."""
+    args = [f"--dataset.repo_id=local/{cfg.dataset.name}", f"--dataset.root={view}",
+            f"--output_dir={train_dir}", f"--steps={cfg.steps}", f"--batch_size={cfg.batch_size}",
+            f"--save_freq={cfg.save_freq}", f"--log_freq={cfg.log_freq}", f"--seed={cfg.seed}",
+            f"--num_workers={cfg.num_workers}", "--wandb.enable=false", "--policy.push_to_hub=false",
+            f"--policy.device={cfg.device}",
+            "--use_policy_training_preset=false", "--optimizer.type=adamw", f"--optimizer.lr={cfg.lr}",
+            f"--optimizer.betas=[{PAPER['betas'][0]},{PAPER['betas'][1]}]",
+            f"--optimizer.weight_decay={PAPER['weight_decay']}", f"--optimizer.grad_clip_norm={PAPER['grad_clip_norm']}",
+            "--scheduler.type=cosine_decay_with_warmup", f"--scheduler.peak_lr={cfg.lr}",
+            f"--scheduler.decay_lr={cfg.lr / 10}", f"--scheduler.num_warmup_steps={cfg.warmup_steps}",
+            f"--scheduler.num_decay_steps={cfg.steps}"]
+    args.append(f"--policy.path={base}")
+    if cfg.lora_r is not None:
+        args += ["--peft.method_type=LORA", f"--peft.r={cfg.lora_r}"]
+    return args
+
+
+def _lerobot_train_cmd() -> list[str]:
+    """``lerobot-train``, through :mod:`vla_agent.lerobot_train` (LeRobot 0.4.4's LoRA resume fixed)."""
+    try:
+        import lerobot.scripts.lerobot_train  # noqa: F401
+    except ImportError as err:
+        raise FinetuneError(f"LeRobot is not installed: pip install 'vla-agent[lerobot]' ({err})") from err
+    return [sys.executable, "-m", "vla_agent.lerobot_train"]
+
+
+def _run_logged(cmd: Sequence[str], log: Path) -> int:
+    """Run ``cmd``, its output both on this terminal (LeRobot's progress bar) and in ``log``."""
+    with open(log, "ab") as fh:
+        fh.write(("+ " + " ".join(cmd) + "\n").encode())
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        assert proc.stdout is not None
+        while chunk := proc.stdout.read1(4096):
+            fh.write(chunk)
+            sys.stderr.buffer.write(chunk)
+            sys.stderr.flush()
+        return proc.wait()
+
+
+def _assemble(cfg: FinetuneConfig, train_dir: Path, base: Path, conventions: Conventions) -> Path:
+    last = train_dir / "checkpoints" / "last" / "pretrained_model"
+    if not (last / "config.json").is_file():
+        raise FinetuneError(f"lerobot-train wrote no checkpoint ({last}); see {cfg.out / 'train.log'}")
+    policy_dir = cfg.out / "policy"
+    tmp = cfg.out / "policy.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(last.resolve(), tmp)
+    config = json.loads((tmp / "config.json").read_text())
+    if config.get("use_peft") and Path(base).is_dir():  # a Hub base stays named in adapter_config.json
+        shutil.copytree(base, tmp / "base")
+    vlm = config.get("vlm_model_name")
+    if vlm and Path(vlm).is_dir():
+        shutil.copytree(vlm, tmp / "vlm")
+    chunk = int(config.get("n_action_steps", config.get("chunk_size", conventions.replan_interval)))
+    from dataclasses import replace
+
+    replace(conventions, replan_interval=min(conventions.replan_interval, chunk)).save(tmp)
+    shutil.rmtree(policy_dir, ignore_errors=True)
+    os.replace(tmp, policy_dir)
+    return policy_dir
+
+
+def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
+    """Run the fine-tuning described in the module docstring; returns ``OUT/policy``."""
+    dataset = Path(cfg.dataset)
+    _read_info(dataset)
+    image, data_style = dataset_conventions(dataset, cfg.image_convention, cfg.command_style)
+    style = cfg.command_style or data_style
+    out = Path(cfg.out)
+    train_dir = out / "train"
+    manifest_path = out / MANIFEST
+    if resume:
+        if not (train_dir / "checkpoints" / "last").exists():
+            raise FinetuneError(f"--resume: {train_dir / 'checkpoints' / 'last'} does not exist; start without --resume")
+        manifest = json.loads(manifest_path.read_text())
+        if manifest["config"]["policy"] != cfg.policy or manifest["config"]["mode"] != cfg.mode:
+            raise FinetuneError(f"--resume: {out} trains {manifest['config']['policy']} in {manifest['config']['mode']} mode, not {cfg.policy}/{cfg.mode}")
+    elif out.exists() and any(out.iterdir()):
+        raise FinetuneError(f"{out} is not empty; pass --resume to continue its training or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.policy in PI0_FAMILY:
+        from vla_agent.backends.lerobot import check_pi0_support
+
+        try:
+            check_pi0_support(cfg.policy)
+        except ValueError as err:
+            raise FinetuneError(f"{err}; openpi's own `scripts/train.py` fine-tunes pi0 with LoRA") from err
+        if cfg.base is None:
+            raise FinetuneError(f"--policy {cfg.policy} fine-tunes a pretrained policy: pass --base (e.g. lerobot/{cfg.policy}_base)")
+    gripper = _gripper_convention(dataset)
+    if cfg.mode == "e2e":
+        view = make_view(dataset, out / "dataset_view", lambda _task: cfg.prompt)
+    else:
+        view = make_view(dataset, out / "dataset_view", lambda task: restyle_command(task, style))
+    conventions = Conventions(mode=cfg.mode, image=image, command_style=style, gripper=gripper, prompt=cfg.prompt,
+                              replan_interval=PAPER["action_horizon"])
+    if cfg.base is not None:
+        base = Path(cfg.base)
+    elif resume:
+        base = out / "base"
+    else:
+        base = build_base(cfg.policy, view, out / "base", cfg.action_horizon, cfg.policy_options, cfg.vlm)
+    manifest = {"format": 1, "config": {**asdict(cfg), "dataset": str(dataset), "out": str(out)},
+                "conventions": conventions.to_dict(), "sessions": 1}
+    if resume:
+        previous = json.loads(manifest_path.read_text())
+        manifest["sessions"] = int(previous.get("sessions", 1)) + 1
+        config_path = train_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+        cmd = [*_lerobot_train_cmd(), f"--config_path={config_path}", "--resume=true", f"--steps={cfg.steps}"]
+    else:
+        cmd = [*_lerobot_train_cmd(), *lerobot_train_args(cfg, view, base, train_dir)]
+    manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
+    rc = _run_logged(cmd, out / "train.log")
+    if rc != 0:
+        raise FinetuneError(f"lerobot-train exited with status {rc}; see {out / 'train.log'}")
+    return _assemble(cfg, train_dir, base, conventions)
+
+
+def energy_wrapped(out: Path, resume: bool, no_energy: bool, argv: Sequence[str]) -> int | None:
+    """Re-run this command under ``energy-meter run`` when it is installed (None: run it here)."""
+    exe = Path(sys.executable).with_name("energy-meter")
+    meter = str(exe) if exe.exists() else shutil.which("energy-meter")
+    if meter is None or no_energy or os.environ.get(CHILD_ENV):
+        return None
+    session = 1
+    if resume and (out / MANIFEST).is_file():
+        session = int(json.loads((out / MANIFEST).read_text()).get("sessions", 1)) + 1
+    name = "training_energy.json" if session == 1 else f"training_energy.session{session}.json"
+    tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"vla-finetune-energy-{os.getpid()}.json"
+    cmd = [meter, "run", "-o", str(tmp), "--", sys.executable, "-m", "vla_agent.cli", *argv]
+    print(f"measuring energy: {' '.join(cmd[:4])} -- ...", file=sys.stderr)
+    rc = subprocess.call(cmd, env={**os.environ, CHILD_ENV: "1"})
+    if tmp.exists() and out.is_dir():
+        shutil.move(str(tmp), out / name)
+        print(f"energy: {out / name} (hanoi-bench report --training LABEL={out / name})", file=sys.stderr)
+    return rc

@@ -1,0 +1,243 @@
+"""LoRA fine-tuning of a tiny SmolVLA, its policy directory, reload with verified weights, bad checkpoints."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("lerobot")
+pytest.importorskip("peft")
+
+from vla_agent.backends.lerobot import LeRobotBackend, load_policy, verify_weights
+from vla_agent.checkpoint import CheckpointError, inspect_checkpoint
+from vla_agent.conventions import ConventionError, Conventions
+
+
+def _request(prompt="Pick the blue block."):
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 255, (224, 224, 3), dtype=np.uint8)
+    return {"observation/image": img, "observation/wrist_image": img, "observation/state": np.zeros(8, np.float32),
+            "prompt": prompt}
+
+
+def test_finetune_writes_a_self_contained_lora_policy(tiny_policy):
+    names = {p.name for p in tiny_policy.iterdir()}
+    assert {"adapter_model.safetensors", "adapter_config.json", "config.json", "vla_conventions.json", "base", "vlm"} <= names
+    info = inspect_checkpoint(tiny_policy)
+    assert info.peft and info.policy_type == "smolvla" and info.chunk_size == 10
+    conv = info.conventions
+    assert (conv.mode, conv.image, conv.command_style, conv.gripper, conv.replan_interval) == ("pg", "upright", "paper", "close_positive", 10)
+    adapter = json.loads((tiny_policy / "adapter_config.json").read_text())
+    assert adapter["r"] == 4 and adapter["peft_type"] == "LORA"
+    log = (tiny_policy.parent / "train.log").read_text()
+    assert "Using PEFT! Wrapping model." in log and "step:3" in log and "loss:" in log
+    view_tasks = __import__("pandas").read_parquet(tiny_policy.parent / "dataset_view" / "meta" / "tasks.parquet")
+    assert sorted(view_tasks.index) == ["Pick the blue block.", "Place the blue block on the red block."]
+    assert (tiny_policy.parent / "dataset_view" / "data").is_symlink()  # a view, not a copy
+
+
+def test_reload_gives_the_trained_weights_not_random_ones(tiny_policy):
+    import torch
+    from safetensors.torch import load_file
+
+    loaded = load_policy(tiny_policy)
+    counts = verify_weights(loaded)
+    assert set(counts) == {str(tiny_policy / "base" / "model.safetensors"), str(tiny_policy / "adapter_model.safetensors")}
+    saved = load_file(str(tiny_policy / "adapter_model.safetensors"))
+    lora_b = [k for k in saved if "lora_B" in k]
+    assert lora_b and any(saved[k].abs().max() > 0 for k in lora_b)  # trained: LoRA B starts at zero
+    from peft import get_peft_model_state_dict
+
+    state = get_peft_model_state_dict(loaded.policy)
+    assert all(torch.equal(state[k], saved[k]) for k in saved)
+    # the same checkpoint loads to the same weights twice, and answers the same request the same way
+    again = LeRobotBackend(tiny_policy)
+    first = LeRobotBackend(tiny_policy)
+    first.reset(seed=5)
+    again.reset(seed=5)
+    a = first.infer(_request())
+    assert np.array_equal(a, again.infer(_request()))
+    assert not np.array_equal(a, first.infer(_request()))  # the next request draws new noise
+
+
+def test_backend_returns_chunks_of_env_actions(tiny_policy):
+    backend = LeRobotBackend(tiny_policy)
+    backend.reset(seed=0)
+    chunk = backend.infer(_request())
+    assert chunk.shape == (10, 7) and np.all(np.isfinite(chunk))
+    assert backend.metadata["vla_conventions"]["mode"] == "pg" and backend.metadata["parameters"] > 0
+
+
+def test_weights_left_at_random_initialisation_are_caught(tiny_policy, tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    broken = tmp_path / "policy"
+    shutil.copytree(tiny_policy, broken)
+    base = broken / "base" / "model.safetensors"
+    tensors = load_file(str(base))
+    name = next(k for k in tensors if "state_proj" in k)
+    tensors["renamed." + name] = tensors.pop(name)  # LeRobot loads non-strictly: state_proj stays random
+    save_file(tensors, str(base))
+    with pytest.raises(CheckpointError, match="not in the loaded model"):
+        load_policy(broken)
+
+
+@pytest.mark.parametrize("damage, match", [
+    (lambda d: (d / "config.json").unlink(), "config.json is missing"),
+    (lambda d: (d / "adapter_model.safetensors").unlink(), "adapter_model.safetensors is missing"),
+    (lambda d: (d / "vla_conventions.json").unlink(), "vla_conventions.json is missing"),
+    (lambda d: (d / "policy_preprocessor.json").write_text("{not json"), "policy_preprocessor.json cannot be read"),
+    (lambda d: _drop_base(d), "base policy '/nonexistent/base' is not a directory"),
+    (lambda d: _edit_config(d, lambda c: c["output_features"]["action"].update(shape=[14])), r"action dimension is \(14,\)"),
+    (lambda d: _edit_config(d, lambda c: c.update(type="vqbet")), "policy type 'vqbet' is not supported"),
+    (lambda d: _edit_config(d, lambda c: c["input_features"].update({"observation.images.top": {"type": "VISUAL", "shape": [3, 8, 8]}})),
+     "camera feature"),
+])
+def test_bad_checkpoint_directories_are_named(tiny_policy, tmp_path, damage, match):
+    broken = tmp_path / "policy"
+    shutil.copytree(tiny_policy, broken)
+    damage(broken)
+    with pytest.raises(CheckpointError, match=match):
+        inspect_checkpoint(broken)
+
+
+def _drop_base(directory):
+    shutil.rmtree(directory / "base")
+    adapter = json.loads((directory / "adapter_config.json").read_text())
+    adapter["base_model_name_or_path"] = "/nonexistent/base"
+    (directory / "adapter_config.json").write_text(json.dumps(adapter))
+
+
+def _edit_config(directory, edit):
+    cfg = json.loads((directory / "config.json").read_text())
+    edit(cfg)
+    (directory / "config.json").write_text(json.dumps(cfg))
+
+
+def test_agent_refuses_another_image_convention_than_trained(tiny_policy):
+    from vla_agent.agent import VLAEndToEnd, VLAPlannerGuided
+
+    with pytest.raises(ConventionError, match="trained with image convention 'upright', but 'openpi' was requested"):
+        VLAPlannerGuided(policy=str(tiny_policy), image="openpi")
+    with pytest.raises(ConventionError, match="trained with mode 'pg', but 'e2e'"):
+        VLAEndToEnd(policy=str(tiny_policy))
+
+
+def test_agent_plays_chunks_and_records_them(tiny_policy):
+    from vla_agent.agent import VLAPlannerGuided
+
+    agent = VLAPlannerGuided(policy=str(tiny_policy), replan_interval=4)
+    rng = np.random.default_rng(0)
+    obs = {"agentview_image": rng.integers(0, 255, (256, 256, 3), dtype=np.uint8),
+           "wrist_image": rng.integers(0, 255, (256, 256, 3), dtype=np.uint8), "state": np.zeros(8)}
+    agent.reset(obs, {"episode_seed": 0})
+    actions = [agent.act(obs, "Pick the blue block.") for _ in range(6)]
+    actions += [agent.act(obs, "Place the blue block on the red block.") for _ in range(2)]
+    assert all(a.shape == (7,) and np.all(a[3:6] == 0) and np.all(np.abs(a) <= 1) for a in actions)
+    record = agent.episode_record()
+    assert record["inferences"] == 3  # steps 0 and 4 of the pick, step 0 of the place
+    assert record["prompts"] == ["Pick the blue block.", "Place the blue block on the red block."]
+
+
+def test_finetune_rejects_bad_input(tiny_dataset, tmp_path):
+    from vla_agent.finetune import FinetuneConfig, FinetuneError, finetune
+
+    with pytest.raises(FinetuneError, match="not a hanoi-env collection"):
+        finetune(FinetuneConfig(dataset=tiny_dataset, out=tmp_path / "a", vlm="x"))
+    with pytest.raises(FinetuneError, match="cannot follow sub-task commands"):
+        FinetuneConfig(dataset=tiny_dataset, out=tmp_path / "b", policy="act", mode="pg", lora_r=None)
+    with pytest.raises(FinetuneError, match="LoRA applies to"):
+        FinetuneConfig(dataset=tiny_dataset, out=tmp_path / "c", policy="act", lora_r=8)
+    with pytest.raises(FinetuneError, match="is not a LeRobot dataset"):
+        finetune(FinetuneConfig(dataset=tmp_path, out=tmp_path / "d"))
+
+
+def test_conventions_file_written_by_annotate(tiny_policy, tmp_path):
+    from vla_agent.cli import main
+
+    target = tmp_path / "p"
+    shutil.copytree(tiny_policy, target)
+    (target / "vla_conventions.json").unlink()
+    assert main(["annotate", str(target), "--mode", "e2e", "--image", "openpi", "--command-style", "released",
+                 "--replan-interval", "5"]) == 0
+    assert Conventions.load(target).image == "openpi"
+
+
+def test_e2e_view_gives_every_frame_the_constant_prompt(tiny_dataset, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from vla_agent.finetune import make_view
+
+    view = make_view(tiny_dataset, tmp_path / "view", lambda _task: "Play Towers of Hanoi")
+    ds = LeRobotDataset("local/view", root=view)
+    assert {ds[i]["task"] for i in (0, len(ds) // 2 + 1, len(ds) - 1)} == {"Play Towers of Hanoi"}
+    original = LeRobotDataset("local/orig", root=tiny_dataset)
+    assert original[len(ds) - 1]["task"] == "Place the blue block on the red block."  # the dataset is untouched
+
+
+def test_pi0_family_without_patched_transformers_names_the_openpi_route(tiny_policy, tmp_path):
+    from vla_agent.backends.lerobot import UnsupportedPolicyError, check_pi0_support
+    from vla_agent.finetune import FinetuneConfig, FinetuneError, finetune
+
+    try:
+        check_pi0_support("pi0")
+    except UnsupportedPolicyError:
+        pass
+    else:
+        pytest.skip("this transformers supports LeRobot's pi0")
+    broken = tmp_path / "policy"
+    shutil.copytree(tiny_policy, broken)
+    _edit_config(broken, lambda c: c.update(type="pi0"))
+    for d in (broken, broken / "base"):
+        _edit_config(d, lambda c: c.update(type="pi0"))
+    with pytest.raises(UnsupportedPolicyError, match="run the policy with openpi instead"):
+        load_policy(broken)
+    with pytest.raises(FinetuneError, match=r"openpi's own `scripts/train\.py`"):
+        finetune(FinetuneConfig(dataset=Path(tiny_dataset_dir(tiny_policy)), out=tmp_path / "ft", policy="pi0",
+                                image_convention="upright", command_style="paper"))
+
+
+def tiny_dataset_dir(policy):
+    return json.loads((policy.parent / "finetune.json").read_text())["config"]["dataset"]
+
+
+def test_cuda_without_a_gpu_is_a_clear_error(tiny_policy):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present")
+    with pytest.raises(ValueError, match="torch sees no CUDA device here"):
+        load_policy(tiny_policy, device="cuda")
+    with pytest.raises(ValueError, match=r"device must be one of \['cpu', 'cuda'\]"):
+        load_policy(tiny_policy, device="tpu")
+
+
+SMALL = {
+    "act": ("dim_model=32", "n_heads=2", "dim_feedforward=64", "n_encoder_layers=1", "n_decoder_layers=1", "n_vae_encoder_layers=1"),
+    "diffusion": ("down_dims=[16,32]", "num_inference_steps=2", "diffusion_step_embed_dim=16", "spatial_softmax_num_keypoints=8",
+                  "crop_shape=[56,56]"),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("policy", ["act", "diffusion"])
+def test_language_free_baselines_train_load_and_act(tiny_dataset, tmp_path, policy):
+    import subprocess
+    import sys
+
+    out = tmp_path / policy
+    cmd = [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(tiny_dataset), "--policy", policy,
+           "--mode", "e2e", "--out", str(out), "--steps", "2", "--batch-size", "2", "--save-freq", "2", "--log-freq", "1",
+           "--action-horizon", "8", "--no-energy", "--image-convention", "upright", "--command-style", "paper",
+           *(a for o in SMALL[policy] for a in ("--policy-opt", o))]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    backend = LeRobotBackend(out / "policy")
+    assert set(backend.loaded.policy.config.input_features) == {
+        "observation.state", "observation.images.image", "observation.images.wrist_image"}
+    backend.reset(seed=0)
+    chunk = backend.infer(_request())
+    assert chunk.shape == (8, 7) and np.all(np.isfinite(chunk))
+    assert inspect_checkpoint(out / "policy").conventions.replan_interval == 8
