@@ -76,7 +76,6 @@ def test_suboptimal_plan():
     ("Pick the blue block.\nPlace the blue block in the middle area.", None, None),  # legal, but not the goal
     ("Pick the blue block.\nPlace the blue block in the middle area.\nPick the red block.\n"
      "Place the red block in the middle area.", "middle area is not empty", 4),
-    ("Move the blue block to the right.", "not a pick or place command", 1),
     ("Pick the yellow block.", "no yellow block", 1),
     ("Pick the blue block.\nPlace the red block in the right area.", "places the red block while holding the blue", 2),
     ("Pick the blue block.", "ends holding the blue block", None),
@@ -91,6 +90,12 @@ def test_invalid_plans(plan, reason, line):
     else:
         assert reason in v.reason
     assert v.line == line
+
+
+def test_a_line_that_is_no_command_is_unparseable_not_invalid():
+    v = classify_plan(TOWER2, GOAL2, "Move the blue block to the right.")
+    assert (v.verdict, v.moves, v.line) == ("unparseable", None, 1)
+    assert "not a pick or place command" in v.reason
 
 
 def test_command_formats():
@@ -122,10 +127,11 @@ def test_plans_command_prints_tables_iii_and_iv(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| Metric | good | bad | GPT-5 (paper) |" in out and "| Plans | 6 | 3 |" in out
     assert "| Optimal (%) | 83 [44, 97] | 0 [0, 56] | 84 | 0 | 0 |" in out
-    assert "| Invalid (%) | 0 [0, 39] | 100 [44, 100] | 16 | 100 | 100 |" in out
+    assert "| Invalid (%) | 0 [0, 39] | 0 [0, 56] | 16 | 100 | 100 |" in out
+    assert "| Unparseable (%) | 0 [0, 39] | 100 [44, 100] |" in out
     assert "| Latency (s) | 4.00 | -- | 63.1 | 1.83 | 0.22 |" in out
     assert "| GPU energy (J) | -- | 20.0 | -- | 193.6 | 20.4 |" in out and "| Total energy (J) | -- | 28.0 |" in out
-    assert "bad: invalid" in out and "not a pick or place command" in out
+    assert "bad: unparseable" in out and "not a pick or place command" in out
     verdicts = [json.loads(x) for x in (tmp_path / "out" / "plan_verdicts.jsonl").read_text().splitlines()]
     assert [v["verdict"] for v in verdicts].count("suboptimal") == 1
     for name in ("plans.md", "plans.tex", "plans.csv", "plan_cost.md", "plan_cost.tex", "plan_cost.csv"):

@@ -167,6 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="also write md/tex/csv tables and plan_verdicts.jsonl here")
     p.add_argument("--paper", action="store_true", help="add the paper's figures as comparison columns")
     p.add_argument("--details", action="store_true", help="print one verdict per plan")
+    p.add_argument("--parse", choices=("strict", "lenient"), default="strict",
+                   help="strict: every line must be a command (the paper's reading, default); lenient: "
+                        "skip a preamble, code fences and a closing sentence, read numbering and 'onto'")
 
     p = sub.add_parser("demo", help="make demo: best available agent on hanoi3, with a video and the report")
     p.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder (default %(default)s)")
@@ -328,7 +331,7 @@ def _cmd_plans(args) -> int:
     if args.out:
         check_out_dir(args.out)
     records = load_plans(args.plans)
-    verdicts = evaluate(records)
+    verdicts = evaluate(records, args.parse)
     t3, t3_records = quality_table(verdicts, args.paper)
     print(to_markdown(t3))
     t4 = cost_table(records, args.paper)
@@ -336,9 +339,10 @@ def _cmd_plans(args) -> int:
         print(to_markdown(t4[0]))
     if args.details:
         for v in verdicts:
-            if v["verdict"] == "invalid":
+            if v["verdict"] in ("invalid", "unparseable"):
                 why = f" ({v['reason']}{', line ' + str(v['line']) if v['line'] else ''})" if v["reason"] else ""
-                print(f"{v['source']}: {v['planner']}: invalid{why}; the optimal plan has {v['optimal_moves']} moves")
+                print(f"{v['source']}: {v['planner']}: {v['verdict']}{why}; "
+                      f"the optimal plan has {v['optimal_moves']} moves")
             else:
                 print(f"{v['source']}: {v['planner']}: {v['verdict']}, {v['moves']} of {v['optimal_moves']} moves")
     if args.out:

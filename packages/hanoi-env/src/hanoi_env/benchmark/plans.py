@@ -6,17 +6,23 @@ A plan is text, one command per line, in the paper's formats::
     Place the blue block in the right area.
     Place the blue block on the red block.
 
-Lines may carry list markers (``1.``, ``2)``, ``-``, ``*``); case, surrounding space and
-the final period do not matter; blank lines are skipped. :func:`classify_plan` runs the
-commands on the symbolic task from the initial configuration and calls the plan
+:mod:`hanoi_env.benchmark.plans_parse` reads the commands, ``strict`` (the paper's
+reading, the default: every non-blank line must be a command; list markers, case,
+surrounding space and the final period do not matter) or ``lenient`` (also skips a
+preamble, code fences and a closing sentence, and reads ``**Step 1:**`` numbering,
+"onto" and similar variants). :func:`classify_plan` runs the commands on the symbolic
+task from the initial configuration and calls the plan
 
-- **invalid** when a line is not one of the three commands, names a block that is not
-  there, picks a block that is covered or while holding one, places a block it does not
-  hold, places "in" an area that is not empty (the block would land on the top block:
-  the command must name it), places on a covered or smaller block, or does not end in
-  the goal with the gripper empty;
+- **unparseable** when a line is not one of the three commands (in the chosen mode);
+- **invalid** when a command names a block that is not there, picks a block that is
+  covered or while holding one, places a block it does not hold, places "in" an area
+  that is not empty (the block would land on the top block: the command must name it),
+  places on a covered or smaller block, or the plan does not end in the goal with the
+  gripper empty;
 - **optimal** when it reaches the goal in :func:`hanoi_env.task.optimal_distance` moves;
 - **suboptimal** when it reaches the goal in more.
+
+The paper's "invalid" is our invalid plus unparseable.
 
 ## Plans file (JSONL, one query per line)
 
@@ -25,20 +31,21 @@ commands on the symbolic task from the initial configuration and calls the plan
 | ``planner`` | name of the planner (a column of the tables) |
 | ``initial``, ``goal`` | configurations, area -> block ids bottom to top |
 | ``plan`` | the planner's raw text (or a list of lines) |
+| ``plan_format`` | optional: ``commands`` (default) or ``pddl``, a PDDL plan converted by
+  :func:`hanoi_env.benchmark.plans_pddl.pddl_to_commands` before it is classified |
 | ``id`` | optional query id |
 | ``latency_s`` | optional: seconds the query took (Table IV) |
 | ``energy`` | optional: the energy-meter window document of the query (Table IV) |
 
-``hanoi-bench plans PLANS.jsonl`` prints Table III (and Table IV when latency or energy
-is present) and, with ``--out``, writes them as Markdown, LaTeX and CSV plus
-``plan_verdicts.jsonl`` (one verdict per query).
+``hanoi-bench plans PLANS.jsonl [--parse strict|lenient]`` prints Table III (and Table IV
+when latency or energy is present) and, with ``--out``, writes them as Markdown, LaTeX
+and CSV plus ``plan_verdicts.jsonl`` (one verdict per query).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -46,10 +53,17 @@ from typing import Any
 
 from hanoi_env.benchmark.errors import PlanFileError
 from hanoi_env.benchmark.paper import PAPER_PLANNERS, PAPER_PLANS
+from hanoi_env.benchmark.plans_parse import (
+    PARSE_MODES,
+    Command,
+    UnparseablePlanError,
+    parse_command,
+    parse_plan,
+)
+from hanoi_env.benchmark.plans_pddl import PddlPlanError, pddl_to_commands
 from hanoi_env.benchmark.stats import mean_ci, rate_ci
 from hanoi_env.benchmark.tables import Table
 from hanoi_env.task import (
-    AREAS,
     BLOCKS,
     Configuration,
     InvalidConfigurationError,
@@ -58,51 +72,30 @@ from hanoi_env.task import (
 )
 
 __all__ = [
+    "PARSE_MODES",
+    "PLAN_FORMATS",
+    "Command",
     "PlanVerdict",
     "classify_plan",
     "cost_table",
     "load_plans",
     "optimal_plan_text",
     "parse_command",
+    "parse_plan",
+    "pddl_to_commands",
     "quality_table",
 ]
 
-VERDICTS = ("optimal", "suboptimal", "invalid")
-_COLOURS = {b.colour: b.id for b in BLOCKS.values()}
-_COLOUR = "|".join(_COLOURS)
-_AREA = "|".join(AREAS)
-_MARKER = re.compile(r"^\s*(?:\d+\s*[.):]|[-*•])\s*")
-_PICK = re.compile(rf"^pick the ({_COLOUR}) block$")
-_PLACE_AREA = re.compile(rf"^place the ({_COLOUR}) block in the ({_AREA}) area$")
-_PLACE_BLOCK = re.compile(rf"^place the ({_COLOUR}) block on the ({_COLOUR}) block$")
-
-
-@dataclass(frozen=True)
-class Command:
-    kind: str  # "pick" | "place"
-    block: int
-    target: int | str | None = None  # place: a block id or an area
-
-
-def parse_command(line: str) -> Command | None:
-    """The command a plan line states, or None when it is not one of the paper's formats."""
-    text = _MARKER.sub("", line).strip().rstrip(".").strip().lower()
-    text = re.sub(r"\s+", " ", text)
-    if m := _PICK.match(text):
-        return Command("pick", _COLOURS[m[1]])
-    if m := _PLACE_AREA.match(text):
-        return Command("place", _COLOURS[m[1]], m[2])
-    if m := _PLACE_BLOCK.match(text):
-        return Command("place", _COLOURS[m[1]], _COLOURS[m[2]])
-    return None
+VERDICTS = ("optimal", "suboptimal", "invalid", "unparseable")
+PLAN_FORMATS = ("commands", "pddl")
 
 
 @dataclass(frozen=True)
 class PlanVerdict:
-    """``verdict`` is optimal, suboptimal or invalid; ``reason`` and ``line`` say why invalid."""
+    """``verdict`` is one of :data:`VERDICTS`; ``reason`` and ``line`` say why invalid or unparseable."""
 
     verdict: str
-    moves: int | None  # moves executed (None when invalid)
+    moves: int | None  # moves executed (None when invalid or unparseable)
     optimal_moves: int
     reason: str | None = None
     line: int | None = None  # 1-based line of the plan text where it went wrong
@@ -111,20 +104,19 @@ class PlanVerdict:
         return asdict(self)
 
 
-def _plan_lines(plan: str | Sequence[str]) -> list[tuple[int, str]]:
-    lines = plan.splitlines() if isinstance(plan, str) else [str(x) for x in plan]
-    return [(i, ln) for i, ln in enumerate(lines, 1) if ln.strip()]
-
-
 def _colour(b: int) -> str:
     return f"{BLOCKS[b].colour} block"
 
 
 def classify_plan(initial: Configuration | Mapping[str, Sequence[int]], goal: Configuration | Mapping[str, Sequence[int]],
-                  plan: str | Sequence[str]) -> PlanVerdict:
-    """Simulate ``plan`` from ``initial``; see the module docstring for the rules."""
+                  plan: str | Sequence[str], parse: str = "strict") -> PlanVerdict:
+    """Simulate ``plan`` from ``initial``, read in ``parse`` mode; see the module docstring."""
     start, target = Configuration.coerce(initial), Configuration.coerce(goal)
     best = optimal_distance(start, target)
+    try:
+        commands = parse_plan(plan, parse)
+    except UnparseablePlanError as err:
+        return PlanVerdict("unparseable", None, best, str(err), err.line)
     stacks = {a: list(s) for a, s in start.to_mapping().items()}
     held: int | None = None
     moves = 0
@@ -132,10 +124,7 @@ def classify_plan(initial: Configuration | Mapping[str, Sequence[int]], goal: Co
     def invalid(reason: str, line: int | None) -> PlanVerdict:
         return PlanVerdict("invalid", None, best, reason, line)
 
-    for n, text in _plan_lines(plan):
-        cmd = parse_command(text)
-        if cmd is None:
-            return invalid(f"not a pick or place command: {text.strip()!r}", n)
+    for n, cmd in commands:
         if cmd.block not in start.blocks:
             return invalid(f"there is no {_colour(cmd.block)} in this task", n)
         if cmd.kind == "pick":
@@ -254,6 +243,9 @@ def load_plans(paths: Iterable[Path | str]) -> list[dict[str, Any]]:
                 raise PlanFileError(f"{path}:{n}: missing {missing} (needs planner, initial, goal, plan)")
             if not isinstance(rec["plan"], str | list):
                 raise PlanFileError(f"{path}:{n}: 'plan' must be text or a list of lines")
+            if rec.get("plan_format", "commands") not in PLAN_FORMATS:
+                raise PlanFileError(f"{path}:{n}: unknown 'plan_format' {json.dumps(rec['plan_format'])}; "
+                                    f"valid formats are {list(PLAN_FORMATS)}")
             _check_plan_fields(rec, f"{path}:{n}")
             try:
                 initial, goal = Configuration.coerce(rec["initial"]), Configuration.coerce(rec["goal"])
@@ -266,12 +258,31 @@ def load_plans(paths: Iterable[Path | str]) -> list[dict[str, Any]]:
     return records
 
 
-def evaluate(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One verdict record per plan record."""
+def _verdict(record: Mapping[str, Any], parse: str) -> PlanVerdict:
+    if record.get("plan_format", "commands") != "pddl":
+        return classify_plan(record["initial"], record["goal"], record["plan"], parse)
+    try:
+        text = pddl_to_commands(record["initial"], record["plan"])
+    except PddlPlanError as err:
+        best = optimal_distance(Configuration.coerce(record["initial"]), Configuration.coerce(record["goal"]))
+        kind = "unparseable" if err.kind == "unparseable" else "invalid"
+        return PlanVerdict(kind, None, best, f"PDDL plan: {err}", err.line)
+    v = classify_plan(record["initial"], record["goal"], text, "strict")
+    if v.reason is None:
+        return v
+    # the converted text has two lines per step, not the PDDL plan's lines: report none
+    return PlanVerdict(v.verdict, v.moves, v.optimal_moves, f"PDDL plan: {v.reason}", None)
+
+
+def evaluate(records: Sequence[Mapping[str, Any]], parse: str = "strict") -> list[dict[str, Any]]:
+    """One verdict record per plan record; command plans are read in ``parse`` mode."""
+    if parse not in PARSE_MODES:
+        raise ValueError(f"unknown parse mode {parse!r}; valid modes are {list(PARSE_MODES)}")
     out = []
     for r in records:
-        v = classify_plan(r["initial"], r["goal"], r["plan"])
-        out.append({"planner": r["planner"], "id": r.get("id"), "source": r.get("source"), **v.to_dict()})
+        v = _verdict(r, parse)
+        out.append({"planner": r["planner"], "id": r.get("id"), "source": r.get("source"), **v.to_dict(),
+                    "parse": "pddl" if r.get("plan_format") == "pddl" else parse})
     return out
 
 
@@ -282,7 +293,7 @@ def _pct(est) -> str:
 
 
 def quality_table(verdicts: Sequence[Mapping[str, Any]], paper: bool = False) -> tuple[Table, list[dict[str, Any]]]:
-    """Table III: percent optimal / suboptimal / invalid per planner (Wilson 95 % CI)."""
+    """Table III: percent optimal / suboptimal / invalid / unparseable per planner (Wilson 95 % CI)."""
     planners = list(dict.fromkeys(v["planner"] for v in verdicts))
     rows: dict[str, list[str]] = {"Plans": []}
     rows.update({f"{k.capitalize()} (%)": [] for k in VERDICTS})
@@ -299,9 +310,10 @@ def quality_table(verdicts: Sequence[Mapping[str, Any]], paper: bool = False) ->
     for metric, cells in rows.items():
         extra = [("" if PAPER_PLANS.get(metric) is None else f"{x:g}") for x in PAPER_PLANS.get(metric, (None,) * 3)] if paper else []
         body.append((metric, cells + extra))
-    notes = ["Percent of plans [95 % Wilson CI]. A plan is simulated on the symbolic task: invalid if a "
-             "command is malformed or illegal or the goal is not reached, optimal if it reaches the goal "
-             "in the fewest moves, suboptimal otherwise."]
+    notes = ["Percent of plans [95 % Wilson CI]. A plan is simulated on the symbolic task: unparseable if a "
+             "line is not a pick or place command, invalid if a command is illegal or the goal is not "
+             "reached, optimal if it reaches the goal in the fewest moves, suboptimal otherwise. The "
+             "paper's Invalid counts both invalid and unparseable plans."]
     return Table("Table III: planning accuracy", columns, [("", body)], notes, group_header=None), records
 
 
