@@ -8,7 +8,7 @@ import nsm_hanoi_world as world
 import pytest
 
 from nsm_agent.cli import main
-from nsm_agent.symbolic.graph import TransitionGraph, parse_node_transitions
+from nsm_agent.symbolic.graph import TransitionGraph
 from nsm_agent.symbolic.learned_domain import LearnedDomain
 
 
@@ -31,9 +31,7 @@ def learned(learned_dir: Path) -> LearnedDomain:
     return LearnedDomain.load(learned_dir)
 
 
-def hanoi_graph(n_blocks: int) -> TransitionGraph:
-    """The feasible graph of blocks 1..n on three areas, generated from the rules."""
-    return parse_node_transitions(world.single_graph_file(range(1, n_blocks + 1))).graphs[0]
+hanoi_graph = world.hanoi_graph
 
 
 @pytest.fixture(scope="session")

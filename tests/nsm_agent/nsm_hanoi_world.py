@@ -251,3 +251,10 @@ def write(data: dict, path: Path) -> Path:
 def tower_objects(n_blocks: int, area: int = 0) -> dict[str, dict]:
     """Nominal poses of the standard ``n_blocks`` tower on area ``area`` (0 = left)."""
     return object_poses(tower(range(1, n_blocks + 1), area))
+
+
+def hanoi_graph(n_blocks: int):
+    """The feasible graph of blocks 1..n on three areas, generated from the rules (a TransitionGraph)."""
+    from nsm_agent.symbolic.graph import parse_node_transitions
+
+    return parse_node_transitions(single_graph_file(range(1, n_blocks + 1))).graphs[0]

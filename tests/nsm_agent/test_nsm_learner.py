@@ -83,7 +83,7 @@ def test_two_blocks_give_a_domain_that_does_not_generalise(graph3: TransitionGra
     unary static; the learner finds that, and verification on three blocks fails, which is
     why learn_domain falls back to the next larger graph.
     """
-    from conftest import hanoi_graph
+    from nsm_hanoi_world import hanoi_graph
 
     g2 = hanoi_graph(2)
     model = learn_schema(g2, LearnerConfig())
@@ -113,7 +113,7 @@ def test_time_limits_are_enforced(graph3: TransitionGraph) -> None:
 
 def test_abstract_objects_are_invented() -> None:
     """Without observed objects the learner picks how many it needs (Bonet & Geffner)."""
-    from conftest import hanoi_graph
+    from nsm_hanoi_world import hanoi_graph
 
     g1 = hanoi_graph(1)  # one block on three areas: 3 nodes, 6 edges, 4 file objects
     model = learn_schema(g1, LearnerConfig(objects="abstract"))
