@@ -159,7 +159,7 @@ class NSMAgent:
         seen = self.model.perception.perceive(obs["agentview_image"], obs["wrist_image"], obs["state"],
                                               self.blocks.values())
         eef = np.asarray(obs["state"][:3], dtype=np.float64)
-        held = self.moved if self._holding_now() else None
+        held = self.moved if self._moved_may_be_held() else None
         for b, p in seen.items():
             near = (b != held and b in self.positions
                     and np.linalg.norm(self.positions[b] - eef) < self.occlusion_radius)
@@ -174,7 +174,7 @@ class NSMAgent:
                 names = ", ".join(f"block {b} ({self.blocks[b]['colour']})" for b in lost)
                 raise PerceptionError(f"perception cannot find {names} in either camera")
 
-    def _holding_now(self) -> bool:
+    def _moved_may_be_held(self) -> bool:
         """Whether the moved block may be in the hand (from the grasp on; the grasp sub-step lifts it)."""
         return self._retreat_reason is None and self.executor.substep in ("grasp", "reach_place", "release")
 

@@ -104,7 +104,11 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _int_at_least(minimum: int):
-    """An argparse ``type``: integers >= ``minimum``, with a one-line error."""
+    """An argparse ``type``: integers >= ``minimum``, with a one-line error.
+
+    The same wording as ``hanoi_env.argtypes.int_at_least``, which nsm-agent cannot import
+    (it installs and runs without hanoi-env; tests/integration/test_package_boundaries.py).
+    """
 
     def parse(text: str) -> int:
         try:

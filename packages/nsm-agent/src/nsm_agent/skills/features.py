@@ -30,7 +30,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["FEATURE_NAMES", "FINE_FEATURES", "POSITION_FEATURES", "SUBSTEP_FEATURES", "SUBSTEP_TARGET",
+__all__ = ["FEATURE_NAMES", "FINE_FEATURES", "POSITION_NAMES", "SUBSTEP_FEATURES", "SUBSTEP_TARGET",
            "feature_columns", "skill_features", "skill_features_batch"]
 
 FEATURE_NAMES: tuple[str, ...] = (
@@ -39,7 +39,6 @@ FEATURE_NAMES: tuple[str, ...] = (
 )
 # Features that carry perceived positions (noised during training, as perception errs)
 POSITION_NAMES: tuple[str, ...] = ("moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "clearance")
-POSITION_FEATURES: tuple[int, ...] = tuple(FEATURE_NAMES.index(n) for n in POSITION_NAMES)
 # Relative positions the policies also see at fine resolution (DiffusionConfig.fine_features)
 FINE_FEATURES: tuple[str, ...] = ("moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz")
 _PICK = tuple(n for n in FEATURE_NAMES if not n.startswith("onto_"))

@@ -381,12 +381,17 @@ def _learn_open_world(
     v = find_valuation(domain, demo, partial=True, time_limit=verify_time_limit)
     report.checks = [GraphCheck(demo.name, len(demo.nodes), len(demo.edges), len(demo.objects), time.monotonic() - t0, True)]
     report.timings[f"verify_seconds[{demo.name}]"] = time.monotonic() - t0
-    report.training_graph = demo.name
-    report.training_size = (len(demo.nodes), len(demo.edges), len(demo.objects))
+    _record_model(report, demo, model)
+    return domain, _graph_samples(v, demo)
+
+
+def _record_model(report, graph, model) -> None:
+    """Note in ``report`` the graph the domain was learned on and the learner's model facts."""
+    report.training_graph = graph.name
+    report.training_size = (len(graph.nodes), len(graph.edges), len(graph.objects))
     report.hyperparameters = asdict(model.hyper)
     report.optimal, report.cost = model.optimal, model.cost
     report.equally_simple, report.canonical = model.equally_simple, model.canonical
-    return domain, _graph_samples(v, demo)
 
 
 def check_held_out(domain: Domain, grounder: Grounder, held: HeldOutGraph, time_limit: float) -> GraphCheck:
@@ -480,11 +485,7 @@ def _learn_and_verify(
             continue
         finally:
             report.timings[f"verify_seconds[{training.name}]"] = time.monotonic() - t0
-        report.training_graph = training.name
-        report.training_size = (len(training.nodes), len(training.edges), len(training.objects))
-        report.hyperparameters = asdict(model.hyper)
-        report.optimal, report.cost = model.optimal, model.cost
-        report.equally_simple, report.canonical = model.equally_simple, model.canonical
+        _record_model(report, training, model)
         return domain, samples, training
     raise NoModelError(report.graph_file, attempts, "; ".join(report.fallbacks) or "no graph to learn on")
 
