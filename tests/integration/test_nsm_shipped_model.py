@@ -60,3 +60,38 @@ def test_the_shipped_model_plays_a_three_block_game():
     finally:
         env.close()
     assert info.get("success"), (info.get("termination"), agent.episode_record())
+
+
+def test_a_replan_from_a_stale_estimate_looks_again_instead_of_giving_up():
+    """A block seen where it no longer is (knocked, still moving) makes the state unplannable:
+    the agent holds still, refreshes its estimates and plans again rather than ending the episode."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import REPERCEIVE_STEPS, NSMAgent
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        options = {"initial": {"left": [4], "middle": [3, 2], "right": []},
+                   "goal": {"left": [4, 2], "middle": [3], "right": []}}
+        obs, info = env.reset(seed=11, options=options)
+        agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
+        # block 3 believed 10 cm to the side, between two areas, block 2 then on nothing: no plan
+        # reaches the goal from there (checked: the planner proves it unsolvable)
+        agent.positions[3] = agent.positions[3] + np.array([0.0, 0.1, 0.0])
+        agent._estimates.clear()
+        agent._replan("test: stale estimate")
+        assert agent._reperceive is not None and not agent.done
+        for _ in range(REPERCEIVE_STEPS):
+            action = agent.act({k: obs[k] for k in KEYS})
+            assert np.array_equal(action[:6], np.zeros(6))  # holds still while it looks
+            obs, *_ = env.step(action)
+        agent.act({k: obs[k] for k in KEYS})
+    finally:
+        env.close()
+    record = agent.episode_record()
+    assert [e["event"] for e in record["events"]] == ["reperceive"]
+    assert record["plans"][-1]["reason"] == "test: stale estimate" and len(record["plans"][-1]["plan"]) == 1
+    assert agent._reperceive is None and abs(agent.positions[3][1] - agent.positions[2][1]) < 0.02

@@ -11,6 +11,8 @@ from what it then sees. After each operator it re-perceives, checks
 that the rest of the plan still reaches the goal from the perceived state, and replans
 from perception when it does not (a dropped or pushed block). The plan and every replan
 are in :meth:`NSMAgent.episode_record`, which the harness stores in the episode row.
+A replan that finds no plan from what it sees (a block still rolling after a knock, a stale
+estimate) holds still and looks again a few times before the episode ends with that reason.
 
 It sees what a VLA sees: both 256x256 images, ``state`` (8,) and the reset info's task
 (``blocks``, ``goal``); never privileged poses or the detector.
@@ -33,6 +35,11 @@ __all__ = ["AgentFailure", "NSMAgent", "PerceptionError"]
 HOLD = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
 BACK_OFF_HEIGHT = 0.18  # m above the table: inside the demonstrations' start heights (0.96-1.04 m)
 BACK_OFF_STEPS = 60
+# A replan that finds no plan from the perceived state holds still this many steps with fresh
+# estimates and tries again, up to REPERCEIVE_TRIES times: a block just knocked or dropped is
+# still moving, and the median window still holds where it was.
+REPERCEIVE_STEPS = 15
+REPERCEIVE_TRIES = 3
 # Grip site to block centre (m) within which the fingers hide a block from both cameras: in
 # the shipped model's runs estimates of a resting block drifted 5-10 mm as the hand closed in.
 OCCLUSION_RADIUS = 0.06
@@ -112,6 +119,7 @@ class NSMAgent:
         self.t = 0
         self.recoveries = 0
         self._retreat_reason: str | None = None
+        self._reperceive: dict[str, Any] | None = None
         self.executor.reseed(self.seed * 1_000_003 + int(info.get("episode_seed", 0)))
         self._record = {"plans": [], "events": []}
         self.moved: int | None = None
@@ -130,12 +138,14 @@ class NSMAgent:
         self._perceive(observation)
         if self.done:
             return HOLD.copy()
+        if self._reperceive is not None:
+            return self._hold_and_reperceive(observation)
         if self._retreat_reason is not None:
             return self._back_off(observation)
         action = self.executor.step(self._features(observation["state"]))
         while action is None:  # the sub-step's termination fired: hand over
             self._advance(observation)
-            if self.done:
+            if self.done or self._reperceive is not None:
                 return HOLD.copy()
             if self._retreat_reason is not None:
                 return self._back_off(observation)
@@ -185,13 +195,19 @@ class NSMAgent:
         poses = self._poses()
         return self.model.domain.make_problem(self.model.domain.ground_state(poses), self.goal_facts, sorted(poses))
 
-    def _replan(self, reason: str) -> None:
+    def _replan(self, reason: str, tries: int = 0) -> None:
+        """Plan from the perceived state; mid-episode, a failure first re-perceives (:meth:`_hold_and_reperceive`)."""
         from nsm_agent.symbolic.planners import PlannerError
 
         try:
             plan = self.model.domain.plan(self._problem(), planner=self.planner)
         except PlannerError as err:
-            raise AgentFailure(f"planning from the perceived state failed ({reason}): {err}") from err
+            if reason == "start" or tries >= REPERCEIVE_TRIES:
+                raise AgentFailure(f"planning from the perceived state failed ({reason}): {err}") from err
+            self._event("reperceive", f"no plan from the perceived state ({err}); holding still to look again")
+            self._estimates.clear()
+            self._reperceive = {"reason": reason, "tries": tries + 1, "steps": 0}
+            return
         self.plan = list(plan.steps)
         self.step_index = 0
         self._record["plans"].append({"step": self.t, "reason": reason, "planner": plan.planner,
@@ -220,6 +236,19 @@ class NSMAgent:
         return skill_features(np.asarray(state, dtype=np.float64), moved, self.half[self.moved], onto_top, others,
                               self.table_z)
 
+    def _hold_and_reperceive(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Hold still (gripper open) while fresh estimates fill the median windows, then replan."""
+        state = self._reperceive
+        state["steps"] += 1
+        if state["steps"] <= REPERCEIVE_STEPS:
+            return HOLD.copy()
+        self._reperceive = None
+        self._replan(state["reason"], tries=state["tries"])
+        if self.done or self._reperceive is not None:
+            return HOLD.copy()
+        action = self.executor.step(self._features(obs["state"]))
+        return HOLD.copy() if action is None else action
+
     def _event(self, kind: str, detail: str) -> None:
         self._record["events"].append({"step": self.t, "event": kind, "detail": detail})
 
@@ -235,7 +264,7 @@ class NSMAgent:
         if dz <= 0.01 or self._retreat_steps > BACK_OFF_STEPS:
             why, self._retreat_reason = self._retreat_reason, None
             self._replan(why)
-            if self.done:
+            if self.done or self._reperceive is not None:
                 return HOLD.copy()
             action = self.executor.step(self._features(obs["state"]))
             return HOLD.copy() if action is None else action
