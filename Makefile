@@ -24,7 +24,7 @@ PYTEST_ARGS ?=
 # Which extras the all-in-one dev environment installs per package.
 EXTRAS_hanoi-env := test,plots,datasets,ray
 EXTRAS_nsm-agent := test,fast-downward,train,skills
-EXTRAS_vla-agent := test,smolvla,serve,openpi
+EXTRAS_vla-agent := test,smolvla,serve,openpi,planners
 EXTRAS_energy-meter := test,gym,plot
 # Extras each package is tested with when installed alone (the CI matrix).
 ALONE_hanoi-env := test

@@ -125,12 +125,17 @@ def test_plans_command_prints_tables_iii_and_iv(tmp_path, capsys):
     path = plans_file(tmp_path / "plans.jsonl", records)
     assert main(["plans", str(path), "--out", str(tmp_path / "out"), "--details", "--paper"]) == 0
     out = capsys.readouterr().out
-    assert "| Metric | good | bad | GPT-5 (paper) |" in out and "| Plans | 6 | 3 |" in out
-    assert "| Optimal (%) | 83 [44, 97] | 0 [0, 56] | 84 | 0 | 0 |" in out
-    assert "| Invalid (%) | 0 [0, 39] | 0 [0, 56] | 16 | 100 | 100 |" in out
-    assert "| Unparseable (%) | 0 [0, 39] | 100 [44, 100] |" in out
-    assert "| Latency (s) | 4.00 | -- | 63.1 | 1.83 | 0.22 |" in out
-    assert "| GPU energy (J) | -- | 20.0 | -- | 193.6 | 20.4 |" in out and "| Total energy (J) | -- | 28.0 |" in out
+    assert "| Metric | good | bad | GPT-5 (paper) |" in out and "| Plans | 6 | 3 | 50 | 50 | 50 |" in out
+    # every cell names the plans behind it: k of n plans, the paper's 50 queries per model
+    assert "| Optimal (%) | 83 [44, 97] (5/6) | 0 [0, 56] (0/3) | 84 (42/50) | 0 (0/50) | 0 (0/50) |" in out
+    assert "| Invalid (%) | 0 [0, 39] (0/6) | 0 [0, 56] (0/3) |  |  |  |" in out
+    assert "| Unparseable (%) | 0 [0, 39] (0/6) | 100 [44, 100] (3/3) |" in out
+    # the paper's Invalid counts invalid and unparseable plans: it sits on their sum
+    assert ("| Invalid + unparseable (%) | 0 [0, 39] (0/6) | 100 [44, 100] (3/3) | 16 (8/50) | 100 (50/50) | "
+            "100 (50/50) |") in out
+    assert "| Latency (s) | 4.00 (n=6) | -- | 63.1 (n=50) | 1.83 (n=50) | 0.22 (n=50) |" in out
+    assert "| GPU energy (J) | -- | 20.0 (n=3) | -- | 193.6 (n=50) | 20.4 (n=50) |" in out
+    assert "| Total energy (J) | -- | 28.0 (n=3) |" in out
     assert "bad: unparseable" in out and "not a pick or place command" in out
     verdicts = [json.loads(x) for x in (tmp_path / "out" / "plan_verdicts.jsonl").read_text().splitlines()]
     assert [v["verdict"] for v in verdicts].count("suboptimal") == 1

@@ -79,11 +79,11 @@ def test_plans_command_parse_option_and_unparseable_row(tmp_path, capsys):
     path = _plans_file(tmp_path / "plans.jsonl", records)
     assert main(["plans", str(path), "--out", str(tmp_path / "strict")]) == 0
     out = capsys.readouterr().out
-    assert "| Invalid (%) | 25 [5, 70] |" in out and "| Unparseable (%) | 75 [30, 95] |" in out
+    assert "| Invalid (%) | 25 [5, 70] (1/4) |" in out and "| Unparseable (%) | 75 [30, 95] (3/4) |" in out
     assert main(["plans", str(path), "--parse", "lenient", "--out", str(tmp_path / "lenient"), "--details"]) == 0
     out = capsys.readouterr().out
-    assert "| Optimal (%) | 75 [30, 95] |" in out and "| Unparseable (%) | 0 [0, 49] |" in out
-    assert "| Invalid (%) | 25 [5, 70] |" in out
+    assert "| Optimal (%) | 75 [30, 95] (3/4) |" in out and "| Unparseable (%) | 0 [0, 49] (0/4) |" in out
+    assert "| Invalid (%) | 25 [5, 70] (1/4) |" in out
     verdicts = [json.loads(x) for x in (tmp_path / "lenient" / "plan_verdicts.jsonl").read_text().splitlines()]
     assert [v["verdict"] for v in verdicts] == ["optimal"] * 3 + ["invalid"]
     assert {v["parse"] for v in verdicts} == {"lenient"}
@@ -97,3 +97,28 @@ def test_unknown_plan_format_is_a_plans_file_error(tmp_path):
                                                 "plan_format": "json"}])
     with pytest.raises(PlanFileError, match=r"unknown 'plan_format' \"json\"; valid formats are \['commands', 'pddl'\]"):
         load_plans([path])
+
+
+def test_lenient_mode_reads_the_released_prompts_cube_commands():
+    # the paper's released prompt asks for "pick the blue cube" / "place ... on top of the ... cube"
+    released = "pick the blue cube\nplace the blue cube in the middle area\npick the red cube\n" \
+               "place the red cube in the right area\npick the blue cube\nplace the blue cube on top of the red cube"
+    assert classify_plan(TOWER2, GOAL2, released).verdict == "unparseable"
+    v = classify_plan(TOWER2, GOAL2, released, parse="lenient")
+    assert (v.verdict, v.moves) == ("optimal", 3)
+    assert classify_plan(TOWER2, GOAL2, "pick the blue cubes", parse="lenient").verdict == "unparseable"
+
+
+def test_error_rows_are_unparseable_with_the_error_as_reason(tmp_path):
+    # vla-agent plan writes a row with an 'error' when the planner gave no usable answer
+    path = _plans_file(tmp_path / "plans.jsonl", [
+        {"planner": "api", "id": "q0", "initial": TOWER2, "goal": GOAL2, "plan": "", "error": "HTTP 429: slow down",
+         "error_kind": "rate_limited", "latency_s": None},
+        {"planner": "api", "id": "q1", "initial": TOWER2, "goal": GOAL2, "plan": "", "error": None}])
+    v = evaluate(load_plans([path]))
+    assert v[0]["verdict"] == "unparseable" and v[0]["reason"] == "no plan (rate_limited): HTTP 429: slow down"
+    assert v[1]["verdict"] == "invalid"  # an empty answer without an error: no moves, the goal is not reached
+    bad = _plans_file(tmp_path / "bad.jsonl", [{"planner": "api", "initial": TOWER2, "goal": GOAL2, "plan": "",
+                                                 "error": 3}])
+    with pytest.raises(PlanFileError, match="'error' must be a string or null"):
+        load_plans([bad])

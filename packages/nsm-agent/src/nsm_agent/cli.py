@@ -8,6 +8,7 @@
     nsm-agent planners
     nsm-agent train --dataset DIR --out MODEL_DIR [--resume | --overwrite] [--seed S]
     nsm-agent run [--model MODEL_DIR] [--setting hanoi3] [--episodes N]   (needs hanoi-env)
+    nsm-agent plan-queries --queries DIR --out plans.jsonl [--model MODEL_DIR]   (Table III's NSM column)
 
 Errors are reported on one line (``nsm-agent: error: ...``) with exit code 1.
 """
@@ -92,6 +93,16 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--no-energy", action="store_true",
                    help="do not measure energy (by default the training runs under `energy-meter run` when installed)")
     t.add_argument("--no-bars", action="store_true", help="no progress bars")
+
+    q = sub.add_parser("plan-queries", help="a PDDL plan per query of a `hanoi-bench plan-queries` folder, "
+                                            "for `hanoi-bench plans`")
+    q.add_argument("--queries", required=True, type=Path, help="query folder (its manifest.json)")
+    q.add_argument("--out", required=True, type=Path, help="plans JSONL to write (replaced)")
+    q.add_argument("--model", type=Path, default=None, help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
+    q.add_argument("--planner", default="auto", choices=["auto", *PLANNERS])
+    q.add_argument("--search", default=None, help="planner-specific search (see `nsm-agent planners`)")
+    q.add_argument("--timeout", type=float, default=60.0, help="seconds per plan (default 60)")
+    q.add_argument("--name", default="nsm", help="the planner's name in the tables (default nsm)")
 
     r = sub.add_parser("run", help="quick check: run the NSM agent through hanoi-bench (needs hanoi-env)")
     r.add_argument("--model", type=Path, default=None, help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
@@ -292,6 +303,15 @@ def _run(args: argparse.Namespace) -> int:
     return subprocess.call(cmd)
 
 
+def _plan_queries(args: argparse.Namespace) -> int:
+    from nsm_agent.plan_queries import plan_query_set
+
+    n = plan_query_set(args.queries, args.out, model=args.model, planner=args.planner, search=args.search,
+                       timeout=args.timeout, name=args.name)
+    print(f"{args.out}: {n} PDDL plans; classify: hanoi-bench plans {args.out}", file=sys.stderr)
+    return 0
+
+
 class RunError(RuntimeError):
     """``nsm-agent run`` cannot start (hanoi-env missing)."""
 
@@ -303,7 +323,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     handlers = {"learn-domain": _learn, "plan": _plan, "ground": _ground, "planners": _planners,
-                "train": _train, "run": _run}
+                "train": _train, "run": _run, "plan-queries": _plan_queries}
     try:
         if args.command == "train":
             return _train(args, argv)

@@ -5,6 +5,8 @@
     vla-agent backbone OUT [--preset tiny]          # a SmolVLA backbone built offline
     vla-agent annotate DIR --mode e2e --image upright --command-style paper
     vla-agent info DIR                              # a policy directory's files, conventions, checks
+    vla-agent plan --backend openai --model gpt-5 --queries Q --out plans.jsonl   # VLM planners (Tables III, IV)
+    vla-agent plan --backend transformers --model-dir DIR --queries Q --out plans.jsonl
 
 Episodes run through the harness: ``hanoi-bench run --agent vla-e2e --agent-opt policy=OUT/policy``.
 """
@@ -111,7 +113,81 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="check a policy directory and print what it records")
     i.add_argument("policy", type=Path)
     i.add_argument("--load", action="store_true", help="also build the policy and verify its weights")
+
+    _plan_parser(sub)
     return p
+
+
+def _json_object(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r} ({err.msg})") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
+    return v
+
+
+def _plan_parser(sub) -> None:
+    from vla_agent.planners.energy import ENERGY_MODES
+    from vla_agent.planners.prompt import PROMPT_VERSION, PROMPTS
+
+    q = sub.add_parser(
+        "plan", help="ask a VLM for a plan per query of a `hanoi-bench plan-queries` folder (Tables III, IV)",
+        description="One row per query in the plans format `hanoi-bench plans` reads (docs/formats/plans.md): "
+                    "the answer, the prompt and its version, latency, and for local models energy per query "
+                    "(energy-meter). Rows already in --out for this planner are skipped (resume). A query "
+                    "without a usable answer (rate limited after the retries, an HTTP error, an empty or "
+                    "non-text answer) is a row with an 'error'; an unreachable server stops the run (exit 2). "
+                    "Exit status 1 when every query of this run got an error.")
+    q.add_argument("--backend", choices=("openai", "transformers"), required=True,
+                   help="openai: an OpenAI-compatible chat-completions server (the OpenAI API, vLLM, Ollama); "
+                        "transformers: a local model directory")
+    q.add_argument("--queries", type=Path, required=True, help="a query folder (hanoi-bench plan-queries --out)")
+    q.add_argument("--out", type=Path, required=True, help="plans JSONL to append to")
+    q.add_argument("--planner", help="the planner's name in the tables (default: --model, or --model-dir's name)")
+    q.add_argument("--prompt", choices=list(PROMPTS), default=PROMPT_VERSION,
+                   help=f"prompt version (default {PROMPT_VERSION}: the paper's wording with the sub-task command "
+                        "formats; released-v1: the released script's text verbatim, read with --parse lenient)")
+    q.add_argument("--limit", type=_positive, help="ask at most N queries now (the rest on a later run)")
+    q.add_argument("--retry-errors", action="store_true", help="ask again the queries whose rows have an error")
+    q.add_argument("--no-bars", action="store_true", help="no progress bar")
+    o = q.add_argument_group("openai backend")
+    o.add_argument("--model", help="model name sent to the server (e.g. gpt-5, Qwen/Qwen2.5-VL-7B-Instruct)")
+    o.add_argument("--base-url", default="https://api.openai.com/v1",
+                   help="server URL up to /v1 (default %(default)s; vLLM: http://localhost:8000/v1, "
+                        "Ollama: http://localhost:11434/v1)")
+    o.add_argument("--api-key-env", default="OPENAI_API_KEY", metavar="VAR",
+                   help="environment variable holding the API key (default %(default)s; optional for local servers)")
+    o.add_argument("--timeout", type=_non_negative_float, default=300.0, help="seconds per request (default %(default)g)")
+    o.add_argument("--retries", type=int, default=4, help="retries after 429/5xx/failed connections (default %(default)s)")
+    o.add_argument("--backoff", type=_non_negative_float, default=2.0,
+                   help="first retry wait in seconds, doubled each retry, unless the server sends Retry-After "
+                        "(default %(default)g)")
+    o.add_argument("--max-wait", type=_non_negative_float, default=120.0,
+                   help="longest wait between retries, Retry-After included (default %(default)g)")
+    o.add_argument("--extra-body", type=_json_object, default=None, metavar="JSON",
+                   help='fields added to each request, e.g. \'{"max_completion_tokens": 4096}\' or '
+                        '\'{"temperature": 0}\'')
+    t = q.add_argument_group("transformers backend")
+    t.add_argument("--model-dir", type=Path, help="a local model directory (config, weights, processor)")
+    t.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    t.add_argument("--dtype", choices=("auto", "float32", "bfloat16", "float16"), default="auto")
+    t.add_argument("--max-new-tokens", type=_positive, default=1024, help="(default %(default)s)")
+    t.add_argument("--energy", choices=ENERGY_MODES, default="auto",
+                   help="per-query energy through energy-meter: auto (when installed, local models), on, off")
+    t.add_argument("--idle-seconds", type=_non_negative_float, default=0.0,
+                   help="measure an idle baseline first, for net energy (default 0: none; figures are gross)")
 
 
 def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
@@ -169,10 +245,56 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plan(args: argparse.Namespace) -> int:
+    from vla_agent.planners.energy import open_meter
+    from vla_agent.planners.errors import BackendConfigError
+    from vla_agent.planners.queries import load_queries
+    from vla_agent.planners.run import plan_queries
+
+    queries = load_queries(args.queries)  # every image checked before the model loads
+    if args.backend == "openai":
+        if args.model_dir is not None:
+            raise BackendConfigError("--model-dir is for --backend transformers; the openai backend takes --model")
+        from vla_agent.planners.openai_chat import OpenAIChatBackend
+
+        backend = OpenAIChatBackend(args.model, args.base_url, api_key_env=args.api_key_env, timeout=args.timeout,
+                                    retries=args.retries, backoff=args.backoff, max_wait=args.max_wait,
+                                    extra_body=args.extra_body)
+        name = args.planner or args.model
+    else:
+        if args.model_dir is None:
+            raise BackendConfigError("--backend transformers needs --model-dir DIR")
+        if args.model is not None:
+            raise BackendConfigError("--model is for --backend openai; the transformers backend takes --model-dir")
+        from vla_agent.planners.local_vlm import LocalVLMBackend
+
+        backend = LocalVLMBackend(args.model_dir, device=args.device, dtype=args.dtype,
+                                  max_new_tokens=args.max_new_tokens)
+        name = args.planner or args.model_dir.resolve().name
+    meter, note = open_meter(args.energy, backend.local)
+    try:
+        if meter is not None and args.idle_seconds > 0:
+            print(f"measuring idle power for {args.idle_seconds:g} s ...", file=sys.stderr)
+            meter.measure_idle(args.idle_seconds)
+        print(f"{name}: {len(queries)} queries from {args.queries}; energy {note}", file=sys.stderr)
+        summary = plan_queries(queries, backend, args.out, planner=name, prompt_version=args.prompt, meter=meter,
+                               retry_errors=args.retry_errors, limit=args.limit, progress=not args.no_bars)
+    finally:
+        if meter is not None:
+            meter.close()
+    kinds = ", ".join(f"{k} {n}" for k, n in sorted(summary.error_kinds.items()))
+    print(f"{args.out}: {summary.new} new rows ({summary.errors} without an answer{': ' + kinds if kinds else ''}), "
+          f"{summary.skipped} already there; classify: hanoi-bench plans {args.out}", file=sys.stderr)
+    if summary.first_error:
+        print(f"  first error: {summary.first_error}", file=sys.stderr)
+    return 1 if summary.new and summary.errors == summary.new else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from vla_agent.checkpoint import CheckpointError
     from vla_agent.conventions import ConventionError, Conventions
     from vla_agent.finetune import FinetuneError
+    from vla_agent.planners.errors import PlannerError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
@@ -193,8 +315,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                                replan_interval=args.replan_interval, prompt=args.prompt).save(args.policy)
             print(path)
             return 0
+        if args.command == "plan":
+            return _plan(args)
         return _info(args)
-    except (CheckpointError, ConventionError, FinetuneError, OSError, ValueError) as err:  # ConventionError is a ValueError; named for readers
+    except (CheckpointError, ConventionError, FinetuneError, PlannerError, OSError, ValueError) as err:  # ConventionError is a ValueError; named for readers
         print(f"vla-agent: error: {err}", file=sys.stderr)
         return 2
 

@@ -3,7 +3,8 @@
 ``hanoi-bench run --agent NAME --setting all`` plays 50 fixed episodes per setting and
 streams one JSON line per episode; ``hanoi-bench report`` turns results files into the
 paper's Table II (and Table I from energy-meter files); ``hanoi-bench plans`` grades text
-plans (Tables III and IV). See ``hanoi-bench --help``.
+plans (Tables III and IV) and ``hanoi-bench plan-queries`` renders the image pairs VLM
+planners are asked about. See ``hanoi-bench --help``.
 
 Modules, one job each:
 
@@ -21,7 +22,8 @@ Modules, one job each:
 - :mod:`~hanoi_env.benchmark.video`: MP4 of both cameras with the current command;
 - :mod:`~hanoi_env.benchmark.stats`, :mod:`~hanoi_env.benchmark.tables`,
   :mod:`~hanoi_env.benchmark.report`, :mod:`~hanoi_env.benchmark.plots`: reports;
-- :mod:`~hanoi_env.benchmark.plans`: the plan classifier;
+- :mod:`~hanoi_env.benchmark.plans`: the plan classifier (Tables III and IV);
+- :mod:`~hanoi_env.benchmark.queries`: query sets for VLM planners (image pairs + manifest);
 - :mod:`~hanoi_env.benchmark.paper`: the paper's figures, for comparison columns;
 - :mod:`~hanoi_env.benchmark.workflows`: ``demo`` and ``reproduce``;
 - :mod:`~hanoi_env.benchmark.cli`: the ``hanoi-bench`` command.

@@ -6,6 +6,7 @@ Commands::
     hanoi-bench settings                        the settings and their episodes
     hanoi-bench run --agent NAME --setting S    N episodes (default 50) -> OUT/<agent>_<setting>.jsonl, OUT/summary.json
     hanoi-bench report RESULTS... --out DIR     Table II (+ Table I with --training), plots, summary.json
+    hanoi-bench plan-queries --out DIR          image pairs + manifest for VLM planners (the paper's 50, or seeded)
     hanoi-bench plans PLANS.jsonl...            Table III (+ Table IV) of text plans
     hanoi-bench demo                            make demo: best agent, hanoi3, 3 episodes, a video, report
     hanoi-bench reproduce                       make reproduce: everything, 50 episodes -> docs/RESULTS.md
@@ -160,6 +161,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--training", action="append", default=[], metavar="LABEL=FILE",
                    help="energy-meter JSON of a training run (Table I); repeatable")
     p.add_argument("--paper", action="store_true", help="add the paper's figures as comparison columns")
+    p.add_argument("--plans", action="append", default=[], type=Path, metavar="PLANS.jsonl",
+                   help="plans files to classify, for Tables III and IV (repeatable); a results folder's "
+                        "plan files are not picked up without it")
+    p.add_argument("--parse", choices=("strict", "lenient"), default="strict",
+                   help="how --plans are read (see `hanoi-bench plans --help`; default strict)")
     p.add_argument("--no-plots", action="store_true")
 
     p = sub.add_parser("plans", help="classify text plans: optimal / suboptimal / invalid")
@@ -170,6 +176,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--parse", choices=("strict", "lenient"), default="strict",
                    help="strict: every line must be a command (the paper's reading, default); lenient: "
                         "skip a preamble, code fences and a closing sentence, read numbering and 'onto'")
+
+    p = sub.add_parser("plan-queries", help="render a query set for VLM planners: initial and goal images + manifest",
+                       description="Render pairs of agentview images (initial, goal) with their configurations, "
+                                   "optimal plan lengths and seeds (docs/formats/plan_queries.md). --set paper: the "
+                                   "paper's 50 queries (towers left -> right of blocks brg, bry, bgy, rgy and brgy, "
+                                   "--pairs image pairs each); --set random: --queries seeded random starts of "
+                                   "blocks 1..--n-blocks. A rerun renders only the missing images.")
+    p.add_argument("--out", type=Path, required=True, help="query folder to write (manifest.json, images/)")
+    p.add_argument("--set", dest="query_set", choices=("paper", "random"), default="paper",
+                   help="paper (default) or random")
+    p.add_argument("--pairs", type=int_at_least(1), default=None,
+                   help="--set paper: image pairs per tower configuration (default 10: 50 queries)")
+    p.add_argument("--n-blocks", type=int_at_least(1), default=None, help="--set random: blocks 1..N (default 4)")
+    p.add_argument("--queries", type=int_at_least(1), default=None, help="--set random: number of queries (default 50)")
+    p.add_argument("--goal", choices=("tower", "random"), default=None,
+                   help="--set random: the tower on the right area (default) or a random configuration")
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed: query q renders with seeds "
+                   "seed+2q (initial) and seed+2q+1 (goal); random sets also draw their tasks from it (default 0)")
+    p.add_argument("--camera-size", type=int_at_least(16), default=256, help="image side in pixels (default 256)")
+    p.add_argument("--overwrite", action="store_true", help="replace a query set made with other options")
+    _add_bars_option(p)
 
     p = sub.add_parser("demo", help="make demo: best available agent on hanoi3, with a video and the report")
     p.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder (default %(default)s)")
@@ -313,7 +340,7 @@ def _cmd_report(args) -> int:
 
     check_out_dir(args.out)
     rep = write_report(args.results, args.out, training=parse_training_args(args.training), paper=args.paper,
-                       plots=not args.no_plots)
+                       plots=not args.no_plots, plans=args.plans, parse=args.parse)
     print(rep.table2_markdown)
     for note in rep.skipped:
         print(f"note: {note}", file=sys.stderr)
@@ -324,17 +351,15 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_plans(args) -> int:
-    from hanoi_env.benchmark.plans import cost_table, evaluate, load_plans, quality_table
+    from hanoi_env.benchmark.plans import load_plans, plan_tables, write_plan_tables
     from hanoi_env.benchmark.session import check_out_dir
-    from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
+    from hanoi_env.benchmark.tables import to_markdown
 
     if args.out:
         check_out_dir(args.out)
     records = load_plans(args.plans)
-    verdicts = evaluate(records, args.parse)
-    t3, t3_records = quality_table(verdicts, args.paper)
-    print(to_markdown(t3))
-    t4 = cost_table(records, args.paper)
+    verdicts, t3, t4 = plan_tables(records, args.parse, args.paper)
+    print(to_markdown(t3[0]))
     if t4 is not None:
         print(to_markdown(t4[0]))
     if args.details:
@@ -346,19 +371,26 @@ def _cmd_plans(args) -> int:
             else:
                 print(f"{v['source']}: {v['planner']}: {v['verdict']}, {v['moves']} of {v['optimal_moves']} moves")
     if args.out:
-        out = args.out
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "plans.md").write_text(to_markdown(t3))
-        (out / "plans.tex").write_text(to_latex(t3, "tab:hanoi_bench_plans"))
-        write_csv(t3_records, out / "plans.csv")
-        if t4 is not None:
-            (out / "plan_cost.md").write_text(to_markdown(t4[0]))
-            (out / "plan_cost.tex").write_text(to_latex(t4[0], "tab:hanoi_bench_plan_cost"))
-            write_csv(t4[1], out / "plan_cost.csv")
-        with open(out / "plan_verdicts.jsonl", "w") as f:
-            for v in verdicts:
-                f.write(json.dumps(v) + "\n")
-        print(f"wrote {out}/plans.md/.tex/.csv and plan_verdicts.jsonl", file=sys.stderr)
+        write_plan_tables(args.out, verdicts, t3, t4)
+        print(f"wrote {args.out}/plans.md/.tex/.csv and plan_verdicts.jsonl", file=sys.stderr)
+    return 0
+
+
+def _cmd_plan_queries(args) -> int:
+    from hanoi_env.benchmark.queries import render_queries
+
+    paper_only, random_only = {"--pairs": args.pairs}, {"--n-blocks": args.n_blocks, "--queries": args.queries,
+                                                          "--goal": args.goal}
+    wrong = [k for k, v in (random_only if args.query_set == "paper" else paper_only).items() if v is not None]
+    if wrong:
+        other = "random" if args.query_set == "paper" else "paper"
+        raise UsageError(f"{', '.join(wrong)} only go with --set {other} (this is --set {args.query_set})")
+    manifest, rendered = render_queries(
+        args.out, args.query_set, pairs=args.pairs or 10, n_blocks=args.n_blocks or 4, queries=args.queries or 50,
+        seed=args.seed, goal=args.goal or "tower", camera_size=args.camera_size, overwrite=args.overwrite,
+        progress=not args.no_bars)
+    n = len(json.loads(manifest.read_text())["queries"])
+    print(f"{manifest}: {n} queries ({rendered} rendered now, {n - rendered} already there)", file=sys.stderr)
     return 0
 
 
@@ -402,6 +434,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_report(args)
         if args.command == "plans":
             return _cmd_plans(args)
+        if args.command == "plan-queries":
+            return _cmd_plan_queries(args)
         if args.command == "demo":
             return _cmd_demo(args)
         return _cmd_reproduce(args, argv)

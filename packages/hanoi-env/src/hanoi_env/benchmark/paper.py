@@ -7,7 +7,7 @@ measured on other hardware with other agents and are never mixed into our figure
 
 from __future__ import annotations
 
-__all__ = ["PAPER_AGENTS", "PAPER_PLANNERS", "PAPER_PLANS", "PAPER_TABLE2", "PAPER_TRAINING"]
+__all__ = ["PAPER_AGENTS", "PAPER_PLANNERS", "PAPER_PLANS", "PAPER_PLAN_QUERIES", "PAPER_TABLE2", "PAPER_TRAINING"]
 
 PAPER_AGENTS = ("E2E-VLA", "PG-VLA", "NSM")
 
@@ -40,8 +40,13 @@ PAPER_TRAINING: dict[str, tuple[str, str, str]] = {
 }
 
 PAPER_PLANNERS = ("GPT-5", "Qwen2.5-VL-7B", "PaliGemma-3B")
+# Queries behind each paper figure: "10 pairs of initial and goal images per Towers of
+# Hanoi configuration", "the 50 plans produced for the five tower configurations" (Sec. V);
+# Table IV is "averaged across the 50 queries".
+PAPER_PLAN_QUERIES = 50
 # Table III (percent of 50 plans) and Table IV (mean per query; GPT-5 ran through an API,
-# so it has no hardware figures).
+# so it has no hardware figures). The paper's "Invalid" counts every plan that is not a
+# valid plan, so it compares with our invalid and unparseable together.
 PAPER_PLANS: dict[str, tuple[float | None, float | None, float | None]] = {
     "Optimal (%)": (84.0, 0.0, 0.0),
     "Suboptimal (%)": (0.0, 0.0, 0.0),

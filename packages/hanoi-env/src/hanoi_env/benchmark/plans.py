@@ -22,7 +22,9 @@ task from the initial configuration and calls the plan
 - **optimal** when it reaches the goal in :func:`hanoi_env.task.optimal_distance` moves;
 - **suboptimal** when it reaches the goal in more.
 
-The paper's "invalid" is our invalid plus unparseable.
+The paper's "invalid" is our invalid plus unparseable. A row with an ``error`` (the
+planner gave no usable answer: rate limited, an HTTP error, an empty or non-text answer;
+``vla-agent plan`` writes such rows) is unparseable, with the error as its reason.
 
 ## Plans file (JSONL, one query per line)
 
@@ -36,6 +38,10 @@ The paper's "invalid" is our invalid plus unparseable.
 | ``id`` | optional query id |
 | ``latency_s`` | optional: seconds the query took (Table IV) |
 | ``energy`` | optional: the energy-meter window document of the query (Table IV) |
+| ``error`` | optional: why the planner gave no usable answer (then unparseable); null otherwise |
+
+Other keys (``vla-agent plan`` writes ``prompt_version``, ``prompt``, ``backend``,
+``wall_s``, ...) are kept in the records and not read.
 
 ``hanoi-bench plans PLANS.jsonl [--parse strict|lenient]`` prints Table III (and Table IV
 when latency or energy is present) and, with ``--out``, writes them as Markdown, LaTeX
@@ -52,7 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from hanoi_env.benchmark.errors import PlanFileError
-from hanoi_env.benchmark.paper import PAPER_PLANNERS, PAPER_PLANS
+from hanoi_env.benchmark.paper import PAPER_PLAN_QUERIES, PAPER_PLANNERS, PAPER_PLANS
 from hanoi_env.benchmark.plans_parse import (
     PARSE_MODES,
     Command,
@@ -83,7 +89,9 @@ __all__ = [
     "parse_command",
     "parse_plan",
     "pddl_to_commands",
+    "plan_tables",
     "quality_table",
+    "write_plan_tables",
 ]
 
 VERDICTS = ("optimal", "suboptimal", "invalid", "unparseable")
@@ -203,6 +211,8 @@ def _check_plan_fields(rec: Mapping[str, Any], where: str) -> None:
     """Raise :class:`PlanFileError` for a ``planner``, ``latency_s`` or ``energy`` the tables cannot read."""
     if not isinstance(rec["planner"], str) or not rec["planner"].strip():
         raise PlanFileError(f"{where}: 'planner' must be a non-empty string, got {json.dumps(rec['planner'])}")
+    if rec.get("error") is not None and not isinstance(rec["error"], str):
+        raise PlanFileError(f"{where}: 'error' must be a string or null, got {json.dumps(rec['error'])}")
     latency = rec.get("latency_s")
     if latency is not None and not (_number(latency) and math.isfinite(latency) and latency >= 0):
         raise PlanFileError(f"{where}: 'latency_s' must be a finite number of seconds >= 0 (or null), "
@@ -259,6 +269,10 @@ def load_plans(paths: Iterable[Path | str]) -> list[dict[str, Any]]:
 
 
 def _verdict(record: Mapping[str, Any], parse: str) -> PlanVerdict:
+    if record.get("error"):
+        best = optimal_distance(Configuration.coerce(record["initial"]), Configuration.coerce(record["goal"]))
+        kind = f" ({record['error_kind']})" if isinstance(record.get("error_kind"), str) else ""
+        return PlanVerdict("unparseable", None, best, f"no plan{kind}: {record['error']}", None)
     if record.get("plan_format", "commands") != "pddl":
         return classify_plan(record["initial"], record["goal"], record["plan"], parse)
     try:
@@ -286,34 +300,60 @@ def evaluate(records: Sequence[Mapping[str, Any]], parse: str = "strict") -> lis
     return out
 
 
-def _pct(est) -> str:
+def _pct(est, k: int) -> str:
     if est.value is None:
         return "n/a"
-    return f"{est.value * 100:.0f} [{est.low * 100:.0f}, {est.high * 100:.0f}]"
+    return f"{est.value * 100:.0f} [{est.low * 100:.0f}, {est.high * 100:.0f}] ({k}/{est.n})"
+
+
+COMBINED = "Invalid + unparseable (%)"  # the paper's "Invalid"
+
+
+def _paper_pct(value: float | None) -> str:
+    if value is None:
+        return ""
+    return f"{value:g} ({round(value * PAPER_PLAN_QUERIES / 100)}/{PAPER_PLAN_QUERIES})"
 
 
 def quality_table(verdicts: Sequence[Mapping[str, Any]], paper: bool = False) -> tuple[Table, list[dict[str, Any]]]:
-    """Table III: percent optimal / suboptimal / invalid / unparseable per planner (Wilson 95 % CI)."""
+    """Table III: percent optimal / suboptimal / invalid / unparseable per planner (Wilson 95 % CI).
+
+    Every cell names the plans behind it, ``(k/n)``: k plans of that verdict among the
+    planner's n. With ``paper``, the paper's figures follow as columns, its Invalid on the
+    row of invalid and unparseable together (what the paper's Invalid counts).
+    """
     planners = list(dict.fromkeys(v["planner"] for v in verdicts))
-    rows: dict[str, list[str]] = {"Plans": []}
-    rows.update({f"{k.capitalize()} (%)": [] for k in VERDICTS})
+    metrics = {f"{k.capitalize()} (%)": (k,) for k in VERDICTS}
+    metrics[COMBINED] = ("invalid", "unparseable")
+    rows: dict[str, list[str]] = {"Plans": [], **{m: [] for m in metrics}}
     records = []
     for p in planners:
         vs = [v for v in verdicts if v["planner"] == p]
         rows["Plans"].append(str(len(vs)))
-        for k in VERDICTS:
-            est = rate_ci(sum(v["verdict"] == k for v in vs), len(vs))
-            rows[f"{k.capitalize()} (%)"].append(_pct(est))
-            records.append({"planner": p, "metric": k, "value": est.value, "ci_low": est.low, "ci_high": est.high, "n": est.n})
+        for metric, kinds in metrics.items():
+            k = sum(v["verdict"] in kinds for v in vs)
+            est = rate_ci(k, len(vs))
+            rows[metric].append(_pct(est, k))
+            records.append({"planner": p, "metric": "+".join(kinds), "value": est.value, "ci_low": est.low,
+                            "ci_high": est.high, "count": k, "n": est.n})
     columns = planners + ([f"{p} (paper)" for p in PAPER_PLANNERS] if paper else [])
+    paper_rows = {"Plans": (PAPER_PLAN_QUERIES,) * 3, "Optimal (%)": PAPER_PLANS["Optimal (%)"],
+                  "Suboptimal (%)": PAPER_PLANS["Suboptimal (%)"], COMBINED: PAPER_PLANS["Invalid (%)"]}
     body = []
     for metric, cells in rows.items():
-        extra = [("" if PAPER_PLANS.get(metric) is None else f"{x:g}") for x in PAPER_PLANS.get(metric, (None,) * 3)] if paper else []
+        extra = []
+        if paper:
+            ref = paper_rows.get(metric, (None,) * 3)
+            extra = [str(x) if metric == "Plans" else _paper_pct(x) for x in ref]
         body.append((metric, cells + extra))
-    notes = ["Percent of plans [95 % Wilson CI]. A plan is simulated on the symbolic task: unparseable if a "
-             "line is not a pick or place command, invalid if a command is illegal or the goal is not "
-             "reached, optimal if it reaches the goal in the fewest moves, suboptimal otherwise. The "
-             "paper's Invalid counts both invalid and unparseable plans."]
+    notes = ["Percent of plans [95 % Wilson CI] (k/n: plans with that verdict / the planner's plans). A plan is "
+             "simulated on the symbolic task: unparseable if a line is not a pick or place command (or the "
+             "planner gave no answer), invalid if a command is illegal or the goal is not reached, optimal if it "
+             "reaches the goal in the fewest moves, suboptimal otherwise. The paper's Invalid counts both invalid "
+             "and unparseable plans: it is on the Invalid + unparseable row."]
+    if paper:
+        notes.append(f"(paper): the paper's Table III, {PAPER_PLAN_QUERIES} queries per model (its counts are its "
+                     "percentages of 50); other hardware, other query images.")
     return Table("Table III: planning accuracy", columns, [("", body)], notes, group_header=None), records
 
 
@@ -352,12 +392,41 @@ def cost_table(records: Sequence[Mapping[str, Any]], paper: bool = False) -> tup
         for p in planners:
             vals = [float(v) for r in records if r["planner"] == p and (v := get(r)) is not None]
             est = mean_ci(vals, 0.0)
-            cells.append("--" if est.value is None else f"{est.value:.{digits}f}")
+            cells.append("--" if est.value is None else f"{est.value:.{digits}f} (n={est.n})")
             out.append({"planner": p, "metric": name, "value": est.value, "ci_low": est.low, "ci_high": est.high, "n": est.n})
         if paper:
             ref = PAPER_PLANS.get(name)
-            cells += [("--" if ref is None or x is None else f"{x:g}") for x in (ref or (None, None, None))]
+            cells += [("--" if ref is None or x is None else f"{x:g} (n={PAPER_PLAN_QUERIES})")
+                      for x in (ref or (None, None, None))]
         body.append((name, cells))
     columns = planners + ([f"{p} (paper)" for p in PAPER_PLANNERS] if paper else [])
-    notes = ["Mean per query; -- where the plans file has no figure (e.g. an API planner's hardware use)."]
+    notes = ["Mean per query (n: the queries with that figure); -- where the plans file has none (e.g. an API "
+             "planner's hardware use, or a query without an answer's latency)."]
     return Table("Table IV: planner cost per query", columns, [("", body)], notes, group_header=None), out
+
+
+def plan_tables(records: Sequence[Mapping[str, Any]], parse: str = "strict", paper: bool = False):
+    """Verdicts, Table III (with its CSV records) and Table IV (or None) of plans records."""
+    verdicts = evaluate(records, parse)
+    t3 = quality_table(verdicts, paper)
+    return verdicts, t3, cost_table(records, paper)
+
+
+def write_plan_tables(out: Path | str, verdicts: Sequence[Mapping[str, Any]], t3, t4) -> list[Path]:
+    """``plans.md/.tex/.csv``, ``plan_cost.md/.tex/.csv`` (with Table IV) and ``plan_verdicts.jsonl`` in ``out``."""
+    from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for stem, label, table in (("plans", "tab:hanoi_bench_plans", t3), ("plan_cost", "tab:hanoi_bench_plan_cost", t4)):
+        if table is None:
+            continue
+        (out / f"{stem}.md").write_text(to_markdown(table[0]))
+        (out / f"{stem}.tex").write_text(to_latex(table[0], label))
+        write_csv(table[1], out / f"{stem}.csv")
+        files += [out / f"{stem}.md", out / f"{stem}.tex", out / f"{stem}.csv"]
+    with open(out / "plan_verdicts.jsonl", "w") as f:
+        for v in verdicts:
+            f.write(json.dumps(v) + "\n")
+    return [*files, out / "plan_verdicts.jsonl"]

@@ -14,7 +14,9 @@ list marker such as ``1.``, ``2)``, ``-`` or ``*`` do not matter)::
 - code fence lines (```` ``` ```` or ```` ```text ````) and Markdown emphasis
   (``**``, ``__``, backticks) are dropped;
 - numbering such as ``Step 1:``, ``**Step 1:**``, ``1.``, ``(1)`` is dropped;
-- "onto" and "on top of" read as "on", "into" as "in", "pick up" as "pick";
+- "onto" and "on top of" read as "on", "into" as "in", "pick up" as "pick", "cube" as
+  "block" (the paper's released prompt named the blocks cubes: ``vla-agent plan --prompt
+  released-v1``);
 - lines before the first command (a preamble) and after the last one (a closing
   sentence) are skipped; a non-command line *between* commands is still unparseable,
   and so is a text with lines but no command at all.
@@ -46,7 +48,7 @@ _FENCE = re.compile(r"^\s*```")
 _EMPHASIS = re.compile(r"\*\*|__|`")
 _LENIENT_MARKER = re.compile(r"^\s*(?:(?:step\s*)?\(?\d+\s*[.):\-]?\)?|[-*•+])\s*(?:[:.\-]\s*)?", re.IGNORECASE)
 _VARIANTS = ((re.compile(r"\bon top of\b"), "on"), (re.compile(r"\bonto\b"), "on"),
-             (re.compile(r"\binto\b"), "in"), (re.compile(r"^pick up\b"), "pick"))
+             (re.compile(r"\binto\b"), "in"), (re.compile(r"^pick up\b"), "pick"), (re.compile(r"\bcube\b"), "block"))
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,8 @@
   shaped like ``lerobot-eval``'s ``eval_info.json``; ``docs/formats/summary.md``);
 - ``training.md``/``.tex``/``.csv`` (with ``--training``): Table I from energy-meter
   JSON documents (``energy-meter run`` output or a window document);
+- ``plans.md``/``.tex``/``.csv``, ``plan_cost.*`` and ``plan_verdicts.jsonl`` (with
+  ``--plans``): Tables III and IV of plans files (:mod:`hanoi_env.benchmark.plans`);
 - ``report.md``: all of it, with the plots of :mod:`hanoi_env.benchmark.plots`.
 
 Files of the same agent and setting are merged (e.g. shards run on several machines)
@@ -766,9 +768,13 @@ class ReportOutput:
 
 
 def write_report(results: Sequence[Path | str], out: Path | str, *, training: Sequence[tuple[str, Path]] = (),
-                 paper: bool = False, plots: bool = True, title: str = "hanoi-bench report") -> ReportOutput:
+                 paper: bool = False, plots: bool = True, title: str = "hanoi-bench report",
+                 plans: Sequence[Path | str] = (), parse: str = "strict") -> ReportOutput:
     """Write every table (md, tex, csv), the plots and ``report.md`` under ``out``."""
+    from hanoi_env.benchmark.plans import load_plans
+
     out = Path(out)
+    plan_records = load_plans(plans) if plans else []  # a malformed plans file fails before anything is written
     out.mkdir(parents=True, exist_ok=True)
     skipped: list[str] = []
     groups = load_groups(results, skipped)
@@ -795,6 +801,13 @@ def write_report(results: Sequence[Path | str], out: Path | str, *, training: Se
         put("training.tex", to_latex(t1, "tab:hanoi_bench_training"))
         put("training.csv", write_csv(t1_records))
         sections.append(t1_md)
+    if plan_records:
+        from hanoi_env.benchmark.plans import plan_tables, write_plan_tables
+
+        verdicts, t3, t4 = plan_tables(plan_records, parse, paper)
+        files += write_plan_tables(out, verdicts, t3, t4)
+        sections += [to_markdown(t3[0])] + ([to_markdown(t4[0])] if t4 is not None else [])
+        sections.append("Plans files: " + ", ".join(f"`{p}`" for p in plans) + f" (read {parse})\n")
     plots_note, images = None, []
     if plots:
         from hanoi_env.benchmark.plots import write_plots
