@@ -116,8 +116,8 @@ def test_nsm_demonstrations_are_whole_and_start_away_from_home(nsm_dataset):
     assert np.linalg.norm(starts[0] - starts[1]) > 0.01  # seeded per episode, not one pose
 
 
-def test_nsm_arm_starts_cover_a_games_transits():
-    """Collection format 4: about half the starts are where a game's previous move ends."""
+def test_nsm_arm_starts_cover_a_games_first_move_and_transits():
+    """Collection format 5: a fifth of the starts at the home pose, four tenths where a game's previous move ends."""
     from hanoi_env.collect.presets import episode_specs
     from hanoi_env.collect.runner import (
         AFTER_PLACE_Z,
@@ -129,9 +129,13 @@ def test_nsm_arm_starts_cover_a_games_transits():
     from hanoi_env.task import AREAS
 
     specs = episode_specs("nsm-50", episodes=200, seed=0)
-    after_place = far = 0
+    home = after_place = far = 0
     for spec in specs:
         target = arm_start_target(spec)
+        if target is None:
+            home += 1
+            assert arm_start_target(spec) is None  # seeded
+            continue
         assert np.array_equal(target, arm_start_target(spec))  # seeded
         assert np.all(target >= np.array(ARM_START_LOW)) and np.all(target <= np.array(ARM_START_HIGH))
         (src,) = [a for a in AREAS if len(spec.goal.get(a, [])) < len(spec.initial[a])]
@@ -141,8 +145,11 @@ def test_nsm_arm_starts_cover_a_games_transits():
             if nearest != src:
                 after_place += 1
             far += np.linalg.norm(target[:2] - area_centre(src)[:2]) > 0.36
-    assert 70 <= after_place <= 130
-    assert far >= 20  # the 40 cm left-right transits of a game are well covered
+    assert 25 <= home <= 55
+    assert 55 <= after_place <= 105
+    assert far >= 15  # the 40 cm left-right transits of a game are well covered
+    first = [s for s in episode_specs("nsm-50", episodes=50, seed=0) if arm_start_target(s) is None]
+    assert len(first) >= 5  # the shipped model's collection has home-pose starts
 
 
 def test_node_transition_file_matches_the_recorded_states(nsm_dataset):
