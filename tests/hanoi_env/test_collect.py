@@ -152,6 +152,24 @@ def test_nsm_arm_starts_cover_a_games_first_move_and_transits():
     assert len(first) >= 5  # the shipped model's collection has home-pose starts
 
 
+def test_nsm_tasks_are_balanced_by_the_moved_block():
+    """Every size rank of a subset moves equally often, and many moves go onto a block."""
+    from collections import Counter
+
+    from hanoi_env.collect.presets import episode_specs
+
+    specs = episode_specs("nsm-50", episodes=60, seed=0)
+    ranks, onto_block = Counter(), 0
+    for spec in specs:
+        initial, goal = Configuration.from_mapping(spec.initial), Configuration.from_mapping(spec.goal)
+        (move,) = [m for m in initial.legal_moves() if initial.apply(m) == goal]
+        ranks[sorted(spec.block_ids).index(move.block)] += 1
+        onto_block += move.onto is not None
+    assert ranks == {0: 20, 1: 20, 2: 20}
+    assert 20 <= onto_block <= 35
+    assert episode_specs("nsm-50", episodes=60, seed=0) == specs  # seeded
+
+
 def test_node_transition_file_matches_the_recorded_states(nsm_dataset):
     data = json.loads((nsm_dataset / "node_transitions.json").read_text())
     assert data["format"] == "hanoi-node-transitions" and data["version"] == 1

@@ -40,7 +40,10 @@ columns mean, see ``hanoi_env.collect.writer``):
   leaves it, the home pose every game's first move starts from (outside the box in x);
   four tenths are after-place starts as in 4, the rest box starts. Skills trained on
   format 4 failed 6 of 10 first picks of 3-block games from the home pose (they had
-  seen it in no demonstration), against 1 of 10 with format 3's all-box starts.
+  seen it in no demonstration), against 1 of 10 with format 3's all-box starts. The
+  nsm-50 tasks are balanced by which block moves (``presets._nsm_50``): format 4's moved
+  blocks 1 and 2 in 45 of 50 demonstrations, and its skills then failed to pick the
+  largest block in every game that got that far.
 
 Datasets of different versions must not be mixed: ``--resume`` on another version, and
 :func:`read_manifest` (``hanoi-env show`` / ``stats``), refuse it, naming both versions.
