@@ -93,7 +93,7 @@ def test_nsm_preset_has_per_frame_block_labels(nsm_dataset):
 
 
 def test_nsm_demonstrations_are_whole_and_start_away_from_home(nsm_dataset):
-    """Collection format 3 and later: lossless frames, a seeded arm start, release and retract recorded."""
+    """Collection format 3: lossless frames, a seeded arm start, release and retract recorded."""
     import pandas as pd
 
     from hanoi_env.collect.runner import ARM_START_HIGH, ARM_START_LOW
@@ -114,60 +114,6 @@ def test_nsm_demonstrations_are_whole_and_start_away_from_home(nsm_dataset):
         assert state[-1, 2] > 0.93 and action[-1, 6] == -1.0
         assert np.abs(action[-5:, :3]).max() < 1e-3
     assert np.linalg.norm(starts[0] - starts[1]) > 0.01  # seeded per episode, not one pose
-
-
-def test_nsm_arm_starts_cover_a_games_first_move_and_transits():
-    """Collection format 5: a fifth of the starts at the home pose, four tenths where a game's previous move ends."""
-    from hanoi_env.collect.presets import episode_specs
-    from hanoi_env.collect.runner import (
-        AFTER_PLACE_Z,
-        ARM_START_HIGH,
-        ARM_START_LOW,
-        arm_start_target,
-    )
-    from hanoi_env.scene import area_centre
-    from hanoi_env.task import AREAS
-
-    specs = episode_specs("nsm-50", episodes=200, seed=0)
-    home = after_place = far = 0
-    for spec in specs:
-        target = arm_start_target(spec)
-        if target is None:
-            home += 1
-            assert arm_start_target(spec) is None  # seeded
-            continue
-        assert np.array_equal(target, arm_start_target(spec))  # seeded
-        assert np.all(target >= np.array(ARM_START_LOW)) and np.all(target <= np.array(ARM_START_HIGH))
-        (src,) = [a for a in AREAS if len(spec.goal.get(a, [])) < len(spec.initial[a])]
-        dist = {a: np.linalg.norm(target[:2] - area_centre(a)[:2]) for a in AREAS}
-        nearest = min(dist, key=dist.get)
-        if dist[nearest] <= 0.02 * np.sqrt(2) + 1e-9 and AFTER_PLACE_Z[0] <= target[2] <= AFTER_PLACE_Z[1]:
-            if nearest != src:
-                after_place += 1
-            far += np.linalg.norm(target[:2] - area_centre(src)[:2]) > 0.36
-    assert 25 <= home <= 55
-    assert 55 <= after_place <= 105
-    assert far >= 15  # the 40 cm left-right transits of a game are well covered
-    first = [s for s in episode_specs("nsm-50", episodes=50, seed=0) if arm_start_target(s) is None]
-    assert len(first) >= 5  # the shipped model's collection has home-pose starts
-
-
-def test_nsm_tasks_are_balanced_by_the_moved_block():
-    """Every size rank of a subset moves equally often, and many moves go onto a block."""
-    from collections import Counter
-
-    from hanoi_env.collect.presets import episode_specs
-
-    specs = episode_specs("nsm-50", episodes=60, seed=0)
-    ranks, onto_block = Counter(), 0
-    for spec in specs:
-        initial, goal = Configuration.from_mapping(spec.initial), Configuration.from_mapping(spec.goal)
-        (move,) = [m for m in initial.legal_moves() if initial.apply(m) == goal]
-        ranks[sorted(spec.block_ids).index(move.block)] += 1
-        onto_block += move.onto is not None
-    assert ranks == {0: 20, 1: 20, 2: 20}
-    assert 20 <= onto_block <= 35
-    assert episode_specs("nsm-50", episodes=60, seed=0) == specs  # seeded
 
 
 def test_node_transition_file_matches_the_recorded_states(nsm_dataset):

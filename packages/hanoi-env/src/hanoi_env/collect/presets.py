@@ -16,7 +16,6 @@ from hanoi_env.task import Configuration, sample_configuration
 __all__ = ["PRESETS", "EpisodeSpec", "episode_specs"]
 
 PAPER_BLOCKS = (1, 2, 3, 4)
-ONTO_BLOCK_SHARE = 0.6  # nsm-50: share of the moves onto a block where one is legal
 
 
 @dataclass(frozen=True)
@@ -52,31 +51,14 @@ def _vla_300(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
 
 
 def _nsm_50(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
-    """Random legal single moves (Stacking tasks) from random configurations, balanced by
-    which block moves: episode ``i`` moves the block of size rank ``i mod n_blocks`` in its
-    subset (0 the smallest), from a random configuration where that block can move.
-
-    Unbalanced random moves from random configurations mostly move the small blocks (they
-    are more often on top): 45 of 50 such demonstrations moved blocks 1 and 2, 2 moved
-    block 4, and the learned reach-pick never reached the largest block, which every game
-    moves at least once. Where the block can go onto another block as well as onto an
-    empty area, it goes onto a block with probability :data:`ONTO_BLOCK_SHARE` (the largest
-    block of a subset only ever goes onto an area).
-    """
+    """Random legal single moves (Stacking tasks) from random configurations."""
     specs = []
     subsets = list(combinations(PAPER_BLOCKS, n_blocks)) if n_blocks <= 4 else [tuple(range(1, 6))]
     for i in range(n):
         ids = tuple(rng.choice(subsets))
-        mover = sorted(ids)[i % len(ids)]
-        while True:  # rejection sampling: a configuration where ``mover`` is on top and can move
-            initial = sample_configuration(ids, rng)
-            moves = [m for m in initial.legal_moves() if m.block == mover]
-            if moves:
-                break
-        onto_block = [m for m in moves if m.onto is not None]
-        if onto_block and rng.random() < ONTO_BLOCK_SHARE:
-            moves = onto_block
-        goal = initial.apply(rng.choice(moves))
+        initial = sample_configuration(ids, rng)
+        move = rng.choice(list(initial.legal_moves()))
+        goal = initial.apply(move)
         specs.append(EpisodeSpec(i, "stack", ids, initial.to_mapping(), goal.to_mapping(), rng.randrange(2**31)))
     return specs
 

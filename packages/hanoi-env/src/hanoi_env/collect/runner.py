@@ -24,26 +24,13 @@ columns mean, see ``hanoi_env.collect.writer``):
   (3.14, 0, 0.2) at the start). The environment's dynamics changed too (OSC torques at
   every physics substep, robosuite's initial joint noise, settling steps in every reset),
   so the same spec gives other trajectories, actions and frames.
-- 3: nsm presets record whole demonstrations: an episode no longer stops at the
+- 3 (current): nsm presets record whole demonstrations: an episode no longer stops at the
   step the environment reports success (mid-release) but goes on through the expert's
   release, retract to the transit height and settle steps, so the skills learn the whole
   release sub-step and how a move ends; and each starts with the arm moved (unrecorded) to
   a seeded point over the areas (``ARM_START_LOW``/``HIGH``), where the moves of a longer
   game start, instead of the home pose only. nsm presets store lossless PNG frames by
   default. vla-300 episodes are unchanged.
-- 4: half of the nsm arm starts (drawn per episode from its seed) are where the
-  previous move of a game ends: at transit height over an area the moved block is not in
-  (see :func:`arm_start_target`); the other half are drawn from the box as in 3. In 3, a start
-  40 cm from the block (a game's left-to-right transit) was rare (3 of 50 starts), and the
-  learned reach-pick swept blocks off their stacks from there.
-- 5 (current): a fifth of the nsm starts (:data:`HOME_SHARE`) keep the arm where the reset
-  leaves it, the home pose every game's first move starts from (outside the box in x);
-  four tenths are after-place starts as in 4, the rest box starts. Skills trained on
-  format 4 failed 6 of 10 first picks of 3-block games from the home pose (they had
-  seen it in no demonstration), against 1 of 10 with format 3's all-box starts. The
-  nsm-50 tasks are balanced by which block moves (``presets._nsm_50``): format 4's moved
-  blocks 1 and 2 in 45 of 50 demonstrations, and its skills then failed to pick the
-  largest block in every game that got that far.
 
 Datasets of different versions must not be mixed: ``--resume`` on another version, and
 :func:`read_manifest` (``hanoi-env show`` / ``stats``), refuse it, naming both versions.
@@ -69,7 +56,7 @@ NODE_FILE = "node_transitions.json"
 MAX_ATTEMPT_STEPS_PER_MOVE = 600
 FORMAT = "hanoi-collection"
 # Bump when a column's meaning or the environment's dynamics change (module docstring).
-VERSION = 5
+VERSION = 3
 
 
 class CollectionError(ValueError):
@@ -158,58 +145,13 @@ def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> li
 # over all three areas at transit heights, where a move of a longer game begins.
 ARM_START_LOW = (-0.08, -0.24, 0.96)
 ARM_START_HIGH = (0.08, 0.26, 1.04)
-# Shares of nsm starts left at the reset's home pose (a game's first move) and placed where a
-# game's previous move ends (see arm_start_target); the rest are drawn from the box
-HOME_SHARE = 0.2
-AFTER_PLACE_SHARE = 0.4
-# Spread of those starts around the area's centre (x, y; metres) and their height range
-AFTER_PLACE_XY_SPREAD = 0.02
-AFTER_PLACE_Z = (0.96, 1.02)
 
 
-def _moved_block_area(spec: EpisodeSpec) -> str:
-    """The area the demonstration's block is picked from (its stack loses its top)."""
-    before, after = spec.initial, spec.goal
-    for area, stack in before.items():
-        if len(after.get(area, [])) < len(stack):
-            return area
-    raise CollectionError(f"episode {spec.index}: initial {before} and goal {after} differ by no pick")
-
-
-def arm_start_target(spec: EpisodeSpec):
-    """Where an nsm demonstration's arm starts (grip site, world frame), from the spec's seed.
-
-    None with probability :data:`HOME_SHARE`: the arm stays at the reset's home pose, where
-    every game's first move starts. With probability :data:`AFTER_PLACE_SHARE` it is where
-    the previous move of a game ends, the expert having retracted after its release: at
-    transit height over the centre of an area the block to pick is not in (a game never
-    picks from the area it just placed on), so reach-pick sees 20 and 40 cm transits;
-    otherwise a point of the box ``ARM_START_LOW``..``ARM_START_HIGH`` over all three areas.
-    """
+def _move_arm_to_random_start(env, obs, seed: int, max_steps: int = 80):
+    """Drive the grip site to a seeded point of the start box (open gripper); not recorded."""
     import numpy as np
 
-    from hanoi_env.scene import area_centre
-    from hanoi_env.task import AREAS
-
-    rng = np.random.default_rng([spec.reset_seed, 1])
-    kind = rng.random()
-    if kind < HOME_SHARE:
-        return None
-    if kind >= HOME_SHARE + AFTER_PLACE_SHARE:
-        return rng.uniform(ARM_START_LOW, ARM_START_HIGH)
-    others = [a for a in AREAS if a != _moved_block_area(spec)]
-    centre = area_centre(others[int(rng.integers(len(others)))])
-    xy = centre[:2] + rng.uniform(-AFTER_PLACE_XY_SPREAD, AFTER_PLACE_XY_SPREAD, size=2)
-    return np.array([xy[0], xy[1], rng.uniform(*AFTER_PLACE_Z)])
-
-
-def _move_arm_to_random_start(env, obs, spec: EpisodeSpec, max_steps: int = 80):
-    """Drive the grip site to the spec's seeded start (:func:`arm_start_target`, open gripper); not recorded."""
-    import numpy as np
-
-    target = arm_start_target(spec)
-    if target is None:  # the home pose: start where the reset left the arm
-        return obs
+    target = np.random.default_rng([seed, 1]).uniform(ARM_START_LOW, ARM_START_HIGH)
     for _ in range(max_steps):
         err = target - np.asarray(obs["state"][:3], dtype=np.float64)
         if np.linalg.norm(err) < 0.01:
@@ -236,7 +178,7 @@ def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None, comp
 
     obs, info = env.reset(seed=spec.reset_seed, options={"initial": spec.initial, "goal": spec.goal})
     if random_arm_start:
-        obs = _move_arm_to_random_start(env, obs, spec)
+        obs = _move_arm_to_random_start(env, obs, spec.reset_seed)
     expert = ScriptedExpert.from_reset_info(info)
     block_order = list(range(1, 6))
     config = Configuration.from_mapping(spec.initial)

@@ -1,6 +1,6 @@
 """LeRobotDataset v3.0 writing through lerobot's own API, crash-safe per episode.
 
-Features of collection format versions 3 to 5 (``hanoi_collection.json``'s ``"version"``; one
+Features of collection format version 3 (``hanoi_collection.json``'s ``"version"``; one
 row per control step, fps = the control frequency, 20):
 
 | key | dtype | shape | meaning |
