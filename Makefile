@@ -20,6 +20,11 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 TORCH_CPU := torch==2.13.0
 PYTEST_ARGS ?=
+# Test processes (pytest-xdist): 2 on these 2-core machines; files stay whole on one worker
+# (--dist loadfile), so module fixtures (a collection, a trained model) are built once.
+# PYTEST_JOBS=0 runs everything in this process.
+PYTEST_JOBS ?= 2
+XDIST = -n $(PYTEST_JOBS) --dist loadfile
 
 # Which extras the all-in-one dev environment installs per package.
 EXTRAS_hanoi-env := test,plots,datasets,ray
@@ -61,7 +66,7 @@ $(BIN)/python:
 	$(BIN)/pip install --quiet --upgrade pip
 
 $(VENV)/.installed: $(BIN)/python $(PYPROJECTS)
-	$(BIN)/pip install --quiet ruff hatchling
+	$(BIN)/pip install --quiet ruff hatchling pytest-xdist
 	$(BIN)/pip install --quiet $(foreach p,$(PACKAGES),-e "packages/$(p)[$(EXTRAS_$(p))]")
 	# lerobot without its dependencies: see the `datasets` extra in packages/hanoi-env/pyproject.toml
 	$(BIN)/pip install --quiet --no-deps "lerobot==0.4.4"
@@ -74,10 +79,12 @@ $(VENV)/.installed: $(BIN)/python $(PYPROJECTS)
 setup: $(VENV)/.installed
 
 test: setup
-	$(BIN)/python -m pytest -m "not slow" -p no:cacheprovider $(PYTEST_ARGS)
+	$(BIN)/python -c "import xdist" 2>/dev/null || $(BIN)/pip install --quiet pytest-xdist  # venvs made before it
+	$(BIN)/python -m pytest -m "not slow" -p no:cacheprovider $(XDIST) $(PYTEST_ARGS)
 
 test-slow: setup
-	$(BIN)/python -m pytest -m slow -p no:cacheprovider $(PYTEST_ARGS)
+	$(BIN)/python -c "import xdist" 2>/dev/null || $(BIN)/pip install --quiet pytest-xdist
+	$(BIN)/python -m pytest -m slow -p no:cacheprovider $(XDIST) $(PYTEST_ARGS)
 
 # One package installed alone (non-editable, as a user would) in a fresh venv of its own.
 $(addprefix test-,$(PACKAGES)): test-%:
@@ -85,8 +92,8 @@ $(addprefix test-,$(PACKAGES)): test-%:
 	$(PYTHON) -m venv .venvs/$*
 	.venvs/$*/bin/pip install --quiet --upgrade pip
 	$(if $(filter $*,$(NEEDS_TORCH)),.venvs/$*/bin/pip install --quiet $(TORCH_CPU),true)
-	.venvs/$*/bin/pip install --quiet "packages/$*[$(ALONE_$*)]"
-	.venvs/$*/bin/python -m pytest -m "not slow" -p no:cacheprovider $(TESTS_$*) $(PYTEST_ARGS)
+	.venvs/$*/bin/pip install --quiet "packages/$*[$(ALONE_$*)]" pytest-xdist
+	.venvs/$*/bin/python -m pytest -m "not slow" -p no:cacheprovider $(XDIST) $(TESTS_$*) $(PYTEST_ARGS)
 
 lint: setup
 	$(BIN)/ruff check .

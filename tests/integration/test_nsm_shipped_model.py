@@ -22,6 +22,17 @@ def _play(env, agent, seed: int, options: dict, max_steps: int) -> dict:
     return step_info
 
 
+# block 2 from the middle onto block 4 on the left, seed 11
+MOVE = {"initial": {"left": [4], "middle": [3, 2], "right": []}, "goal": {"left": [4, 2], "middle": [3], "right": []}}
+
+
+def _start_move(env, agent) -> dict:
+    """Reset env and agent to :data:`MOVE`; returns the first observation."""
+    obs, info = env.reset(seed=11, options=MOVE)
+    agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
+    return obs
+
+
 def test_the_shipped_model_completes_an_individual_move():
     import gymnasium as gym
 
@@ -74,10 +85,7 @@ def test_a_replan_from_a_stale_estimate_looks_again_instead_of_giving_up():
     agent = NSMAgent()
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
     try:
-        options = {"initial": {"left": [4], "middle": [3, 2], "right": []},
-                   "goal": {"left": [4, 2], "middle": [3], "right": []}}
-        obs, info = env.reset(seed=11, options=options)
-        agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
+        obs = _start_move(env, agent)
         # block 3 believed 10 cm to the side, between two areas, block 2 then on nothing: no plan
         # reaches the goal from there (checked: the planner proves it unsolvable)
         agent.positions[3] = agent.positions[3] + np.array([0.0, 0.1, 0.0])
@@ -95,3 +103,33 @@ def test_a_replan_from_a_stale_estimate_looks_again_instead_of_giving_up():
     assert [e["event"] for e in record["events"]] == ["reperceive"]
     assert record["plans"][-1]["reason"] == "test: stale estimate" and len(record["plans"][-1]["plan"]) == 1
     assert agent._reperceive is None and abs(agent.positions[3][1] - agent.positions[2][1]) < 0.02
+
+
+def test_a_grasp_that_closes_on_nothing_is_recovered_at_once():
+    """Fingers closed well past the block's width hold nothing: the agent backs off and replans
+    then, instead of lifting an empty hand until the sub-step times out."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import NSMAgent
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        obs = _start_move(env, agent)
+        agent.executor.start("grasp")  # as if the reach had ended 10 cm above the block
+        closed = None
+        for t in range(60):
+            action = agent.act({k: obs[k] for k in KEYS})
+            if agent.episode_record()["events"]:
+                closed = t
+                break
+            obs, *_ = env.step(action)
+        aperture = float(obs["state"][6] - obs["state"][7])
+    finally:
+        env.close()
+    events = agent.episode_record()["events"]
+    assert closed is not None, "the empty grasp was not noticed within 60 steps"
+    assert [e["event"] for e in events] == ["recover"] and "closed to" in events[0]["detail"], events
+    assert aperture < 2 * agent.half[2] - 0.01 and np.array_equal(action[:6], np.zeros(6))

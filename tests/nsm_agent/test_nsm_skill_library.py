@@ -19,6 +19,7 @@ from nsm_agent.skills.demonstrations import (  # noqa: E402
 )
 from nsm_agent.skills.features import (  # noqa: E402
     FEATURE_NAMES,
+    HORIZONTAL_RANGE_M,
     SUBSTEP_FEATURES,
     skill_features,
     skill_features_batch,
@@ -48,7 +49,8 @@ def test_features_are_relative_to_the_grip_site_and_the_rotation_is_scipys():
     named = dict(zip(FEATURE_NAMES, f, strict=True))
     assert named["moved_dx"] == pytest.approx(0.0) and named["moved_dy"] == pytest.approx(0.05)
     assert named["moved_dz"] == pytest.approx(-0.15)
-    assert named["onto_dy"] == pytest.approx(-0.38)
+    assert named["onto_dy"] == pytest.approx(-HORIZONTAL_RANGE_M)  # -0.38 m, saturated
+    assert named["onto_dz"] == pytest.approx(-0.199)  # heights never saturate
     assert named["eef_height"] == pytest.approx(0.199)
     assert named["clearance"] == pytest.approx(0.1)  # above the highest other block top, 0.9
     assert named["aperture"] == pytest.approx(0.08)
@@ -57,6 +59,18 @@ def test_features_are_relative_to_the_grip_site_and_the_rotation_is_scipys():
     # no other block: the clearance is the height above the table
     g = skill_features_batch(state[None], np.zeros((1, 3)), 0.02, np.zeros((1, 3)), np.array([np.nan]), 0.801)[0]
     assert g[FEATURE_NAMES.index("clearance")] == pytest.approx(0.199)
+
+
+def test_horizontal_offsets_saturate_per_component_and_near_ones_are_exact():
+    state = np.array([0.0, 0.0, 1.0, 3.0, 0.1, 0.2, 0.04, -0.04])
+    names = list(FEATURE_NAMES)
+    for target, expected in (((0.4, -0.02), (HORIZONTAL_RANGE_M, -0.02)),
+                             ((-0.3, 0.5), (-HORIZONTAL_RANGE_M, HORIZONTAL_RANGE_M)),
+                             ((0.149, -0.003), (0.149, -0.003))):
+        f = skill_features(state, np.array([*target, 0.85]), 0.025, np.array([*target, 0.9]), [], 0.801)
+        assert [f[names.index("moved_dx")], f[names.index("moved_dy")]] == pytest.approx(expected)
+        assert [f[names.index("onto_dx")], f[names.index("onto_dy")]] == pytest.approx(expected)
+        assert f[names.index("moved_dz")] == pytest.approx(-0.15)
 
 
 def test_configuration_poses_stack_blocks_on_their_areas():

@@ -63,3 +63,21 @@ def test_default_config_is_the_papers():
     cfg = DiffusionConfig(obs_dim=10, action_dim=4)
     assert (cfg.train_steps, cfg.inference_steps, cfg.horizon, cfg.n_obs_steps, cfg.n_action_steps) == (100, 7, 16, 4, 8)
     assert (cfg.layers, cfg.heads, cfg.width, cfg.beta_schedule) == (4, 4, 256, "squaredcos_cap_v2")
+
+
+def test_a_nearly_constant_observation_is_not_stretched_over_the_unit_range():
+    """The open fingers' aperture varies by a millimetre in every reach-pick frame: normalised on
+    that range alone, 1 mm less would read as far outside the data; the span floor keeps it near."""
+    cfg = DiffusionConfig(obs_dim=2, action_dim=1, min_obs_span=0.1)
+    policy = DiffusionPolicy(cfg)
+    rng = np.random.default_rng(0)
+    obs = np.c_[rng.uniform(-0.3, 0.3, 100), rng.uniform(0.0795, 0.0805, 100)]
+    policy.fit_normalisation(obs, rng.uniform(-1, 1, (100, 1)))
+    unit = policy._to_unit(torch.tensor([[0.0, 0.079]]), policy.obs_low, policy.obs_high)
+    assert abs(float(unit[0, 1])) < 0.05  # 1 mm below the data: still near the middle
+    assert float(policy.obs_high[0] - policy.obs_low[0]) == pytest.approx(0.6 * 1.04, rel=0.02)  # wide columns as before
+    without = DiffusionPolicy(DiffusionConfig(obs_dim=2, action_dim=1, min_obs_span=0.0))
+    without.fit_normalisation(obs, rng.uniform(-1, 1, (100, 1)))
+    assert float(without._to_unit(torch.tensor([[0.0, 0.079]]), without.obs_low, without.obs_high)[0, 1]) < -1.5  # outside [-1, 1]
+    with pytest.raises(ValueError, match="min_obs_span"):
+        DiffusionConfig(obs_dim=2, action_dim=1, min_obs_span=-1.0)

@@ -5,7 +5,7 @@ At reset it perceives every block of the task from the two cameras, grounds the 
 with the learned domain's predicates, and plans. Each plan step is one learned operator,
 executed as four diffusion sub-policies (reach-pick, grasp, reach-place, release) whose
 learned terminations hand over to the next. After a grasp it checks that the block came
-along; a failed grasp or a sub-step that does not terminate in time is recovered by
+along, and while it holds one that the fingers did not close on nothing; a failed grasp or a sub-step that does not terminate in time is recovered by
 backing off (open, rise straight up: a fixed motion, not a skill) and planning again
 from what it then sees. After each operator it re-perceives, checks
 that the rest of the plan still reaches the goal from the perceived state, and replans
@@ -43,6 +43,11 @@ REPERCEIVE_TRIES = 3
 # Grip site to block centre (m) within which the fingers hide a block from both cameras: in
 # the shipped model's runs estimates of a resting block drifted 5-10 mm as the hand closed in.
 OCCLUSION_RADIUS = 0.06
+# Fingers this much closer than the moved block is wide hold nothing: holding a block, the
+# aperture (state[6] - state[7]) equals its width within a millimetre; closed on nothing it
+# falls to about 1 mm. Without this check a grasp that missed lifted the empty hand for the
+# whole sub-step timeout (in a traced game 58 cm up) before the recovery began.
+EMPTY_GRASP_MARGIN = 0.01
 
 
 class AgentFailure(RuntimeError):
@@ -152,6 +157,12 @@ class NSMAgent:
             action = self.executor.step(self._features(observation["state"]))
         if self.executor.steps > self.substep_timeout:
             self._recover(observation, f"{self.executor.substep} did not terminate in {self.substep_timeout} steps")
+            return HOLD.copy()
+        if self._hand_closed_on_nothing(observation["state"]):
+            width = 2 * self.half[self.moved]
+            aperture = float(observation["state"][6] - observation["state"][7])
+            self._recover(observation, f"grasp of {block_name(self.moved)} failed: the fingers closed to "
+                                       f"{1000 * aperture:.0f} mm, the block is {1000 * width:.0f} mm wide")
             return HOLD.copy()
         return action
 
@@ -288,6 +299,13 @@ class NSMAgent:
             self.done = True
         else:
             self._start_operator()
+
+    def _hand_closed_on_nothing(self, state: np.ndarray) -> bool:
+        """Proprioception says the grasp missed: the fingers closed well past the block's width."""
+        if self.executor.substep not in ("grasp", "reach_place"):
+            return False
+        aperture = float(state[6] - state[7])
+        return aperture < 2 * self.half[self.moved] - EMPTY_GRASP_MARGIN
 
     def _holding(self, obs: Mapping[str, np.ndarray]) -> bool:
         d = self.positions[self.moved] - np.asarray(obs["state"][:3], dtype=np.float64)

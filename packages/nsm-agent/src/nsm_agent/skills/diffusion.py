@@ -49,12 +49,20 @@ class DiffusionConfig:
     # range where the demonstrator's commands are not saturated over the whole unit range.
     fine_features: tuple[int, ...] = ()
     fine_scale: float = 0.03
+    # Smallest span of an observation column's normalisation range (in its units: metres,
+    # rotation-matrix entries): a column nearly constant in the demonstrations (the open
+    # fingers' aperture, 80 mm within 1 mm in every reach-pick frame) would otherwise be
+    # stretched so that 1 mm fills the unit range, and the policy read a game's 79 mm after a
+    # release as a state it had never seen (it descended 40 cm from the block).
+    min_obs_span: float = 0.1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fine_features", tuple(int(i) for i in self.fine_features))
         bad = [i for i in self.fine_features if not 0 <= i < self.obs_dim]
         if bad:
             raise ValueError(f"fine_features {bad} are not observation columns 0..{self.obs_dim - 1}")
+        if not self.min_obs_span >= 0:
+            raise ValueError(f"min_obs_span must be >= 0, got {self.min_obs_span!r}")
         if not self.fine_scale > 0:
             raise ValueError(f"fine_scale must be > 0, got {self.fine_scale!r}")
         if self.backbone not in BACKBONES:
@@ -160,11 +168,13 @@ class DiffusionPolicy(nn.Module):
 
     # -- normalisation ------------------------------------------------------------------------
     def fit_normalisation(self, obs: np.ndarray, actions: np.ndarray) -> None:
-        """Ranges of the training data (obs (N, obs_dim), actions (N, action_dim))."""
-        for low, high, x in ((self.obs_low, self.obs_high, obs), (self.act_low, self.act_high, actions)):
+        """Ranges of the training data (obs (N, obs_dim), actions (N, action_dim)); observation
+        ranges are widened to at least :attr:`DiffusionConfig.min_obs_span`."""
+        for low, high, x, span in ((self.obs_low, self.obs_high, obs, self.cfg.min_obs_span),
+                                   (self.act_low, self.act_high, actions, 0.0)):
             lo, hi = np.min(x, axis=0).astype(np.float64), np.max(x, axis=0).astype(np.float64)
             constant = hi - lo < 1e-4  # e.g. a gripper command that never changes: map it to 0
-            pad = np.where(constant, 1.0, 0.02 * (hi - lo))
+            pad = np.where(constant, 1.0, np.maximum(0.02 * (hi - lo), (span - (hi - lo)) / 2))
             low.copy_(torch.as_tensor(lo - pad, dtype=torch.float32))
             high.copy_(torch.as_tensor(hi + pad, dtype=torch.float32))
 

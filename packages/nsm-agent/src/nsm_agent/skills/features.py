@@ -17,11 +17,21 @@ onto, plus proprioception, so one set of skills serves 3, 4 and 5 blocks:
 The clearance is a maximum over all blocks, not a parameter: it has the same meaning
 for any number of blocks, and it is what the demonstrator's transit height depends on.
 
+The horizontal offsets (``moved_dx/dy``, ``onto_dx/dy``) saturate at
+:data:`HORIZONTAL_RANGE_M` per component: beyond a few centimetres the demonstrator's
+commands are saturated too (it clips each component of ``12 x error`` at 0.6), so a
+target 40 cm away asks for the same motion as one 15 cm away, which the demonstrations
+show often. A game's pick often starts 40 cm from its block (over the area of the last
+place), where the collection's arm starts give only the tail of their distribution.
+
 Each sub-step sees the parameter objects it acts on (:data:`SUBSTEP_FEATURES`): reaching
 for and grasping the moved block do not depend on where it will go, so ``onto_*`` is left
 out of those two; placing and releasing see both (the held block's offset and the
 support). With 50 demonstrations, a reach-pick policy that also saw ``onto_*`` descended
 in place when a game's arm start met a support it had seen only from elsewhere.
+Reaching for a block does not depend on its size either (the demonstrator aims at its
+centre), so reach-pick does not see ``moved_half``: 45 of nsm-50's 50 demonstrations move
+block 1 or 2, and a size it has rarely seen should not change how the arm reaches.
 """
 
 from __future__ import annotations
@@ -30,8 +40,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["FEATURE_NAMES", "FINE_FEATURES", "POSITION_NAMES", "SUBSTEP_FEATURES", "SUBSTEP_TARGET",
-           "feature_columns", "skill_features", "skill_features_batch"]
+__all__ = ["FEATURE_NAMES", "FINE_FEATURES", "HORIZONTAL_NAMES", "HORIZONTAL_RANGE_M", "POSITION_NAMES",
+           "SUBSTEP_FEATURES", "SUBSTEP_TARGET", "feature_columns", "saturate_horizontal", "skill_features",
+           "skill_features_batch"]
 
 FEATURE_NAMES: tuple[str, ...] = (
     "moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "moved_half",
@@ -41,9 +52,14 @@ FEATURE_NAMES: tuple[str, ...] = (
 POSITION_NAMES: tuple[str, ...] = ("moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "clearance")
 # Relative positions the policies also see at fine resolution (DiffusionConfig.fine_features)
 FINE_FEATURES: tuple[str, ...] = ("moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz")
+# Horizontal offsets to the parameter objects, saturated at HORIZONTAL_RANGE_M per component.
+# 15 cm: the demonstrator's commands saturate beyond 5 cm, and a 16-step action chunk covers
+# about 7 cm at full speed, so a chunk starting 15 cm away is all at full speed as well.
+HORIZONTAL_NAMES: tuple[str, ...] = ("moved_dx", "moved_dy", "onto_dx", "onto_dy")
+HORIZONTAL_RANGE_M = 0.15
 _PICK = tuple(n for n in FEATURE_NAMES if not n.startswith("onto_"))
 SUBSTEP_FEATURES: dict[str, tuple[str, ...]] = {
-    "reach_pick": _PICK, "grasp": _PICK, "reach_place": FEATURE_NAMES, "release": FEATURE_NAMES,
+    "reach_pick": tuple(n for n in _PICK if n != "moved_half"), "grasp": _PICK, "reach_place": FEATURE_NAMES, "release": FEATURE_NAMES,
 }
 # The parameter object whose relative position decides that a sub-step is over
 SUBSTEP_TARGET: dict[str, str] = {"reach_pick": "moved", "grasp": "moved", "reach_place": "onto", "release": "onto"}
@@ -54,6 +70,14 @@ def feature_columns(substep: str) -> list[int]:
     if substep not in SUBSTEP_FEATURES:
         raise ValueError(f"unknown sub-step {substep!r}; valid sub-steps are {list(SUBSTEP_FEATURES)}")
     return [FEATURE_NAMES.index(n) for n in SUBSTEP_FEATURES[substep]]
+
+
+def saturate_horizontal(x: np.ndarray, names: Sequence[str] = FEATURE_NAMES) -> np.ndarray:
+    """``x`` (..., len(names)) with its horizontal offset columns clipped to +-HORIZONTAL_RANGE_M."""
+    out = np.array(x, dtype=np.float64, copy=True)
+    idx = [i for i, n in enumerate(names) if n in HORIZONTAL_NAMES]
+    out[..., idx] = np.clip(out[..., idx], -HORIZONTAL_RANGE_M, HORIZONTAL_RANGE_M)
+    return out
 
 
 def _rotation_columns(rotvec: np.ndarray) -> np.ndarray:
@@ -79,7 +103,7 @@ def skill_features_batch(state: np.ndarray, moved: np.ndarray, moved_half: np.nd
     half = np.broadcast_to(np.asarray(moved_half, dtype=np.float64), (n,))
     highest = np.asarray(highest_other_top, dtype=np.float64).reshape(n)
     obstacle = np.where(np.isnan(highest), table_z, np.maximum(highest, table_z))
-    return np.column_stack([
+    return saturate_horizontal(np.column_stack([
         np.asarray(moved, dtype=np.float64).reshape(n, 3) - eef,
         np.asarray(onto_top, dtype=np.float64).reshape(n, 3) - eef,
         half,
@@ -87,7 +111,7 @@ def skill_features_batch(state: np.ndarray, moved: np.ndarray, moved_half: np.nd
         eef[:, 2] - obstacle,
         state[:, 6] - state[:, 7],
         _rotation_columns(state[:, 3:6]),
-    ])
+    ]))
 
 
 def skill_features(state: np.ndarray, moved: np.ndarray, moved_half: float, onto_top: np.ndarray,

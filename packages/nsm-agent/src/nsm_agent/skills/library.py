@@ -26,12 +26,17 @@ from typing import Any
 import numpy as np
 
 from nsm_agent.skills.demonstrations import SUBSTEPS
-from nsm_agent.skills.features import FEATURE_NAMES, SUBSTEP_FEATURES, feature_columns
+from nsm_agent.skills.features import (
+    FEATURE_NAMES,
+    HORIZONTAL_RANGE_M,
+    SUBSTEP_FEATURES,
+    feature_columns,
+)
 
 __all__ = ["FORMAT", "VERSION", "SkillExecutor", "SkillFileError", "SkillLibrary"]
 
 FORMAT = "nsm-skills"
-VERSION = 2  # 2: per-sub-step input columns, fine-resolution position inputs
+VERSION = 3  # 2: per-sub-step input columns, fine-resolution position inputs; 3: saturated horizontal offsets
 META = "skills.json"
 TERMINATIONS = "terminations.joblib"
 
@@ -63,6 +68,7 @@ class SkillLibrary:
         meta = {
             "format": FORMAT, "version": VERSION, "torch": torch.__version__.split("+")[0],
             "sklearn": sklearn.__version__, "features": list(FEATURE_NAMES), "substeps": list(self.policies),
+            "horizontal_range_m": HORIZONTAL_RANGE_M,
             "inputs": {n: list(SUBSTEP_FEATURES[n]) for n in self.policies},
             "configs": {n: p.cfg.to_dict() for n, p in self.policies.items()}, "summary": self.summary,
         }
@@ -86,7 +92,8 @@ class SkillLibrary:
             raise SkillFileError(f"{d / META}: not an {FORMAT} version {VERSION} file "
                                  f"(found {meta.get('format')!r} version {meta.get('version')!r})")
         if meta.get("features") != list(FEATURE_NAMES) or \
-                meta.get("inputs") != {n: list(SUBSTEP_FEATURES[n]) for n in SUBSTEPS}:
+                meta.get("inputs") != {n: list(SUBSTEP_FEATURES[n]) for n in SUBSTEPS} or \
+                meta.get("horizontal_range_m") != HORIZONTAL_RANGE_M:
             raise SkillFileError(f"{d}: trained on other features than this nsm-agent computes; retrain the skills")
         if meta.get("sklearn") != sklearn.__version__:
             raise SkillFileError(f"{d}: termination classifiers written with scikit-learn {meta.get('sklearn')}, "

@@ -35,6 +35,7 @@ from nsm_agent.skills.features import (
     SUBSTEP_FEATURES,
     SUBSTEP_TARGET,
     feature_columns,
+    saturate_horizontal,
 )
 
 __all__ = ["SkillTrainingConfig", "displaced_negatives", "policy_samples", "termination_samples", "train_policy",
@@ -64,8 +65,13 @@ class SkillTrainingConfig:
     termination_displacement_m: tuple[float, float] = (0.03, 0.40)
     # the clean chunk is predicted ("sample"): on these near-deterministic demonstrations it
     # reached a third of the epsilon model's action error in the same 800 iterations
+    # One observation frame, not the research config's history of 4: the demonstrator is a
+    # function of the current features (a clipped proportional controller towards waypoints
+    # of the block and its support), and a history only lets a policy copy the arm's recent
+    # motion instead of reading the state (the "copycat" problem of behaviour cloning, Wen
+    # et al., NeurIPS 2020).
     diffusion: dict[str, Any] = field(default_factory=lambda: {"backbone": "mlp", "width": 128, "layers": 3,
-                                                              "prediction": "sample"})
+                                                              "prediction": "sample", "n_obs_steps": 1})
     # one intra-op thread: with another process on a 2-core machine two threads fell from 95
     # to 4-6 iterations per second (spinning on each other); one alone runs about 75
     threads: int = 1
@@ -142,7 +148,7 @@ def displaced_negatives(X_pos: np.ndarray, substep: str, config: SkillTrainingCo
     a = rng.uniform(0.0, 2 * np.pi, len(out))
     out[:, ix] += r * np.cos(a)
     out[:, iy] += r * np.sin(a)
-    return out
+    return saturate_horizontal(out, names)  # as the agent computes them
 
 
 def train_termination(X: np.ndarray, y: np.ndarray, config: SkillTrainingConfig, seed: int, *, substep: str):
@@ -181,7 +187,8 @@ def train_policy(obs: np.ndarray, actions: np.ndarray, config: SkillTrainingConf
         raise ValueError(f"observations have {obs.shape[-1]} columns, {substep} sees {len(names)}")
     fine = [names.index(n) for n in FINE_FEATURES if n in names]
     cfg = DiffusionConfig(obs_dim=len(names), action_dim=actions.shape[-1], n_obs_steps=obs.shape[1],
-                          horizon=actions.shape[1], **{"fine_features": fine, **config.diffusion})
+                          horizon=actions.shape[1], **{"fine_features": fine, **{
+                              k: v for k, v in config.diffusion.items() if k not in ("n_obs_steps", "horizon")}})
     policy = DiffusionPolicy(cfg)
     policy.fit_normalisation(obs.reshape(-1, obs.shape[-1]), actions.reshape(-1, actions.shape[-1]))
     opt = torch.optim.AdamW(policy.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
