@@ -25,6 +25,8 @@ PYTEST_ARGS ?=
 # PYTEST_JOBS=0 runs everything in this process.
 PYTEST_JOBS ?= 2
 XDIST = -n $(PYTEST_JOBS) --dist loadfile
+# venvs made before pytest-xdist joined the dev tools get it here
+ENSURE_XDIST = $(BIN)/python -c "import xdist" 2>/dev/null || $(BIN)/pip install --quiet pytest-xdist
 
 # Which extras the all-in-one dev environment installs per package.
 EXTRAS_hanoi-env := test,plots,datasets,ray
@@ -79,11 +81,11 @@ $(VENV)/.installed: $(BIN)/python $(PYPROJECTS)
 setup: $(VENV)/.installed
 
 test: setup
-	$(BIN)/python -c "import xdist" 2>/dev/null || $(BIN)/pip install --quiet pytest-xdist  # venvs made before it
+	$(ENSURE_XDIST)
 	$(BIN)/python -m pytest -m "not slow" -p no:cacheprovider $(XDIST) $(PYTEST_ARGS)
 
 test-slow: setup
-	$(BIN)/python -c "import xdist" 2>/dev/null || $(BIN)/pip install --quiet pytest-xdist
+	$(ENSURE_XDIST)
 	$(BIN)/python -m pytest -m slow -p no:cacheprovider $(XDIST) $(PYTEST_ARGS)
 
 # One package installed alone (non-editable, as a user would) in a fresh venv of its own.

@@ -5,8 +5,8 @@ At reset it perceives every block of the task from the two cameras, grounds the 
 with the learned domain's predicates, and plans. Each plan step is one learned operator,
 executed as four diffusion sub-policies (reach-pick, grasp, reach-place, release) whose
 learned terminations hand over to the next. After a grasp it checks that the block came
-along, and while it holds one that the fingers did not close on nothing; a failed grasp or a sub-step that does not terminate in time is recovered by
-backing off (open, rise straight up: a fixed motion, not a skill) and planning again
+along, and while it carries one that the fingers did not close on nothing; a failed grasp
+or a sub-step that does not terminate in time is recovered by backing off (open, rise straight up: a fixed motion, not a skill) and planning again
 from what it then sees. After each operator it re-perceives, checks
 that the rest of the plan still reaches the goal from the perceived state, and replans
 from perception when it does not (a dropped or pushed block). The plan and every replan
@@ -158,11 +158,9 @@ class NSMAgent:
         if self.executor.steps > self.substep_timeout:
             self._recover(observation, f"{self.executor.substep} did not terminate in {self.substep_timeout} steps")
             return HOLD.copy()
-        if self._hand_closed_on_nothing(observation["state"]):
-            width = 2 * self.half[self.moved]
-            aperture = float(observation["state"][6] - observation["state"][7])
-            self._recover(observation, f"grasp of {block_name(self.moved)} failed: the fingers closed to "
-                                       f"{1000 * aperture:.0f} mm, the block is {1000 * width:.0f} mm wide")
+        empty = self._empty_grasp(observation["state"])
+        if empty is not None:
+            self._recover(observation, empty)
             return HOLD.copy()
         return action
 
@@ -300,12 +298,16 @@ class NSMAgent:
         else:
             self._start_operator()
 
-    def _hand_closed_on_nothing(self, state: np.ndarray) -> bool:
-        """Proprioception says the grasp missed: the fingers closed well past the block's width."""
+    def _empty_grasp(self, state: np.ndarray) -> str | None:
+        """Why the grasp missed, when proprioception says so (the fingers closed well past the
+        block's width while grasping or carrying it), else None."""
         if self.executor.substep not in ("grasp", "reach_place"):
-            return False
-        aperture = float(state[6] - state[7])
-        return aperture < 2 * self.half[self.moved] - EMPTY_GRASP_MARGIN
+            return None
+        aperture, width = float(state[6] - state[7]), 2 * self.half[self.moved]
+        if aperture >= width - EMPTY_GRASP_MARGIN:
+            return None
+        return (f"grasp of {block_name(self.moved)} failed: the fingers closed to {1000 * aperture:.0f} mm, "
+                f"the block is {1000 * width:.0f} mm wide")
 
     def _holding(self, obs: Mapping[str, np.ndarray]) -> bool:
         d = self.positions[self.moved] - np.asarray(obs["state"][:3], dtype=np.float64)

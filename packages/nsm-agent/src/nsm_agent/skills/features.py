@@ -59,7 +59,8 @@ HORIZONTAL_NAMES: tuple[str, ...] = ("moved_dx", "moved_dy", "onto_dx", "onto_dy
 HORIZONTAL_RANGE_M = 0.15
 _PICK = tuple(n for n in FEATURE_NAMES if not n.startswith("onto_"))
 SUBSTEP_FEATURES: dict[str, tuple[str, ...]] = {
-    "reach_pick": tuple(n for n in _PICK if n != "moved_half"), "grasp": _PICK, "reach_place": FEATURE_NAMES, "release": FEATURE_NAMES,
+    "reach_pick": tuple(n for n in _PICK if n != "moved_half"), "grasp": _PICK,
+    "reach_place": FEATURE_NAMES, "release": FEATURE_NAMES,
 }
 # The parameter object whose relative position decides that a sub-step is over
 SUBSTEP_TARGET: dict[str, str] = {"reach_pick": "moved", "grasp": "moved", "reach_place": "onto", "release": "onto"}

@@ -186,9 +186,9 @@ def train_policy(obs: np.ndarray, actions: np.ndarray, config: SkillTrainingConf
     if obs.shape[-1] != len(names):
         raise ValueError(f"observations have {obs.shape[-1]} columns, {substep} sees {len(names)}")
     fine = [names.index(n) for n in FINE_FEATURES if n in names]
-    cfg = DiffusionConfig(obs_dim=len(names), action_dim=actions.shape[-1], n_obs_steps=obs.shape[1],
-                          horizon=actions.shape[1], **{"fine_features": fine, **{
-                              k: v for k, v in config.diffusion.items() if k not in ("n_obs_steps", "horizon")}})
+    # the samples' shapes carry the history and horizon (policy_samples took them from config.diffusion)
+    params = {"fine_features": fine, **config.diffusion, "n_obs_steps": obs.shape[1], "horizon": actions.shape[1]}
+    cfg = DiffusionConfig(obs_dim=len(names), action_dim=actions.shape[-1], **params)
     policy = DiffusionPolicy(cfg)
     policy.fit_normalisation(obs.reshape(-1, obs.shape[-1]), actions.reshape(-1, actions.shape[-1]))
     opt = torch.optim.AdamW(policy.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
