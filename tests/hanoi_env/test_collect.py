@@ -116,6 +116,21 @@ def test_nsm_demonstrations_are_whole_and_start_away_from_home(nsm_dataset):
     assert np.linalg.norm(starts[0] - starts[1]) > 0.01  # seeded per episode, not one pose
 
 
+def test_arm_starts_reach_below_the_transit_height_but_never_into_a_stack():
+    """Collection format 4: some starts lie below the 3-block transit height (0.965 m over a
+    3-tower), so the expert's rise is demonstrated; none is within 3 cm over a nearby top."""
+    from hanoi_env.collect.runner import ARM_START_CLEARANCE, ARM_START_RADIUS, arm_start_target
+
+    tops = np.array([[0.0, -0.18, 0.935], [0.0, -0.18, 0.895], [0.0, -0.18, 0.85], [0.0, 0.22, 0.85]])
+    starts = np.array([arm_start_target(seed, tops) for seed in range(400)])
+    assert (starts[:, 2] < 0.95).mean() > 0.2
+    for start in starts:
+        near = np.hypot(*(tops[:, :2] - start[:2]).T) < ARM_START_RADIUS
+        if near.any():
+            assert start[2] >= tops[near, 2].max() + ARM_START_CLEARANCE - 1e-12
+    assert np.array_equal(arm_start_target(7, tops), arm_start_target(7, tops))  # seeded
+
+
 def test_node_transition_file_matches_the_recorded_states(nsm_dataset):
     data = json.loads((nsm_dataset / "node_transitions.json").read_text())
     assert data["format"] == "hanoi-node-transitions" and data["version"] == 1

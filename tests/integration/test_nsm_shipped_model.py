@@ -133,3 +133,99 @@ def test_a_grasp_that_closes_on_nothing_is_recovered_at_once():
     assert closed is not None, "the empty grasp was not noticed within 60 steps"
     assert [e["event"] for e in events] == ["recover"] and "closed to" in events[0]["detail"], events
     assert aperture < 2 * agent.half[2] - 0.01 and np.array_equal(action[:6], np.zeros(6))
+
+
+def test_a_held_block_follows_the_grip_site():
+    """From the frame the fingers close on the moved block until they open, its position is
+    the grip site plus the offset seen at rest (proprioception), not the camera estimate,
+    which drifts for a block lifted higher than the demonstrations lifted one."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import NSMAgent
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    offsets, errors = [], []
+    try:
+        obs = _start_move(env, agent)
+        for _ in range(400):
+            action = agent.act({k: obs[k] for k in KEYS})
+            if agent.executor.substep == "reach_place":
+                eef = np.asarray(obs["state"][:3], dtype=np.float64)
+                offsets.append(agent.positions[2] - eef)
+                errors.append(np.linalg.norm(agent.positions[2] - env._world_view().block_pos[2]))
+            elif offsets:
+                break
+            obs, *_ = env.step(action)
+    finally:
+        env.close()
+    assert len(offsets) > 20, "the move never carried block 2"
+    assert np.ptp(np.array(offsets), axis=0).max() < 1e-9  # rigidly with the grip site
+    assert max(errors) < 0.015, max(errors)  # and where the block really is
+    assert agent.episode_record()["events"] == []
+
+
+def test_a_sub_step_that_stands_still_near_its_end_hands_over():
+    """With its termination unable to fire, a reach that has arrived at the block and stands
+    still hands over to the grasp after STALL_STEPS steps, not after the 200-step timeout."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import STALL_STEPS, NSMAgent
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        obs = _start_move(env, agent)
+        agent.executor.threshold = 1.01  # a probability never exceeds it: only the stall rule can hand over
+        steps = 0
+        while steps < agent.substep_timeout:
+            action = agent.act({k: obs[k] for k in KEYS})
+            if agent.executor.substep != "reach_pick":
+                break
+            obs, *_ = env.step(action)
+            steps += 1
+        reach = np.linalg.norm(env._world_view().block_pos[2] - np.asarray(obs["state"][:3]))
+    finally:
+        env.close()
+    events = agent.episode_record()["events"]
+    assert agent.executor.substep == "grasp", events
+    assert [e["event"] for e in events] == ["stall"] and "reach_pick" in events[0]["detail"], events
+    assert STALL_STEPS <= steps < agent.substep_timeout and reach < 0.015, (steps, reach)
+
+
+def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_moved():
+    """After a move the agent keeps the block where it let go of it; once it is taken away
+    (moved in the simulator, as a knock would), the cameras' estimates take over."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import HOLD, PLACED_DOUBT_FRAMES, NSMAgent
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        obs = _start_move(env, agent)
+        for _ in range(600):
+            obs, *_ = env.step(agent.act({k: obs[k] for k in KEYS}))
+            if agent.done:
+                break
+        assert agent.done and 2 in agent._placed, agent.episode_record()
+        true_before = env._world_view().block_pos[2]
+        assert np.linalg.norm(agent.positions[2] - true_before) < 0.01
+        # take block 2 off block 4 and put it on the right area's table, 40 cm away
+        qpos = np.array([0.0, 0.22, 0.8 + agent.half[2], 1.0, 0.0, 0.0, 0.0])
+        env.scene.sim.data.set_joint_qpos(env.scene.blocks[2].joints[0], qpos)
+        env.scene.sim.forward()
+        for _ in range(PLACED_DOUBT_FRAMES + agent.median_window + 5):
+            agent.act({k: obs[k] for k in KEYS})
+            obs, *_ = env.step(HOLD.copy())
+        true_after = env._world_view().block_pos[2]
+    finally:
+        env.close()
+    assert 2 not in agent._placed
+    assert np.linalg.norm(agent.positions[2] - true_after) < 0.02, (agent.positions[2], true_after)

@@ -18,6 +18,7 @@ from nsm_agent.skills.demonstrations import (  # noqa: E402
     segment_boundaries,
 )
 from nsm_agent.skills.features import (  # noqa: E402
+    CLEARANCE_FLOOR_M,
     FEATURE_NAMES,
     HORIZONTAL_RANGE_M,
     SUBSTEP_FEATURES,
@@ -51,7 +52,6 @@ def test_features_are_relative_to_the_grip_site_and_the_rotation_is_scipys():
     assert named["moved_dz"] == pytest.approx(-0.15)
     assert named["onto_dy"] == pytest.approx(-HORIZONTAL_RANGE_M)  # -0.38 m, saturated
     assert named["onto_dz"] == pytest.approx(-0.199)  # heights never saturate
-    assert named["eef_height"] == pytest.approx(0.199)
     assert named["clearance"] == pytest.approx(0.1)  # above the highest other block top, 0.9
     assert named["aperture"] == pytest.approx(0.08)
     m = Rotation.from_rotvec(state[3:6]).as_matrix()
@@ -59,6 +59,29 @@ def test_features_are_relative_to_the_grip_site_and_the_rotation_is_scipys():
     # no other block: the clearance is the height above the table
     g = skill_features_batch(state[None], np.zeros((1, 3)), 0.02, np.zeros((1, 3)), np.array([np.nan]), 0.801)[0]
     assert g[FEATURE_NAMES.index("clearance")] == pytest.approx(0.199)
+
+
+def test_lifting_the_whole_scene_leaves_every_feature_unchanged():
+    # A pick from the top of a taller stack must look like one from a shorter stack:
+    # no feature may carry an absolute height (an eef_height feature once did, and
+    # reach-pick descended into a 4-high tower on it).
+    state = np.array([0.1, 0.2, 1.0, 3.0, 0.1, 0.2, 0.04, -0.04])
+    moved, onto, others = np.array([0.05, -0.1, 0.915]), np.array([0.0, 0.02, 0.801]), [0.895, 0.85]
+    base = skill_features(state, moved, 0.02, onto, others, 0.801)
+    for lift in (0.045, 0.1):
+        up, shift = state.copy(), np.array([0.0, 0.0, lift])
+        up[2] += lift
+        lifted = skill_features(up, moved + shift, 0.02, onto + shift, [t + lift for t in others], 0.801)
+        assert lifted == pytest.approx(base)
+
+
+def test_the_clearance_saturates_below_and_is_exact_above_its_floor():
+    state = np.array([0.0, 0.0, 0.82, 3.0, 0.1, 0.2, 0.04, -0.04])
+    names = list(FEATURE_NAMES)
+    deep = skill_features(state, np.array([0.0, 0.0, 0.82]), 0.02, np.zeros(3), [0.95, 0.905], 0.801)
+    assert deep[names.index("clearance")] == pytest.approx(CLEARANCE_FLOOR_M)  # -0.13 m, floored
+    shallow = skill_features(state, np.array([0.0, 0.0, 0.82]), 0.02, np.zeros(3), [0.85], 0.801)
+    assert shallow[names.index("clearance")] == pytest.approx(-0.03)
 
 
 def test_horizontal_offsets_saturate_per_component_and_near_ones_are_exact():

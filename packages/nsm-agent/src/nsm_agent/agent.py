@@ -33,7 +33,7 @@ from nsm_agent.world import block_name, configuration_poses, object_poses, top_o
 __all__ = ["AgentFailure", "NSMAgent", "PerceptionError"]
 
 HOLD = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
-BACK_OFF_HEIGHT = 0.18  # m above the table: inside the demonstrations' start heights (0.96-1.04 m)
+BACK_OFF_HEIGHT = 0.18  # m above the table: inside the demonstrations' start heights (0.90-1.04 m)
 BACK_OFF_STEPS = 60
 # A replan that finds no plan from the perceived state holds still this many steps with fresh
 # estimates and tries again, up to REPERCEIVE_TRIES times: a block just knocked or dropped is
@@ -48,6 +48,25 @@ OCCLUSION_RADIUS = 0.06
 # falls to about 1 mm. Without this check a grasp that missed lifted the empty hand for the
 # whole sub-step timeout (in a traced game 58 cm up) before the recovery began.
 EMPTY_GRASP_MARGIN = 0.01
+# Fingers at most this much wider than the moved block are on it (contact, or about to
+# be): from then on the block follows the grip site (see NSMAgent._perceive).
+HOLD_MARGIN = 0.006
+# A sub-policy whose arm and fingers stood still this many steps (within STALL_MOTION_M)
+# while its termination said at least STALL_DONE_PROBABILITY has done what it will do: it
+# hands over instead of waiting for the timeout. Traced: a 4-block game's reach for block 4
+# stopped 2 mm higher over its centre than the demonstrations end (the controller does not
+# follow the policy's last 1-2 mm commands), its termination stayed at 0.2-0.3, and the
+# reach timed out three times, each retried the same way.
+STALL_STEPS = 25
+# A block the agent put down stays where it let go of it (the grip site plus the grasp
+# offset) while fresh estimates agree with that within PLACED_TRUST_M; after
+# PLACED_DOUBT_FRAMES frames in a row further off (knocked, fallen) perception takes over.
+# Traced: block 1 put on top of a 3-high stack in the middle was seen 35 mm off (both
+# cameras, every frame), and 8 grasps in a row closed beside it.
+PLACED_TRUST_M = 0.05
+PLACED_DOUBT_FRAMES = 10
+STALL_MOTION_M = 0.002
+STALL_DONE_PROBABILITY = 0.15
 
 
 class AgentFailure(RuntimeError):
@@ -121,6 +140,11 @@ class NSMAgent:
         self.half = {b: float(spec["half_size"]) for b, spec in self.blocks.items()}
         self.positions: dict[int, np.ndarray] = {}
         self._estimates: dict[int, list[np.ndarray]] = {}
+        self._grip_offset: np.ndarray | None = None  # held block centre minus grip site
+        self._placed: dict[int, np.ndarray] = {}  # where the agent put blocks down
+        self._doubts: dict[int, int] = {}  # frames in a row seen far from there
+        self._motion: list[np.ndarray] = []  # grip site and aperture in the current sub-step
+        self._motion_started = -1  # agent step at which that sub-step started
         self.t = 0
         self.recoveries = 0
         self._retreat_reason: str | None = None
@@ -147,7 +171,8 @@ class NSMAgent:
             return self._hold_and_reperceive(observation)
         if self._retreat_reason is not None:
             return self._back_off(observation)
-        action = self.executor.step(self._features(observation["state"]))
+        features = self._features(observation["state"])
+        action = None if self._stalled(observation["state"], features) else self.executor.step(features)
         while action is None:  # the sub-step's termination fired: hand over
             self._advance(observation)
             if self.done or self._reperceive is not None:
@@ -170,23 +195,54 @@ class NSMAgent:
 
         A block at rest does not move, and single frames can be wrong where the gripper
         hides a block from one camera; the median of a short window drops such outliers
-        at a lag of a couple of frames, which a block carried at the arm's speed tolerates.
-        A block the agent does not hold keeps its estimate while the grip site is within
-        ``occlusion_radius`` of it: there the fingers hide it from both cameras and the
-        estimates drift, while a block nobody holds stays where it was seen.
+        at a lag of a couple of frames. A block not in the fingers keeps its estimate while
+        the grip site is within ``occlusion_radius`` of it: there the fingers hide it from
+        both cameras and the estimates drift (32 mm in a traced grasp as the fingers
+        closed), while a block nobody holds stays where it was seen. A block in the fingers
+        follows the grip site: from the frame the fingers close on it (proprioception: the
+        aperture within HOLD_MARGIN of its width) its position is the grip site plus the
+        offset to the estimate kept from before the hand came close, until they open. The
+        camera estimate of a held block is worse: lifted higher than any demonstration
+        lifted one (over a 3-high stack) it drifted 17 cm from the hand in a traced 4-block
+        game (the regression trees cannot extrapolate), and the grasp never terminated.
+        A block the agent let go of stays where it let go (see PLACED_TRUST_M) until the
+        cameras consistently see it elsewhere, or a recovery or re-perception doubts it.
         """
         seen = self.model.perception.perceive(obs["agentview_image"], obs["wrist_image"], obs["state"],
                                               self.blocks.values())
         eef = np.asarray(obs["state"][:3], dtype=np.float64)
-        held = self.moved if self._moved_may_be_held() else None
+        held = None
+        if self._moved_may_be_held() and self.moved in self.positions and self._fingers_on_moved(obs["state"]):
+            held = self.moved
+            if self._grip_offset is None:  # the estimate kept from before the hand came close
+                self._grip_offset = self.positions[held] - eef
+            self.positions[held] = eef + self._grip_offset
+            self._estimates[held] = [self.positions[held]]
+            self._placed.pop(held, None)
+        else:
+            if self._grip_offset is not None and self.executor.substep == "release":
+                # let go of it here: it comes to rest on its support (released a few mm above it)
+                self._placed[self.moved] = np.r_[self.positions[self.moved][:2],
+                                                 self._onto_top()[2] + self.half[self.moved]]
+                self.positions[self.moved] = self._placed[self.moved].copy()
+                self._doubts[self.moved] = 0
+            self._grip_offset = None
         for b, p in seen.items():
-            near = (b != held and b in self.positions
-                    and np.linalg.norm(self.positions[b] - eef) < self.occlusion_radius)
+            if b == held:
+                continue
+            near = b in self.positions and np.linalg.norm(self.positions[b] - eef) < self.occlusion_radius
             if p.found and not near:
                 window = self._estimates.setdefault(b, [])
                 window.append(np.asarray(p.position, dtype=np.float64))
                 del window[:-self.median_window]
-                self.positions[b] = np.median(np.array(window), axis=0)
+                estimate = np.median(np.array(window), axis=0)
+                if b in self._placed:
+                    far = np.linalg.norm(estimate - self._placed[b]) >= PLACED_TRUST_M
+                    self._doubts[b] = self._doubts[b] + 1 if far else 0
+                    if self._doubts[b] < PLACED_DOUBT_FRAMES:
+                        continue
+                    del self._placed[b]
+                self.positions[b] = estimate
         if require_all:
             lost = [b for b in self.blocks if b not in self.positions]
             if lost:
@@ -215,6 +271,7 @@ class NSMAgent:
                 raise AgentFailure(f"planning from the perceived state failed ({reason}): {err}") from err
             self._event("reperceive", f"no plan from the perceived state ({err}); holding still to look again")
             self._estimates.clear()
+            self._placed.clear()
             self._reperceive = {"reason": reason, "tries": tries + 1, "steps": 0}
             return
         self.plan = list(plan.steps)
@@ -234,13 +291,16 @@ class NSMAgent:
         self.onto = roles.onto
         self.executor.start(SUBSTEPS[0])
 
+    def _onto_top(self) -> np.ndarray:
+        """Top centre of what the moved block goes onto (an area's surface or a block's top face)."""
+        if self.onto in self.model.areas:
+            return np.asarray(top_of(self.onto, self.model.areas), dtype=np.float64)
+        b = int(self.onto.removeprefix("block"))
+        return self.positions[b] + np.array([0.0, 0.0, self.half[b]])
+
     def _features(self, state: np.ndarray) -> np.ndarray:
         moved = self.positions[self.moved]
-        if self.onto in self.model.areas:
-            onto_top = top_of(self.onto, self.model.areas)
-        else:
-            b = int(self.onto.removeprefix("block"))
-            onto_top = self.positions[b] + np.array([0.0, 0.0, self.half[b]])
+        onto_top = self._onto_top()
         others = [self.positions[b][2] + self.half[b] for b in self.positions if b != self.moved]
         return skill_features(np.asarray(state, dtype=np.float64), moved, self.half[self.moved], onto_top, others,
                               self.table_z)
@@ -309,9 +369,35 @@ class NSMAgent:
         return (f"grasp of {block_name(self.moved)} failed: the fingers closed to {1000 * aperture:.0f} mm, "
                 f"the block is {1000 * width:.0f} mm wide")
 
+    def _stalled(self, state: np.ndarray, features: np.ndarray) -> bool:
+        """Whether the running sub-step stood still (see STALL_STEPS) with its termination likely."""
+        started = self.t - self.executor.steps
+        if started != self._motion_started:
+            self._motion_started, self._motion = started, []
+        self._motion.append(np.r_[np.asarray(state[:3], dtype=np.float64), float(state[6] - state[7])])
+        del self._motion[:-STALL_STEPS]
+        if len(self._motion) < STALL_STEPS or np.ptp(np.array(self._motion), axis=0).max() >= STALL_MOTION_M:
+            return False
+        p = self.executor.done_probability(features)
+        if p < STALL_DONE_PROBABILITY:
+            return False
+        self._event("stall", f"{self.executor.substep} stood still {STALL_STEPS} steps with its termination "
+                             f"at {p:.2f}: handed over")
+        return True
+
+    def _fingers_on_moved(self, state: np.ndarray) -> bool:
+        """Whether the fingers are closed on something the moved block's width (proprioception)."""
+        aperture, width = float(state[6] - state[7]), 2 * self.half[self.moved]
+        return width - EMPTY_GRASP_MARGIN <= aperture <= width + HOLD_MARGIN
+
     def _holding(self, obs: Mapping[str, np.ndarray]) -> bool:
-        d = self.positions[self.moved] - np.asarray(obs["state"][:3], dtype=np.float64)
-        return bool(np.hypot(d[0], d[1]) < 0.03 and abs(d[2]) < 0.04)
+        """Whether the grasp ended with the moved block in the fingers: closed to its width.
+
+        The fingers stop on a block between them; closed on nothing, or after the block
+        slipped out, they close to about 1 mm. (The camera estimate of a lifted block is
+        no judge: see :meth:`_perceive`.)
+        """
+        return self._fingers_on_moved(obs["state"])
 
     def _rest_of_plan_valid(self) -> bool:
         from nsm_agent.symbolic.planners import InvalidPlanError
@@ -326,6 +412,7 @@ class NSMAgent:
     def _recover(self, obs: Mapping[str, np.ndarray], why: str) -> None:
         """A failed sub-step: back off (open, rise; :meth:`_back_off`), then replan from what is seen."""
         self._event("recover", why)
+        self._placed.pop(self.moved, None)  # the failed sub-step may have moved it: look again
         self.recoveries += 1
         if self.recoveries > self.max_recoveries:
             raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {why}")

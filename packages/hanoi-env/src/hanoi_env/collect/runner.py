@@ -24,13 +24,16 @@ columns mean, see ``hanoi_env.collect.writer``):
   (3.14, 0, 0.2) at the start). The environment's dynamics changed too (OSC torques at
   every physics substep, robosuite's initial joint noise, settling steps in every reset),
   so the same spec gives other trajectories, actions and frames.
-- 3 (current): nsm presets record whole demonstrations: an episode no longer stops at the
+- 3: nsm presets record whole demonstrations: an episode no longer stops at the
   step the environment reports success (mid-release) but goes on through the expert's
   release, retract to the transit height and settle steps, so the skills learn the whole
   release sub-step and how a move ends; and each starts with the arm moved (unrecorded) to
   a seeded point over the areas (``ARM_START_LOW``/``HIGH``), where the moves of a longer
   game start, instead of the home pose only. nsm presets store lossless PNG frames by
   default. vla-300 episodes are unchanged.
+- 4 (current): the nsm arm starts reach down to 0.90 m, below the 3-block transit heights
+  (raised clear of nearby stacks, reached over-then-down), so demonstrations show the rise
+  that a move starting low beside a stack needs (:func:`arm_start_target`).
 
 Datasets of different versions must not be mixed: ``--resume`` on another version, and
 :func:`read_manifest` (``hanoi-env show`` / ``stats``), refuse it, naming both versions.
@@ -44,9 +47,13 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hanoi_env.collect.node_transitions import NodeTransitionBuilder
 from hanoi_env.collect.presets import PRESETS, EpisodeSpec, episode_specs
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["FORMAT", "VERSION", "CollectionError", "CollectionSummary", "collect", "read_manifest"]
 
@@ -56,7 +63,7 @@ NODE_FILE = "node_transitions.json"
 MAX_ATTEMPT_STEPS_PER_MOVE = 600
 FORMAT = "hanoi-collection"
 # Bump when a column's meaning or the environment's dynamics change (module docstring).
-VERSION = 3
+VERSION = 4
 
 
 class CollectionError(ValueError):
@@ -142,24 +149,57 @@ def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> li
 
 
 # Box the arm is sent to before an nsm demonstration starts (grip site, world frame, metres):
-# over all three areas at transit heights, where a move of a longer game begins.
-ARM_START_LOW = (-0.08, -0.24, 0.96)
+# over all three areas, from below the 3-block transit heights (0.96-0.97 m: the expert first
+# rises, as a move that starts low beside a stack must) to above them, where a move of a
+# longer game begins. The grip site never starts less than ARM_START_CLEARANCE above a block
+# top within ARM_START_RADIUS of it (horizontally), so no start touches a stack.
+ARM_START_LOW = (-0.08, -0.24, 0.90)
 ARM_START_HIGH = (0.08, 0.26, 1.04)
+ARM_START_CLEARANCE = 0.03  # the expert's own margin over the stack it passes in transit
+ARM_START_RADIUS = 0.08  # a block's half size (<= 3 cm) plus half the open fingers' span (4 cm)
 
 
-def _move_arm_to_random_start(env, obs, seed: int, max_steps: int = 80):
-    """Drive the grip site to a seeded point of the start box (open gripper); not recorded."""
+def arm_start_target(seed: int, block_tops: np.ndarray) -> np.ndarray:
+    """The seeded grip-site start of a demonstration, raised clear of nearby blocks.
+
+    ``block_tops`` (N, 3): each block's top centre. A point is drawn uniformly from the
+    ARM_START box; its height is raised to ARM_START_CLEARANCE above the highest block top
+    within ARM_START_RADIUS of it horizontally.
+    """
     import numpy as np
 
     target = np.random.default_rng([seed, 1]).uniform(ARM_START_LOW, ARM_START_HIGH)
-    for _ in range(max_steps):
-        err = target - np.asarray(obs["state"][:3], dtype=np.float64)
-        if np.linalg.norm(err) < 0.01:
-            break
-        action = np.zeros(7)
-        action[:3] = np.clip(12.0 * err, -0.6, 0.6)
-        action[6] = -1.0
-        obs, *_ = env.step(action)
+    tops = np.asarray(block_tops, dtype=np.float64).reshape(-1, 3)
+    near = np.hypot(*(tops[:, :2] - target[:2]).T) < ARM_START_RADIUS
+    if near.any():
+        target[2] = max(target[2], float(tops[near, 2].max()) + ARM_START_CLEARANCE)
+    return target
+
+
+def _move_arm_to_random_start(env, obs, seed: int, max_steps: int = 120):
+    """Drive the grip site to its seeded start (open gripper); not recorded.
+
+    It moves over at its own height first (above every 3-block stack from the home pose)
+    and then straight down, so it never sweeps through a stack on the way.
+    """
+    import numpy as np
+
+    from hanoi_env.scene import BLOCKS
+
+    ids = [b for b in BLOCKS if b - 1 < len(obs["block_pos"])]
+    tops = np.array([obs["block_pos"][b - 1] + [0.0, 0.0, BLOCKS[b].half_size] for b in ids])
+    present = tops[:, 2] > 0.5  # blocks not in the scene are parked under the table
+    target = arm_start_target(seed, tops[present])
+    over = np.array([*target[:2], max(target[2], float(obs["state"][2]))])
+    for waypoint, tol in ((over, 0.01), (target, 0.01)):
+        for _ in range(max_steps):
+            err = waypoint - np.asarray(obs["state"][:3], dtype=np.float64)
+            if np.linalg.norm(err) < tol:
+                break
+            action = np.zeros(7)
+            action[:3] = np.clip(12.0 * err, -0.6, 0.6)
+            action[6] = -1.0
+            obs, *_ = env.step(action)
     return obs
 
 

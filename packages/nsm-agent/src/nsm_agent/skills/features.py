@@ -9,13 +9,26 @@ onto, plus proprioception, so one set of skills serves 3, 4 and 5 blocks:
 | ``moved_dx/dy/dz`` | moved block centre minus the grip site (world frame, metres) |
 | ``onto_dx/dy/dz`` | top centre of what it goes onto (a block's top face, an area's surface) minus the grip site |
 | ``moved_half`` | half size of the moved block (metres) |
-| ``eef_height`` | grip site height above the table |
 | ``clearance`` | grip site height above the highest other block top (or the table): how high the arm is over everything it could hit in transit |
 | ``aperture`` | finger opening, ``state[6] - state[7]`` |
 | ``r00 ... r21`` | first two columns of the hand's rotation matrix (continuous, unlike axis-angle near pi) |
 
 The clearance is a maximum over all blocks, not a parameter: it has the same meaning
 for any number of blocks, and it is what the demonstrator's transit height depends on.
+
+No feature is an absolute height: lifting the whole scene (a taller stack under the
+parameter objects) leaves every feature unchanged (the clearance over a bare table aside), so a pick from the top of a 4-high
+tower looks like one from the top of a 3-high tower. An earlier set had the grip site's
+height above the table; reach-pick learned it as a shortcut for where the block is (in
+3-block demonstrations the two go together). Probed at the first pick of a 4-block game
+(the arm 4 cm above block 1, 15+ cm away), its vertical command was -0.26: +0.03 with
+that height set to 0.165 m, -0.30 at 0.21 m, and within 0.007 of -0.26 for any
+``moved_dz`` from -3 to -10 cm, so it descended into the tower it was to pick from.
+
+The clearance saturates below at :data:`CLEARANCE_FLOOR_M`: how far the grip site is
+below the highest other top does not change what to do there (descend to the block, lift
+it), but a 4-block game's picks from the table beside a 3-high stack go below -13 cm,
+where 3-block demonstrations never go (-9 cm at most).
 
 The horizontal offsets (``moved_dx/dy``, ``onto_dx/dy``) saturate at
 :data:`HORIZONTAL_RANGE_M` per component: beyond a few centimetres the demonstrator's
@@ -29,6 +42,11 @@ for and grasping the moved block do not depend on where it will go, so ``onto_*`
 out of those two; placing and releasing see both (the held block's offset and the
 support). With 50 demonstrations, a reach-pick policy that also saw ``onto_*`` descended
 in place when a game's arm start met a support it had seen only from elsewhere.
+Release does not see the clearance: in 3-block demonstrations the retract after a place
+on the table always ends 16 cm over it, where the clearance is also 5-10 cm, so either
+feature explains the end; the release policy learned the height over the support, its
+termination the clearance, and in 4-block games (a 3-high stack beside the place) the arm
+stopped 16 cm over the table with a 1 cm clearance and the termination never fired.
 Reaching for a block does not depend on its size either (the demonstrator aims at its
 centre), so reach-pick does not see ``moved_half``: 45 of nsm-50's 50 demonstrations move
 block 1 or 2, and a size it has rarely seen should not change how the arm reaches.
@@ -40,13 +58,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["FEATURE_NAMES", "FINE_FEATURES", "HORIZONTAL_NAMES", "HORIZONTAL_RANGE_M", "POSITION_NAMES",
-           "SUBSTEP_FEATURES", "SUBSTEP_TARGET", "feature_columns", "saturate_horizontal", "skill_features",
+__all__ = ["CLEARANCE_FLOOR_M", "FEATURE_NAMES", "FINE_FEATURES", "HORIZONTAL_NAMES", "HORIZONTAL_RANGE_M", "POSITION_NAMES",
+           "SUBSTEP_FEATURES", "SUBSTEP_TARGET", "feature_columns", "saturate_features", "skill_features",
            "skill_features_batch"]
 
 FEATURE_NAMES: tuple[str, ...] = (
     "moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "moved_half",
-    "eef_height", "clearance", "aperture", "r00", "r10", "r20", "r01", "r11", "r21",
+    "clearance", "aperture", "r00", "r10", "r20", "r01", "r11", "r21",
 )
 # Features that carry perceived positions (noised during training, as perception errs)
 POSITION_NAMES: tuple[str, ...] = ("moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "clearance")
@@ -57,10 +75,12 @@ FINE_FEATURES: tuple[str, ...] = ("moved_dx", "moved_dy", "moved_dz", "onto_dx",
 # about 7 cm at full speed, so a chunk starting 15 cm away is all at full speed as well.
 HORIZONTAL_NAMES: tuple[str, ...] = ("moved_dx", "moved_dy", "onto_dx", "onto_dy")
 HORIZONTAL_RANGE_M = 0.15
+# The clearance saturates below at -6 cm (nsm-50's 5th percentile in grasp and release frames)
+CLEARANCE_FLOOR_M = -0.06
 _PICK = tuple(n for n in FEATURE_NAMES if not n.startswith("onto_"))
 SUBSTEP_FEATURES: dict[str, tuple[str, ...]] = {
     "reach_pick": tuple(n for n in _PICK if n != "moved_half"), "grasp": _PICK,
-    "reach_place": FEATURE_NAMES, "release": FEATURE_NAMES,
+    "reach_place": FEATURE_NAMES, "release": tuple(n for n in FEATURE_NAMES if n != "clearance"),
 }
 # The parameter object whose relative position decides that a sub-step is over
 SUBSTEP_TARGET: dict[str, str] = {"reach_pick": "moved", "grasp": "moved", "reach_place": "onto", "release": "onto"}
@@ -73,11 +93,15 @@ def feature_columns(substep: str) -> list[int]:
     return [FEATURE_NAMES.index(n) for n in SUBSTEP_FEATURES[substep]]
 
 
-def saturate_horizontal(x: np.ndarray, names: Sequence[str] = FEATURE_NAMES) -> np.ndarray:
-    """``x`` (..., len(names)) with its horizontal offset columns clipped to +-HORIZONTAL_RANGE_M."""
+def saturate_features(x: np.ndarray, names: Sequence[str] = FEATURE_NAMES) -> np.ndarray:
+    """``x`` (..., len(names)) with its horizontal offsets clipped to +-HORIZONTAL_RANGE_M and
+    its clearance floored at CLEARANCE_FLOOR_M (columns not in ``names`` are skipped)."""
     out = np.array(x, dtype=np.float64, copy=True)
     idx = [i for i, n in enumerate(names) if n in HORIZONTAL_NAMES]
     out[..., idx] = np.clip(out[..., idx], -HORIZONTAL_RANGE_M, HORIZONTAL_RANGE_M)
+    if "clearance" in names:
+        i = list(names).index("clearance")
+        out[..., i] = np.maximum(out[..., i], CLEARANCE_FLOOR_M)
     return out
 
 
@@ -104,11 +128,10 @@ def skill_features_batch(state: np.ndarray, moved: np.ndarray, moved_half: np.nd
     half = np.broadcast_to(np.asarray(moved_half, dtype=np.float64), (n,))
     highest = np.asarray(highest_other_top, dtype=np.float64).reshape(n)
     obstacle = np.where(np.isnan(highest), table_z, np.maximum(highest, table_z))
-    return saturate_horizontal(np.column_stack([
+    return saturate_features(np.column_stack([
         np.asarray(moved, dtype=np.float64).reshape(n, 3) - eef,
         np.asarray(onto_top, dtype=np.float64).reshape(n, 3) - eef,
         half,
-        eef[:, 2] - table_z,
         eef[:, 2] - obstacle,
         state[:, 6] - state[:, 7],
         _rotation_columns(state[:, 3:6]),

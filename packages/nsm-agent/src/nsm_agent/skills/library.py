@@ -27,6 +27,7 @@ import numpy as np
 
 from nsm_agent.skills.demonstrations import SUBSTEPS
 from nsm_agent.skills.features import (
+    CLEARANCE_FLOOR_M,
     FEATURE_NAMES,
     HORIZONTAL_RANGE_M,
     SUBSTEP_FEATURES,
@@ -36,7 +37,8 @@ from nsm_agent.skills.features import (
 __all__ = ["FORMAT", "VERSION", "SkillExecutor", "SkillFileError", "SkillLibrary"]
 
 FORMAT = "nsm-skills"
-VERSION = 3  # 2: per-sub-step input columns, fine-resolution position inputs; 3: saturated horizontal offsets
+VERSION = 4  # 2: per-sub-step input columns, fine-resolution position inputs; 3: saturated horizontal offsets;
+# 4: no absolute-height feature (eef_height dropped), clearance floored
 META = "skills.json"
 TERMINATIONS = "terminations.joblib"
 
@@ -68,7 +70,7 @@ class SkillLibrary:
         meta = {
             "format": FORMAT, "version": VERSION, "torch": torch.__version__.split("+")[0],
             "sklearn": sklearn.__version__, "features": list(FEATURE_NAMES), "substeps": list(self.policies),
-            "horizontal_range_m": HORIZONTAL_RANGE_M,
+            "horizontal_range_m": HORIZONTAL_RANGE_M, "clearance_floor_m": CLEARANCE_FLOOR_M,
             "inputs": {n: list(SUBSTEP_FEATURES[n]) for n in self.policies},
             "configs": {n: p.cfg.to_dict() for n, p in self.policies.items()}, "summary": self.summary,
         }
@@ -93,7 +95,8 @@ class SkillLibrary:
                                  f"(found {meta.get('format')!r} version {meta.get('version')!r})")
         if meta.get("features") != list(FEATURE_NAMES) or \
                 meta.get("inputs") != {n: list(SUBSTEP_FEATURES[n]) for n in SUBSTEPS} or \
-                meta.get("horizontal_range_m") != HORIZONTAL_RANGE_M:
+                meta.get("horizontal_range_m") != HORIZONTAL_RANGE_M or \
+                meta.get("clearance_floor_m") != CLEARANCE_FLOOR_M:
             raise SkillFileError(f"{d}: trained on other features than this nsm-agent computes; retrain the skills")
         if meta.get("sklearn") != sklearn.__version__:
             raise SkillFileError(f"{d}: termination classifiers written with scikit-learn {meta.get('sklearn')}, "

@@ -35,7 +35,7 @@ from nsm_agent.skills.features import (
     SUBSTEP_FEATURES,
     SUBSTEP_TARGET,
     feature_columns,
-    saturate_horizontal,
+    saturate_features,
 )
 
 __all__ = ["SkillTrainingConfig", "displaced_negatives", "policy_samples", "termination_samples", "train_policy",
@@ -148,7 +148,7 @@ def displaced_negatives(X_pos: np.ndarray, substep: str, config: SkillTrainingCo
     a = rng.uniform(0.0, 2 * np.pi, len(out))
     out[:, ix] += r * np.cos(a)
     out[:, iy] += r * np.sin(a)
-    return saturate_horizontal(out, names)  # as the agent computes them
+    return saturate_features(out, names)  # as the agent computes them
 
 
 def train_termination(X: np.ndarray, y: np.ndarray, config: SkillTrainingConfig, seed: int, *, substep: str):
