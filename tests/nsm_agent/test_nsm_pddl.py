@@ -78,3 +78,26 @@ def test_malformed_pddl_is_a_typed_error(tmp_path) -> None:
         parse_problem("(define (problem p) (:domain d) (:objects a) (:init (p a) (:goal (p a)))")
     with pytest.raises(PDDLError, match="cannot read PDDL file"):
         parse_domain(tmp_path / "missing.pddl")
+
+
+def test_a_malformed_pddl_text_leaves_tracebacks_whole() -> None:
+    """The pddl parser sets sys.tracebacklimit to 0 and leaves it there when parsing fails;
+    afterwards every traceback the process formats would be empty."""
+    import sys
+    import traceback
+
+    had, old = hasattr(sys, "tracebacklimit"), getattr(sys, "tracebacklimit", None)
+    with pytest.raises(PDDLError):
+        parse_domain("(define (domain broken) (:predicates (p ?x)) (:action a :parameters (?x)")
+    with pytest.raises(PDDLError):
+        parse_problem("(define (problem p) (:domain d) (:objects a) (:init (p a) (:goal (p a)))")
+    parse_domain(domain_to_pddl(TOY))
+    assert hasattr(sys, "tracebacklimit") == had and getattr(sys, "tracebacklimit", None) == old
+
+    def fails() -> None:
+        raise RuntimeError("boom")
+
+    try:
+        fails()
+    except RuntimeError as err:
+        assert "in fails" in "".join(traceback.format_exception(type(err), err, err.__traceback__))

@@ -9,7 +9,9 @@ Fast Downward and pyperplan all read this subset.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -105,12 +107,31 @@ def _strip_comments(text: str) -> str:
     return "\n".join(line.split(";", 1)[0] for line in text.splitlines())
 
 
+@contextlib.contextmanager
+def _keep_tracebacklimit():
+    """Restore ``sys.tracebacklimit`` after the ``pddl`` parser ran.
+
+    pddl 0.4's parser sets it to 0 while parsing and, when the text is malformed, leaves it
+    at 0: every traceback the process formats afterwards is empty (the harness then recorded
+    agent errors without their stack).
+    """
+    had, old = hasattr(sys, "tracebacklimit"), getattr(sys, "tracebacklimit", None)
+    try:
+        yield
+    finally:
+        if had:
+            sys.tracebacklimit = old
+        elif hasattr(sys, "tracebacklimit"):
+            del sys.tracebacklimit
+
+
 def parse_domain(source: str | Path):
     """Parse a PDDL domain with the ``pddl`` library (raises :class:`PDDLError`)."""
     from pddl.parser.domain import DomainParser
 
     try:
-        return DomainParser()(_strip_comments(pddl_text(source)))
+        with _keep_tracebacklimit():
+            return DomainParser()(_strip_comments(pddl_text(source)))
     except PDDLError:
         raise
     except Exception as exc:  # lark and pddl raise many types
@@ -122,7 +143,8 @@ def parse_problem(source: str | Path):
     from pddl.parser.problem import ProblemParser
 
     try:
-        return ProblemParser()(_strip_comments(pddl_text(source)))
+        with _keep_tracebacklimit():
+            return ProblemParser()(_strip_comments(pddl_text(source)))
     except PDDLError:
         raise
     except Exception as exc:
