@@ -58,6 +58,8 @@ HOLD_MARGIN = 0.006
 # follow the policy's last 1-2 mm commands), its termination stayed at 0.2-0.3, and the
 # reach timed out three times, each retried the same way.
 STALL_STEPS = 25
+STALL_MOTION_M = 0.002
+STALL_DONE_PROBABILITY = 0.15
 # A block the agent put down stays where it let go of it (the grip site plus the grasp
 # offset) while fresh estimates agree with that within PLACED_TRUST_M; after
 # PLACED_DOUBT_FRAMES frames in a row further off (knocked, fallen) perception takes over.
@@ -65,8 +67,6 @@ STALL_STEPS = 25
 # cameras, every frame), and 8 grasps in a row closed beside it.
 PLACED_TRUST_M = 0.05
 PLACED_DOUBT_FRAMES = 10
-STALL_MOTION_M = 0.002
-STALL_DONE_PROBABILITY = 0.15
 
 
 class AgentFailure(RuntimeError):
