@@ -129,6 +129,23 @@ def test_process_tracking_counts_only_the_process_trees_share(clock):
         cubic.power(0.2) - 1.0)  # the share is clipped to the machine's load
 
 
+def test_process_time_that_appears_late_is_counted_whole(clock):
+    """A descendant reaped between reads shows all its CPU time in one interval, maybe one
+    in which the CPUs' clock did not tick: it is attributed, not clipped or dropped."""
+    machine = iter([(0.0, 0.0), (2.0, 4.0), (2.0, 4.0), (2.1, 4.2)])  # half busy, then no tick
+    ours = iter([0.0, 1.0, 1.8, 2.0])  # +1 s, then +0.8 s reaped in a tickless read, then +0.2
+    model = resolve_model(tdp_w=10.0)
+    source = CpuEstimate(model, cpus=[0, 1], clock=clock, times=lambda c: next(machine),
+                         tracking="process", process_times=lambda: next(ours))
+    per_cpu_s = (10.0 - 1.0) / 2  # linear curve: (TDP - idle) per CPU-second of 2 CPUs
+    clock.advance(2.0)
+    assert source.read() == pytest.approx(1.0 * per_cpu_s)
+    clock.advance(0.001)
+    assert source.read() == pytest.approx(1.8 * per_cpu_s)  # no tick: still counted
+    clock.advance(0.1)
+    assert source.read() == pytest.approx(2.0 * per_cpu_s)  # more than the interval's share
+
+
 def test_process_tree_cpu_time_includes_children():
     import subprocess
     import sys

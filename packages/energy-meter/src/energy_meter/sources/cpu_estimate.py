@@ -23,6 +23,10 @@ the machine's dynamic power, ``(P(machine load) - idle) x process load / machine
 which for the linear curve is ``(TDP - idle) x process load`` (the idle floor is the
 machine's, not the process's). CodeCarbon's process mode is ``TDP x process load``: it
 gives the process a share of the idle floor too, so it is higher by ``idle x process load``.
+The tree's CPU seconds are counted when they appear, at the machine's dynamic energy per
+busy CPU-second of that read interval: a descendant that ends between two looks at the
+tree shows its whole time at once when it is reaped, and that time is attributed then,
+not clipped to one interval's share (nor lost when the interval saw no clock tick).
 
 ``TDP`` is the share of the package this process can use (see :mod:`energy_meter.sources.tdp`).
 Every figure from this source is labelled ``estimated``.
@@ -156,6 +160,9 @@ class CpuEstimate(Source):
         self._process_times = process_times
         self._last_t, self._last_busy, self._last_total, self._last_proc = self._stamped_times()
         self._power = 0.0 if tracking == "process" else model.power(0.0)
+        # process mode: J per CPU-second the tree gains; until a busy interval is seen,
+        # the full-load figure (exact for the linear curve at any load)
+        self._joules_per_cpu_s = (model.power(1.0) - model.idle_w) / max(len(self.cpus), 1)
         self._energy_j = 0.0
         process = tracking == "process"
         self.info = SourceInfo(
@@ -185,13 +192,20 @@ class CpuEstimate(Source):
 
     def read(self) -> float:
         now, busy, total, proc = self._stamped_times()
+        elapsed = max(now - self._last_t, 0.0)
         if total > self._last_total:
             span = total - self._last_total
             load = (busy - self._last_busy) / span
             if self.tracking == "process":
-                self._power = self.model.process_power(load, (proc - self._last_proc) / span)
+                if busy > self._last_busy and elapsed > 0.0:
+                    # the machine's dynamic energy over its busy CPU-seconds in this interval
+                    dynamic_j = (self.model.power(load) - self.model.idle_w) * elapsed
+                    self._joules_per_cpu_s = dynamic_j / (busy - self._last_busy)
             else:
                 self._power = self.model.power(load)
-        self._energy_j += self._power * max(now - self._last_t, 0.0)
+        if self.tracking == "process":
+            self._energy_j += max(proc - self._last_proc, 0.0) * self._joules_per_cpu_s
+        else:
+            self._energy_j += self._power * elapsed
         self._last_t, self._last_busy, self._last_total, self._last_proc = now, busy, total, proc
         return self._energy_j
