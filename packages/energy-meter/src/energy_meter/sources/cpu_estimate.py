@@ -159,7 +159,7 @@ class CpuEstimate(Source):
         self._times = times
         self._process_times = process_times
         self._last_t, self._last_busy, self._last_total, self._last_proc = self._stamped_times()
-        self._power = 0.0 if tracking == "process" else model.power(0.0)
+        self._power = model.power(0.0)  # machine mode: the power of the last interval
         # process mode: J per CPU-second the tree gains; until a busy interval is seen,
         # the full-load figure (exact for the linear curve at any load)
         self._joules_per_cpu_s = (model.power(1.0) - model.idle_w) / max(len(self.cpus), 1)
@@ -193,19 +193,16 @@ class CpuEstimate(Source):
     def read(self) -> float:
         now, busy, total, proc = self._stamped_times()
         elapsed = max(now - self._last_t, 0.0)
-        if total > self._last_total:
-            span = total - self._last_total
-            load = (busy - self._last_busy) / span
-            if self.tracking == "process":
-                if busy > self._last_busy and elapsed > 0.0:
-                    # the machine's dynamic energy over its busy CPU-seconds in this interval
-                    dynamic_j = (self.model.power(load) - self.model.idle_w) * elapsed
-                    self._joules_per_cpu_s = dynamic_j / (busy - self._last_busy)
-            else:
-                self._power = self.model.power(load)
+        busy_s = busy - self._last_busy
         if self.tracking == "process":
+            if busy_s > 0.0 and elapsed > 0.0:
+                # the machine's dynamic energy over its busy CPU-seconds in this interval
+                load = busy_s / (total - self._last_total)
+                self._joules_per_cpu_s = (self.model.power(load) - self.model.idle_w) * elapsed / busy_s
             self._energy_j += max(proc - self._last_proc, 0.0) * self._joules_per_cpu_s
         else:
+            if total > self._last_total:
+                self._power = self.model.power(busy_s / (total - self._last_total))
             self._energy_j += self._power * elapsed
         self._last_t, self._last_busy, self._last_total, self._last_proc = now, busy, total, proc
         return self._energy_j
