@@ -167,20 +167,24 @@ def test_a_held_block_follows_the_grip_site():
     assert agent.episode_record()["events"] == []
 
 
-def test_a_sub_step_that_stands_still_near_its_end_hands_over():
-    """With its termination unable to fire, a reach that has arrived at the block and stands
-    still hands over to the grasp after STALL_STEPS steps, not after the 200-step timeout."""
+def test_a_reach_pick_that_stands_still_at_the_block_hands_over_whatever_its_termination_says(monkeypatch):
+    """With its termination at zero, a reach that has arrived at the block and stands still
+    hands over to the grasp after STALL_STEPS steps, not after the 200-step timeout; the
+    other sub-steps still need their termination to be likely (releasing mid-air drops)."""
     import gymnasium as gym
     import numpy as np
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.agent import STALL_STEPS, NSMAgent
+    from nsm_agent.agent import STALL_DONE_PROBABILITY, STALL_STEPS, NSMAgent
 
+    assert STALL_DONE_PROBABILITY["reach_pick"] == 0.0
+    assert min(v for k, v in STALL_DONE_PROBABILITY.items() if k != "reach_pick") > 0.1
     agent = NSMAgent()
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
     try:
         obs = _start_move(env, agent)
         agent.executor.threshold = 1.01  # a probability never exceeds it: only the stall rule can hand over
+        monkeypatch.setattr(agent.executor, "done_probability", lambda features: 0.0)
         steps = 0
         while steps < agent.substep_timeout:
             action = agent.act({k: obs[k] for k in KEYS})
@@ -229,3 +233,38 @@ def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_mov
         env.close()
     assert 2 not in agent._placed
     assert np.linalg.norm(agent.positions[2] - true_after) < 0.02, (agent.positions[2], true_after)
+
+
+def test_a_tower_top_seen_off_its_stack_is_pulled_onto_it(monkeypatch):
+    """Perception that sees the top of the start tower 3 cm off (as it did in the acceptance
+    runs' failed 4-block games) is corrected by the stack's median: the agent's estimate
+    is within 1.5 cm of the block, and the first reach goes there."""
+    import dataclasses
+
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import NSMAgent
+
+    agent = NSMAgent()
+    perception = agent.model.perception
+    honest = perception.perceive
+
+    def top_seen_off(*args, **kwargs):
+        seen = honest(*args, **kwargs)
+        if seen[1].found:
+            seen[1] = dataclasses.replace(seen[1], position=seen[1].position + np.array([0.03, 0.0, 0.0]))
+        return seen
+
+    monkeypatch.setattr(perception, "perceive", top_seen_off)
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        obs, info = env.reset(seed=0)
+        assert info["initial"]["left"] == [3, 2, 1], info["initial"]
+        agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 0})
+        truth = env._world_view().block_pos[1]
+    finally:
+        env.close()
+    assert agent.moved == 1
+    assert np.linalg.norm(agent.positions[1][:2] - truth[:2]) < 0.015, (agent.positions[1], truth)

@@ -28,7 +28,7 @@ import numpy as np
 from nsm_agent.model import ModelError, NSMModel, read_manifest, resolve_model_dir
 from nsm_agent.skills.demonstrations import SUBSTEPS
 from nsm_agent.skills.features import skill_features
-from nsm_agent.world import block_name, configuration_poses, object_poses, top_of
+from nsm_agent.world import align_stacks, block_name, configuration_poses, object_poses, top_of
 
 __all__ = ["AgentFailure", "NSMAgent", "PerceptionError"]
 
@@ -57,9 +57,14 @@ HOLD_MARGIN = 0.006
 # stopped 2 mm higher over its centre than the demonstrations end (the controller does not
 # follow the policy's last 1-2 mm commands), its termination stayed at 0.2-0.3, and the
 # reach timed out three times, each retried the same way.
+# A still reach-pick hands over at any termination: the grasp after it is checked by the
+# aperture anyway (a miss is recovered at once). Traced: 3-block seeds 6 and 14 of the
+# acceptance run stood at the block with the termination at 0.05-0.1 and timed out three
+# times in a row; handing over, both finish. Releasing mid-air drops a block, so the other
+# sub-steps keep the threshold.
 STALL_STEPS = 25
 STALL_MOTION_M = 0.002
-STALL_DONE_PROBABILITY = 0.15
+STALL_DONE_PROBABILITY = {"reach_pick": 0.0, "grasp": 0.15, "reach_place": 0.15, "release": 0.15}
 # A block the agent put down stays where it let go of it (the grip site plus the grasp
 # offset) while fresh estimates agree with that within PLACED_TRUST_M; after
 # PLACED_DOUBT_FRAMES frames in a row further off (knocked, fallen) perception takes over.
@@ -142,6 +147,7 @@ class NSMAgent:
         self._estimates: dict[int, list[np.ndarray]] = {}
         self._grip_offset: np.ndarray | None = None  # held block centre minus grip site
         self._placed: dict[int, np.ndarray] = {}  # where the agent put blocks down
+        self._handled: set[int] = set()  # blocks the agent has had in its fingers
         self._doubts: dict[int, int] = {}  # frames in a row seen far from there
         self._motion: list[np.ndarray] = []  # grip site and aperture in the current sub-step
         self._motion_started = -1  # agent step at which that sub-step started
@@ -207,6 +213,11 @@ class NSMAgent:
         game (the regression trees cannot extrapolate), and the grasp never terminated.
         A block the agent let go of stays where it let go (see PLACED_TRUST_M) until the
         cameras consistently see it elsewhere, or a recovery or re-perception doubts it.
+        Blocks the agent has never held sit as the environment stacked them, centred on
+        each other: each such stack takes its median xy (:func:`~nsm_agent.world.align_stacks`).
+        Over 30 4-block tower starts this took the top block's error from a median of
+        4.6 mm / max 34.3 mm to 3.5 / 13.9. Blocks the agent has held keep their own
+        estimates and do not vote (where the agent put one down is its own evidence).
         """
         seen = self.model.perception.perceive(obs["agentview_image"], obs["wrist_image"], obs["state"],
                                               self.blocks.values())
@@ -219,6 +230,7 @@ class NSMAgent:
             self.positions[held] = eef + self._grip_offset
             self._estimates[held] = [self.positions[held]]
             self._placed.pop(held, None)
+            self._handled.add(held)
         else:
             if self._grip_offset is not None and self.executor.substep == "release":
                 # let go of it here: it comes to rest on its support (released a few mm above it)
@@ -243,6 +255,8 @@ class NSMAgent:
                         continue
                     del self._placed[b]
                 self.positions[b] = estimate
+        untouched = [b for b in self.positions if b not in self._handled]
+        self.positions = align_stacks(self.positions, self.half, untouched)
         if require_all:
             lost = [b for b in self.blocks if b not in self.positions]
             if lost:
@@ -379,7 +393,7 @@ class NSMAgent:
         if len(self._motion) < STALL_STEPS or np.ptp(np.array(self._motion), axis=0).max() >= STALL_MOTION_M:
             return False
         p = self.executor.done_probability(features)
-        if p < STALL_DONE_PROBABILITY:
+        if p < STALL_DONE_PROBABILITY[self.executor.substep]:
             return False
         self._event("stall", f"{self.executor.substep} stood still {STALL_STEPS} steps with its termination "
                              f"at {p:.2f}: handed over")

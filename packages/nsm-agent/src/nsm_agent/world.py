@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Poses", "area_poses_from_node_file", "block_name", "configuration_poses", "object_poses", "top_of"]
+__all__ = ["Poses", "align_stacks", "area_poses_from_node_file", "block_name", "configuration_poses", "object_poses",
+           "top_of"]
 
 Poses = dict[str, dict[str, Any]]
 
@@ -72,3 +73,43 @@ def top_of(name: str, poses: Poses) -> np.ndarray:
     if p["kind"] == "block":
         pos[2] += float(p["half_size"][2])
     return pos
+
+
+def align_stacks(positions: Mapping[int, np.ndarray], half_sizes: Mapping[int, float], members: Sequence[int],
+                 xy_radius: float = 0.05, height_overlap: float = 0.9) -> dict[int, np.ndarray]:
+    """Block centres with each stack of ``members`` set to the stack's median xy.
+
+    Two members are in one stack when their centres are within ``xy_radius`` in xy and
+    one is above the other (their heights differ by at least ``height_overlap`` of the sum
+    of their half sizes: blocks side by side on one surface never link). A stack is a
+    connected group of such pairs; its members keep their own heights. Blocks not in
+    ``members`` are returned unchanged and do not vote. The environment stacks blocks
+    centred on each other, and the cameras see the lower blocks of a tower better than its
+    top (perceived 34 mm off in a traced 4-high tower, 5-9 mm beneath it): the median of
+    the stack is the better estimate of each. Union-find over a handful of blocks, written
+    here rather than pulled from scipy's connected components for five points.
+    """
+    ids = [b for b in members if b in positions]
+    parent = {b: b for b in ids}
+
+    def root(b: int) -> int:
+        while parent[b] != b:
+            b = parent[b]
+        return b
+
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            pa, pb = np.asarray(positions[a], dtype=np.float64), np.asarray(positions[b], dtype=np.float64)
+            stacked = abs(pa[2] - pb[2]) >= height_overlap * (float(half_sizes[a]) + float(half_sizes[b]))
+            if stacked and np.linalg.norm(pa[:2] - pb[:2]) < xy_radius:
+                parent[root(a)] = root(b)
+    out = {b: np.asarray(p, dtype=np.float64).copy() for b, p in positions.items()}
+    stacks: dict[int, list[int]] = {}
+    for b in ids:
+        stacks.setdefault(root(b), []).append(b)
+    for stack in stacks.values():
+        if len(stack) > 1:
+            xy = np.median(np.array([out[b][:2] for b in stack]), axis=0)
+            for b in stack:
+                out[b][:2] = xy
+    return out

@@ -1,0 +1,43 @@
+"""Stack alignment of perceived block centres (nsm_agent.world.align_stacks)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nsm_agent.world import align_stacks
+
+HALF = {1: 0.02, 2: 0.0225, 3: 0.025, 4: 0.0275}
+
+
+def _tower(offsets: dict[int, tuple[float, float]]) -> dict[int, np.ndarray]:
+    """Blocks 4..1 stacked bottom to top at (0.1, -0.2), each perturbed in xy by ``offsets``."""
+    out, z = {}, 0.8
+    for b in (4, 3, 2, 1):
+        z += HALF[b]
+        dx, dy = offsets.get(b, (0.0, 0.0))
+        out[b] = np.array([0.1 + dx, -0.2 + dy, z])
+        z += HALF[b]
+    return out
+
+
+def test_a_top_block_seen_off_its_tower_is_pulled_to_the_stack():
+    seen = _tower({1: (0.034, 0.0), 2: (0.004, -0.003), 3: (-0.002, 0.001)})
+    aligned = align_stacks(seen, HALF, [1, 2, 3, 4])
+    for b in (1, 2, 3, 4):
+        assert np.linalg.norm(aligned[b][:2] - [0.1, -0.2]) < 0.004, (b, aligned[b])
+        assert aligned[b][2] == seen[b][2]  # heights stay
+    assert np.linalg.norm(seen[1][:2] - [0.134, -0.2]) < 1e-12  # the input is not changed
+
+
+def test_blocks_side_by_side_or_in_other_areas_do_not_link():
+    side_by_side = {3: np.array([0.10, 0.0, 0.825]), 4: np.array([0.14, 0.0, 0.8275])}
+    assert all(np.array_equal(v, side_by_side[b]) for b, v in align_stacks(side_by_side, HALF, [3, 4]).items())
+    apart = {3: np.array([0.1, 0.0, 0.825]), 4: np.array([0.1, 0.2, 0.8775])}
+    assert all(np.array_equal(v, apart[b]) for b, v in align_stacks(apart, HALF, [3, 4]).items())
+
+
+def test_blocks_outside_members_neither_move_nor_vote():
+    seen = _tower({1: (0.03, 0.0), 2: (0.03, 0.0)})
+    aligned = align_stacks(seen, HALF, [2, 3, 4])  # block 1 was handled by the agent
+    np.testing.assert_array_equal(aligned[1], seen[1])
+    np.testing.assert_allclose(aligned[2][:2], [0.1, -0.2])  # median of 0.13, 0.1, 0.1
