@@ -79,6 +79,7 @@ def main() -> None:
                 f"{b}:{'+'.join(p.seen_by) or '-'} "
                 + (f"{1000 * np.linalg.norm(p.position - truth.block_pos[b]):.0f}mm" if p.found else "")
                 + f" kept={1000 * np.linalg.norm(agent.positions[b] - truth.block_pos[b]):.0f}mm"
+                + f" truth={np.round(1000 * np.asarray(truth.block_pos[b])).astype(int).tolist()}"
                 for b, p in seen.items()))
         obs, _, terminated, truncated, step_info = env.step(action)
         if terminated or truncated:
