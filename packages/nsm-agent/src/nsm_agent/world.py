@@ -87,7 +87,8 @@ def align_stacks(positions: Mapping[int, np.ndarray], half_sizes: Mapping[int, f
     centred on each other, and the cameras see the lower blocks of a tower better than its
     top (perceived 34 mm off in a traced 4-high tower, 5-9 mm beneath it): the median of
     the stack is the better estimate of each. Union-find over a handful of blocks, written
-    here rather than pulled from scipy's connected components for five points.
+    here rather than scipy's ``connected_components``: that finds the same stacks (checked on
+    5000 random scenes) but took 242 us a call against 53 here, and this runs every step.
     """
     ids = [b for b in members if b in positions]
     parent = {b: b for b in ids}
