@@ -218,7 +218,7 @@ def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_mov
             obs, *_ = env.step(agent.act({k: obs[k] for k in KEYS}))
             if agent.done:
                 break
-        assert agent.done and 2 in agent._placed, agent.episode_record()
+        assert agent.done and 2 in agent._anchors, agent.episode_record()
         true_before = env._world_view().block_pos[2]
         assert np.linalg.norm(agent.positions[2] - true_before) < 0.01
         # take block 2 off block 4 and put it on the right area's table, 40 cm away
@@ -231,7 +231,7 @@ def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_mov
         true_after = env._world_view().block_pos[2]
     finally:
         env.close()
-    assert 2 not in agent._placed
+    assert 2 not in agent._anchors
     assert np.linalg.norm(agent.positions[2] - true_after) < 0.02, (agent.positions[2], true_after)
 
 
@@ -268,3 +268,44 @@ def test_a_tower_top_seen_off_its_stack_is_pulled_onto_it(monkeypatch):
         env.close()
     assert agent.moved == 1
     assert np.linalg.norm(agent.positions[1][:2] - truth[:2]) < 0.015, (agent.positions[1], truth)
+
+
+def test_the_block_under_a_lifted_one_keeps_its_estimate_from_before_the_lift(monkeypatch):
+    """Once block 2 is lifted off block 3, perception that sees the uncovered block 3 3 cm
+    off (as the acceptance run's failed 3-block seed 46 did) does not move the agent's
+    estimate of it: block 3 stays where it was seen while covered, within 1 cm of the truth."""
+    import dataclasses
+
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import NSMAgent
+
+    agent = NSMAgent()
+    perception = agent.model.perception
+    honest = perception.perceive
+
+    def uncovered_seen_off(*args, **kwargs):
+        seen = honest(*args, **kwargs)
+        if agent._grip_offset is not None and seen[3].found:  # block 2 is in the fingers
+            seen[3] = dataclasses.replace(seen[3], position=seen[3].position + np.array([0.03, 0.0, 0.0]))
+        return seen
+
+    monkeypatch.setattr(perception, "perceive", uncovered_seen_off)
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    errors = []
+    try:
+        obs = _start_move(env, agent)
+        truth = env._world_view().block_pos[3]
+        for _ in range(400):
+            action = agent.act({k: obs[k] for k in KEYS})
+            if agent.executor.substep == "reach_place":
+                errors.append(np.linalg.norm(agent.positions[3] - truth))
+            elif errors:
+                break
+            obs, *_ = env.step(action)
+    finally:
+        env.close()
+    assert len(errors) > 20, ("the move never carried block 2", agent.episode_record())
+    assert max(errors) < 0.01, max(errors)

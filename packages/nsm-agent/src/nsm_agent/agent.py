@@ -72,6 +72,13 @@ STALL_DONE_PROBABILITY = {"reach_pick": 0.0, "grasp": 0.15, "reach_place": 0.15,
 # cameras, every frame), and 8 grasps in a row closed beside it.
 PLACED_TRUST_M = 0.05
 PLACED_DOUBT_FRAMES = 10
+# The blocks beneath a block the fingers close on (centres within SUPPORT_RADIUS_M in xy,
+# lower) are anchored the same way, where they were seen while covered: uncovered, a block
+# can be seen far off where the collection rarely showed one alone. Traced (3-block seed 46
+# of the acceptance run): block 3 seen within 1 mm under block 2, then 23-26 mm off on every
+# agentview frame once block 2 was lifted (its true position unchanged); the next grasp of it
+# closed off-centre and the game made no more progress.
+SUPPORT_RADIUS_M = 0.05
 
 
 class AgentFailure(RuntimeError):
@@ -146,7 +153,7 @@ class NSMAgent:
         self.positions: dict[int, np.ndarray] = {}
         self._estimates: dict[int, list[np.ndarray]] = {}
         self._grip_offset: np.ndarray | None = None  # held block centre minus grip site
-        self._placed: dict[int, np.ndarray] = {}  # where the agent put blocks down
+        self._anchors: dict[int, np.ndarray] = {}  # blocks put down, or under a lifted one: kept there
         self._handled: set[int] = set()  # blocks the agent has had in its fingers
         self._doubts: dict[int, int] = {}  # frames in a row seen far from there
         self._motion: list[np.ndarray] = []  # grip site and aperture in the current sub-step
@@ -211,8 +218,10 @@ class NSMAgent:
         camera estimate of a held block is worse: lifted higher than any demonstration
         lifted one (over a 3-high stack) it drifted 17 cm from the hand in a traced 4-block
         game (the regression trees cannot extrapolate), and the grasp never terminated.
-        A block the agent let go of stays where it let go (see PLACED_TRUST_M) until the
-        cameras consistently see it elsewhere, or a recovery or re-perception doubts it.
+        A block the agent let go of stays where it let go (see PLACED_TRUST_M), and the
+        blocks beneath one the fingers close on stay where they were seen (SUPPORT_RADIUS_M),
+        until the cameras consistently see them elsewhere, or a recovery or re-perception
+        doubts them.
         Blocks the agent has never held sit as the environment stacked them, centred on
         each other: each such stack takes its median xy (:func:`~nsm_agent.world.align_stacks`).
         Over 30 4-block tower starts this took the top block's error from a median of
@@ -227,16 +236,17 @@ class NSMAgent:
             held = self.moved
             if self._grip_offset is None:  # the estimate kept from before the hand came close
                 self._grip_offset = self.positions[held] - eef
+                self._anchor_supports(held)
             self.positions[held] = eef + self._grip_offset
             self._estimates[held] = [self.positions[held]]
-            self._placed.pop(held, None)
+            self._anchors.pop(held, None)
             self._handled.add(held)
         else:
             if self._grip_offset is not None and self.executor.substep == "release":
                 # let go of it here: it comes to rest on its support (released a few mm above it)
-                self._placed[self.moved] = np.r_[self.positions[self.moved][:2],
+                self._anchors[self.moved] = np.r_[self.positions[self.moved][:2],
                                                  self._onto_top()[2] + self.half[self.moved]]
-                self.positions[self.moved] = self._placed[self.moved].copy()
+                self.positions[self.moved] = self._anchors[self.moved].copy()
                 self._doubts[self.moved] = 0
             self._grip_offset = None
         for b, p in seen.items():
@@ -248,12 +258,12 @@ class NSMAgent:
                 window.append(np.asarray(p.position, dtype=np.float64))
                 del window[:-self.median_window]
                 estimate = np.median(np.array(window), axis=0)
-                if b in self._placed:
-                    far = np.linalg.norm(estimate - self._placed[b]) >= PLACED_TRUST_M
+                if b in self._anchors:
+                    far = np.linalg.norm(estimate - self._anchors[b]) >= PLACED_TRUST_M
                     self._doubts[b] = self._doubts[b] + 1 if far else 0
                     if self._doubts[b] < PLACED_DOUBT_FRAMES:
                         continue
-                    del self._placed[b]
+                    del self._anchors[b]
                 self.positions[b] = estimate
         untouched = [b for b in self.positions if b not in self._handled]
         self.positions = align_stacks(self.positions, self.half, untouched)
@@ -262,6 +272,14 @@ class NSMAgent:
             if lost:
                 names = ", ".join(f"block {b} ({self.blocks[b]['colour']})" for b in lost)
                 raise PerceptionError(f"perception cannot find {names} in either camera")
+
+    def _anchor_supports(self, lifted: int) -> None:
+        """Keep the blocks under ``lifted`` where they are now (see SUPPORT_RADIUS_M)."""
+        top = self.positions[lifted]
+        for b, p in self.positions.items():
+            if b != lifted and p[2] < top[2] and np.linalg.norm(p[:2] - top[:2]) < SUPPORT_RADIUS_M:
+                self._anchors[b] = p.copy()
+                self._doubts[b] = 0
 
     def _moved_may_be_held(self) -> bool:
         """Whether the moved block may be in the hand (from the grasp on; the grasp sub-step lifts it)."""
@@ -285,7 +303,7 @@ class NSMAgent:
                 raise AgentFailure(f"planning from the perceived state failed ({reason}): {err}") from err
             self._event("reperceive", f"no plan from the perceived state ({err}); holding still to look again")
             self._estimates.clear()
-            self._placed.clear()
+            self._anchors.clear()
             self._reperceive = {"reason": reason, "tries": tries + 1, "steps": 0}
             return
         self.plan = list(plan.steps)
@@ -426,7 +444,7 @@ class NSMAgent:
     def _recover(self, obs: Mapping[str, np.ndarray], why: str) -> None:
         """A failed sub-step: back off (open, rise; :meth:`_back_off`), then replan from what is seen."""
         self._event("recover", why)
-        self._placed.pop(self.moved, None)  # the failed sub-step may have moved it: look again
+        self._anchors.pop(self.moved, None)  # the failed sub-step may have moved it: look again
         self.recoveries += 1
         if self.recoveries > self.max_recoveries:
             raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {why}")
