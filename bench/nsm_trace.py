@@ -17,6 +17,22 @@ import argparse
 import numpy as np
 
 
+def _print_symbolic_state(agent, env, t: int) -> None:
+    """Each block's kept and true position and the grounded facts that differ between them."""
+    from nsm_agent.world import object_poses
+
+    truth = env.unwrapped._world_view()
+    for b in sorted(agent.positions):
+        print(f"t={t}   block {b}: kept={np.round(1000 * agent.positions[b]).astype(int).tolist()} "
+              f"truth={np.round(1000 * np.asarray(truth.block_pos[b])).astype(int).tolist()}"
+              f"{' anchored' if b in agent._anchors else ''}")
+    true_poses = object_poses({b: np.asarray(truth.block_pos[b]) for b in agent.positions}, agent.half,
+                              agent.model.areas)
+    seen, true = agent.model.domain.ground_state(agent._poses()), agent.model.domain.ground_state(true_poses)
+    print(f"t={t}   facts only perceived: {sorted(map(str, set(seen) - set(true)))}")
+    print(f"t={t}   facts only true: {sorted(map(str, set(true) - set(seen)))}")
+
+
 def main() -> None:
     from hanoi_env.benchmark.agents import AgentRequirements
     from hanoi_env.benchmark.runner import EnvConfig
@@ -51,11 +67,14 @@ def main() -> None:
             action = agent.act({k: obs[k] for k in keys})
         except AgentFailure as err:
             print(f"t={t} agent failure: {err}")
+            _print_symbolic_state(agent, env, t)
             break
         cur = (agent.step_index if hasattr(agent, "step_index") else None, agent.executor.substep)
         events = agent.episode_record()["events"]
         for e in events[n_events:]:
             print(f"t={t} EVENT {e['event']}: {e['detail']}")
+            if e["event"] in ("replan", "reperceive"):
+                _print_symbolic_state(agent, env, t)
         n_events = len(events)
         if cur != last or (args.every and t % args.every == 0):
             truth = env.unwrapped._world_view()

@@ -309,3 +309,41 @@ def test_the_block_under_a_lifted_one_keeps_its_estimate_from_before_the_lift(mo
         env.close()
     assert len(errors) > 20, ("the move never carried block 2", agent.episode_record())
     assert max(errors) < 0.01, max(errors)
+
+
+def test_a_block_between_two_areas_is_planned_from_the_nearest_configuration_and_moved_onto():
+    """Block 4 on the table 10 cm from both the left and the middle area's centre grounds to
+    no support (no plan from the perceived poses: checked here); the agent plans from the
+    nearest configuration (4 on the left) and puts block 2 onto block 4 where it really is."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import HOLD, NSMAgent
+    from nsm_agent.symbolic.planners import PlannerError
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        obs, info = env.reset(seed=11, options=MOVE)
+        half = {int(b["id"]): float(b["half_size"]) for b in info["blocks"]}
+        env.scene.sim.data.set_joint_qpos(env.scene.blocks[4].joints[0], np.array([0.0, -0.08, 0.8 + half[4], 1, 0, 0, 0]))
+        env.scene.sim.forward()
+        for _ in range(10):
+            obs, *_ = env.step(HOLD.copy())
+        agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
+        with pytest.raises(PlannerError):
+            agent.model.domain.plan(agent._problem(), planner=agent.planner)
+        plan = agent.episode_record()["plans"][0]
+        assert plan["grounding"] == "nearest configuration" and plan["plan"] == ["(move block2 block4 block3)"], plan
+        for _ in range(600):
+            obs, *_ = env.step(agent.act({k: obs[k] for k in KEYS}))
+            if agent.done:
+                break
+        truth = env._world_view().block_pos
+    finally:
+        env.close()
+    assert agent.done, agent.episode_record()
+    # block 2 rests on block 4: its centre over block 4's top face, at the stacked height
+    assert np.abs(truth[2][:2] - truth[4][:2]).max() < half[4], truth
+    assert abs(truth[2][2] - truth[4][2] - half[2] - half[4]) < 0.005, truth

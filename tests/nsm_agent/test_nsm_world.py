@@ -1,10 +1,10 @@
-"""Stack alignment of perceived block centres (nsm_agent.world.align_stacks)."""
+"""Stack alignment and the nearest configuration of perceived block centres (nsm_agent.world)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from nsm_agent.world import align_stacks
+from nsm_agent.world import align_stacks, nearest_configuration
 
 HALF = {1: 0.02, 2: 0.0225, 3: 0.025, 4: 0.0275}
 
@@ -41,3 +41,26 @@ def test_blocks_outside_members_neither_move_nor_vote():
     aligned = align_stacks(seen, HALF, [2, 3, 4])  # block 1 was handled by the agent
     np.testing.assert_array_equal(aligned[1], seen[1])
     np.testing.assert_allclose(aligned[2][:2], [0.1, -0.2])  # median of 0.13, 0.1, 0.1
+
+
+AREAS = {name: {"kind": "area", "position": [0.0, y, 0.801], "half_size": [0.045, 0.045, 0.0005]}
+         for name, y in (("left", -0.18), ("middle", 0.02), ("right", 0.22))}
+
+
+def test_the_nearest_configuration_of_a_tower_start_is_that_tower():
+    seen = {b: p + np.array([-0.1, 0.02, 0.0]) for b, p in _tower({1: (0.012, 0.0)}).items()}  # on left
+    assert nearest_configuration(seen, HALF, AREAS) == {"left": [4, 3, 2, 1], "middle": [], "right": []}
+
+
+def test_a_block_between_two_areas_goes_to_the_free_one_even_when_slightly_nearer_the_taken_one():
+    # block 4 on the table 9.9 cm from the middle's centre and 10.1 cm from the left's, 3 and 2 on
+    # the middle: the stacks take distinct areas (a block cannot stand beside a stack on one area)
+    seen = {4: np.array([0.0, -0.079, 0.8285]), 3: np.array([0.003, 0.021, 0.826]),
+            2: np.array([0.0, 0.018, 0.8735])}
+    assert nearest_configuration(seen, HALF, AREAS) == {"left": [4], "middle": [3, 2], "right": []}
+
+
+def test_more_stacks_than_areas_put_the_highest_standing_on_top_of_the_nearest():
+    seen = {4: np.array([0.0, -0.18, 0.8285]), 3: np.array([0.0, 0.02, 0.826]),
+            2: np.array([0.0, 0.22, 0.8235]), 1: np.array([0.0, 0.09, 0.86])}  # 1 mid-air near middle
+    assert nearest_configuration(seen, HALF, AREAS) == {"left": [4], "middle": [3, 1], "right": [2]}

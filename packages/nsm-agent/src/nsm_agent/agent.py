@@ -12,7 +12,9 @@ that the rest of the plan still reaches the goal from the perceived state, and r
 from perception when it does not (a dropped or pushed block). The plan and every replan
 are in :meth:`NSMAgent.episode_record`, which the harness stores in the episode row.
 A replan that finds no plan from what it sees (a block still rolling after a knock, a stale
-estimate) holds still and looks again a few times before the episode ends with that reason.
+estimate) holds still and looks again a few times; still without one, it plans from the
+configuration nearest to what it sees (a block where no demonstration put one, between
+two areas, grounds to no support) before the episode ends with that reason.
 
 It sees what a VLA sees: both 256x256 images, ``state`` (8,) and the reset info's task
 (``blocks``, ``goal``); never privileged poses or the detector.
@@ -28,7 +30,14 @@ import numpy as np
 from nsm_agent.model import ModelError, NSMModel, read_manifest, resolve_model_dir
 from nsm_agent.skills.demonstrations import SUBSTEPS
 from nsm_agent.skills.features import skill_features
-from nsm_agent.world import align_stacks, block_name, configuration_poses, object_poses, top_of
+from nsm_agent.world import (
+    align_stacks,
+    block_name,
+    configuration_poses,
+    nearest_configuration,
+    object_poses,
+    top_of,
+)
 
 __all__ = ["AgentFailure", "NSMAgent", "PerceptionError"]
 
@@ -162,6 +171,7 @@ class NSMAgent:
         self.recoveries = 0
         self._retreat_reason: str | None = None
         self._reperceive: dict[str, Any] | None = None
+        self._nearest = False  # the plan came from the nearest configuration (see _replan)
         self.executor.reseed(self.seed * 1_000_003 + int(info.get("episode_seed", 0)))
         self._record = {"plans": [], "events": []}
         self.moved: int | None = None
@@ -288,32 +298,64 @@ class NSMAgent:
     def _poses(self) -> dict[str, dict[str, Any]]:
         return object_poses(self.positions, self.half, self.model.areas)
 
-    def _problem(self) -> str:
+    def _problem(self, nearest: bool = False) -> str:
+        """The planning problem from the perceived poses, or (``nearest``) from the configuration
+        nearest to them (:func:`~nsm_agent.world.nearest_configuration`)."""
         poses = self._poses()
+        if nearest:
+            poses = configuration_poses(nearest_configuration(self.positions, self.half, self.model.areas),
+                                        self.half, self.model.areas)
         return self.model.domain.make_problem(self.model.domain.ground_state(poses), self.goal_facts, sorted(poses))
 
     def _replan(self, reason: str, tries: int = 0) -> None:
         """Plan from the perceived state; mid-episode, a failure first re-perceives (:meth:`_hold_and_reperceive`)."""
         from nsm_agent.symbolic.planners import PlannerError
 
+        nearest = False
         try:
             plan = self.model.domain.plan(self._problem(), planner=self.planner)
+            self._nearest = False
         except PlannerError as err:
-            if reason == "start" or tries >= REPERCEIVE_TRIES:
-                raise AgentFailure(f"planning from the perceived state failed ({reason}): {err}") from err
-            self._event("reperceive", f"no plan from the perceived state ({err}); holding still to look again")
-            self._estimates.clear()
-            self._anchors.clear()
-            self._reperceive = {"reason": reason, "tries": tries + 1, "steps": 0}
-            return
+            if reason != "start" and tries < REPERCEIVE_TRIES:
+                self._event("reperceive", f"no plan from the perceived state ({err}); holding still to look again")
+                self._estimates.clear()
+                self._anchors.clear()
+                self._reperceive = {"reason": reason, "tries": tries + 1, "steps": 0}
+                return
+            plan = self._plan_from_nearest_configuration(reason, err)
+            nearest = True
         self.plan = list(plan.steps)
         self.step_index = 0
         self._record["plans"].append({"step": self.t, "reason": reason, "planner": plan.planner,
-                                      "plan": [str(s) for s in self.plan]})
+                                      "plan": [str(s) for s in self.plan],
+                                      **({"grounding": "nearest configuration"} if nearest else {})})
         if not self.plan:
             self.done = True
             return
         self._start_operator()
+
+    def _plan_from_nearest_configuration(self, reason: str, err: Exception):
+        """The last resort when the perceived poses ground to a state with no plan.
+
+        A block the demonstrations never showed where it is (traced, 5-block seed 8: dropped
+        on the table 11 cm from the middle area's centre, 9 cm from the left's after a grasp
+        timed out) can ground to no support at all; every perceived scene has a nearest
+        configuration, and the skills still act on the perceived positions. Until a plan
+        from the perceived poses is found again, the rest of the plan is checked against
+        that configuration too (:meth:`_rest_of_plan_valid`).
+        """
+        from nsm_agent.symbolic.planners import PlannerError
+
+        try:
+            plan = self.model.domain.plan(self._problem(nearest=True), planner=self.planner)
+        except PlannerError as nearest_err:
+            raise AgentFailure(f"planning from the perceived state failed ({reason}): {err}; "
+                               f"from the nearest configuration: {nearest_err}") from err
+        config = nearest_configuration(self.positions, self.half, self.model.areas)
+        self._event("nearest-configuration", f"no plan from the perceived poses ({err}); planned from the nearest "
+                                             f"configuration {config}")
+        self._nearest = True
+        return plan
 
     def _start_operator(self) -> None:
         roles = self.model.domain.step_objects(self.plan[self.step_index])
@@ -435,11 +477,13 @@ class NSMAgent:
         from nsm_agent.symbolic.planners import InvalidPlanError
         from nsm_agent.symbolic.planners.validate import validate_plan
 
-        try:
-            validate_plan(self.model.domain.domain_pddl, self._problem(), self.plan[self.step_index:])
-        except InvalidPlanError:
-            return False
-        return True
+        for nearest in (False, True) if self._nearest else (False,):
+            try:
+                validate_plan(self.model.domain.domain_pddl, self._problem(nearest), self.plan[self.step_index:])
+            except InvalidPlanError:
+                continue
+            return True
+        return False
 
     def _recover(self, obs: Mapping[str, np.ndarray], why: str) -> None:
         """A failed sub-step: back off (open, rise; :meth:`_back_off`), then replan from what is seen."""

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Poses", "align_stacks", "area_poses_from_node_file", "block_name", "configuration_poses", "object_poses",
-           "top_of"]
+__all__ = ["Poses", "align_stacks", "area_poses_from_node_file", "block_name", "configuration_poses",
+           "nearest_configuration", "object_poses", "top_of"]
 
 Poses = dict[str, dict[str, Any]]
 
@@ -75,6 +75,29 @@ def top_of(name: str, poses: Poses) -> np.ndarray:
     return pos
 
 
+def _stacks(positions: Mapping[int, np.ndarray], half_sizes: Mapping[int, float], members: Sequence[int],
+            xy_radius: float, height_overlap: float) -> list[list[int]]:
+    """Groups of ``members`` linked one above the other (see :func:`align_stacks`)."""
+    ids = [b for b in members if b in positions]
+    parent = {b: b for b in ids}
+
+    def root(b: int) -> int:
+        while parent[b] != b:
+            b = parent[b]
+        return b
+
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            pa, pb = np.asarray(positions[a], dtype=np.float64), np.asarray(positions[b], dtype=np.float64)
+            stacked = abs(pa[2] - pb[2]) >= height_overlap * (float(half_sizes[a]) + float(half_sizes[b]))
+            if stacked and np.linalg.norm(pa[:2] - pb[:2]) < xy_radius:
+                parent[root(a)] = root(b)
+    stacks: dict[int, list[int]] = {}
+    for b in ids:
+        stacks.setdefault(root(b), []).append(b)
+    return list(stacks.values())
+
+
 def align_stacks(positions: Mapping[int, np.ndarray], half_sizes: Mapping[int, float], members: Sequence[int],
                  xy_radius: float = 0.05, height_overlap: float = 0.9) -> dict[int, np.ndarray]:
     """Block centres with each stack of ``members`` set to the stack's median xy.
@@ -90,27 +113,41 @@ def align_stacks(positions: Mapping[int, np.ndarray], half_sizes: Mapping[int, f
     here rather than scipy's ``connected_components``: that finds the same stacks (checked on
     5000 random scenes) but took 242 us a call against 53 here, and this runs every step.
     """
-    ids = [b for b in members if b in positions]
-    parent = {b: b for b in ids}
-
-    def root(b: int) -> int:
-        while parent[b] != b:
-            b = parent[b]
-        return b
-
-    for i, a in enumerate(ids):
-        for b in ids[i + 1:]:
-            pa, pb = np.asarray(positions[a], dtype=np.float64), np.asarray(positions[b], dtype=np.float64)
-            stacked = abs(pa[2] - pb[2]) >= height_overlap * (float(half_sizes[a]) + float(half_sizes[b]))
-            if stacked and np.linalg.norm(pa[:2] - pb[:2]) < xy_radius:
-                parent[root(a)] = root(b)
     out = {b: np.asarray(p, dtype=np.float64).copy() for b, p in positions.items()}
-    stacks: dict[int, list[int]] = {}
-    for b in ids:
-        stacks.setdefault(root(b), []).append(b)
-    for stack in stacks.values():
+    for stack in _stacks(positions, half_sizes, members, xy_radius, height_overlap):
         if len(stack) > 1:
             xy = np.median(np.array([out[b][:2] for b in stack]), axis=0)
             for b in stack:
                 out[b][:2] = xy
     return out
+
+
+def nearest_configuration(positions: Mapping[int, np.ndarray], half_sizes: Mapping[int, float], areas: Poses,
+                          xy_radius: float = 0.05, height_overlap: float = 0.9) -> dict[str, list[int]]:
+    """The configuration (area -> block ids, bottom to top) nearest to perceived block centres.
+
+    Blocks are grouped into stacks as :func:`align_stacks` links them, ordered by height;
+    the stacks go to distinct areas at the least total distance from their median xy to the
+    areas' centres (scipy's ``linear_sum_assignment``); stacks beyond the number of areas
+    go on top of the area nearest them. Every perceived scene maps to some configuration,
+    also one the demonstrations never showed (a block dropped on the table between two
+    areas), which the learned grounding of the raw poses may leave without a support.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    names = list(areas)
+    centres = np.array([np.asarray(areas[n]["position"][:2], dtype=np.float64) for n in names])
+    stacks = [sorted(stack, key=lambda b: float(positions[b][2]))
+              for stack in _stacks(positions, half_sizes, list(positions), xy_radius, height_overlap)]
+    stacks.sort(key=lambda stack: float(positions[stack[0]][2]))  # the lowest-standing first
+    xy = np.array([np.median([np.asarray(positions[b][:2], dtype=np.float64) for b in st], axis=0) for st in stacks])
+    config: dict[str, list[int]] = {n: [] for n in names}
+    if not stacks:
+        return config
+    distance = np.linalg.norm(xy[:, None, :] - centres[None, :, :], axis=2)
+    rows, cols = linear_sum_assignment(distance)
+    assigned = dict(zip(rows.tolist(), cols.tolist(), strict=True))
+    for i, stack in enumerate(stacks):
+        area = names[assigned[i]] if i in assigned else names[int(np.argmin(distance[i]))]
+        config[area].extend(stack)
+    return config
