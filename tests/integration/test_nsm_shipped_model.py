@@ -347,3 +347,43 @@ def test_a_block_between_two_areas_is_planned_from_the_nearest_configuration_and
     # block 2 rests on block 4: its centre over block 4's top face, at the stacked height
     assert np.abs(truth[2][:2] - truth[4][:2]).max() < half[4], truth
     assert abs(truth[2][2] - truth[4][2] - half[2] - half[4]) < 0.005, truth
+
+
+def test_a_block_knocked_off_its_area_is_put_back_before_the_replan():
+    """Block 2 moved 10 cm off the right area (as a timed-out grasp dropped block 4 in a traced
+    5-block game): at the next replan the agent first puts it back onto the right area, then
+    plans and completes the move onto block 4, which the evaluation counts as a success."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import HOLD, STRAY_RADIUS_M, NSMAgent
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    scene = {"initial": {"left": [4], "middle": [3], "right": [2]}, "goal": {"left": [4, 2], "middle": [3], "right": []}}
+    try:
+        obs, info = env.reset(seed=11, options=scene)
+        agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
+        right = np.asarray(agent.model.areas["right"]["position"][:2])
+        env.scene.sim.data.set_joint_qpos(env.scene.blocks[2].joints[0],
+                                          np.array([0.0, right[1] - 0.1, 0.8 + agent.half[2], 1, 0, 0, 0]))
+        env.scene.sim.forward()
+        for _ in range(agent.median_window + 5):  # the agent looks while the arm holds still
+            agent.act({k: obs[k] for k in KEYS})
+            obs, *_ = env.step(HOLD.copy())
+        agent._replan("test: block 2 was knocked")
+        assert (agent._replacing, agent.moved, agent.onto) == (True, 2, "right"), agent.episode_record()
+        step_info: dict = {}
+        for _ in range(1200):
+            obs, _, terminated, truncated, step_info = env.step(agent.act({k: obs[k] for k in KEYS}))
+            if terminated or truncated:
+                break
+        placed_back = [p["step"] for p in agent.episode_record()["plans"] if p["reason"].startswith("put block2")]
+    finally:
+        env.close()
+    record = agent.episode_record()
+    assert [e["event"] for e in record["events"] if e["event"] != "stall"] == ["re-place"], record
+    assert len(placed_back) == 1, record
+    assert step_info.get("success"), (step_info.get("termination"), record)
+    assert STRAY_RADIUS_M < 0.03  # below the evaluation's on(block, area) distance (FACTS.md)

@@ -14,7 +14,9 @@ are in :meth:`NSMAgent.episode_record`, which the harness stores in the episode 
 A replan that finds no plan from what it sees (a block still rolling after a knock, a stale
 estimate) holds still and looks again a few times; still without one, it plans from the
 configuration nearest to what it sees (a block where no demonstration put one, between
-two areas, grounds to no support) before the episode ends with that reason.
+two areas, grounds to no support) before the episode ends with that reason. Before a
+mid-episode replan, a block alone on the table off every area is first put back onto the
+area nearest it.
 
 It sees what a VLA sees: both 256x256 images, ``state`` (8,) and the reset info's task
 (``blocks``, ``goal``); never privileged poses or the detector.
@@ -88,6 +90,16 @@ PLACED_DOUBT_FRAMES = 10
 # agentview frame once block 2 was lifted (its true position unchanged); the next grasp of it
 # closed off-centre and the game made no more progress.
 SUPPORT_RADIUS_M = 0.05
+# A block alone on the table farther than STRAY_RADIUS_M (xy) from the centre of the area it
+# is nearest to (world.nearest_configuration) is off every area: there the evaluation's
+# on(block, area) does not hold (centres within 3 cm, FACTS.md), and the learned grounding,
+# which only ever saw blocks on the areas, may ground it on an area or on nothing. Before a
+# mid-episode replan the agent puts such a block back onto that area with its skills.
+# Traced (5-block seed 8): a grasp that timed out dropped block 4 11 cm from the middle
+# area's centre; the perceived poses grounded it on the middle, the plan went on without it,
+# and the evaluation saw no progress for 750 steps. Starts (1 cm noise) and the skills'
+# placements lie well within 2.5 cm.
+STRAY_RADIUS_M = 0.025
 
 
 class AgentFailure(RuntimeError):
@@ -172,6 +184,7 @@ class NSMAgent:
         self._retreat_reason: str | None = None
         self._reperceive: dict[str, Any] | None = None
         self._nearest = False  # the plan came from the nearest configuration (see _replan)
+        self._replacing = False  # the running operator puts a stray block back (STRAY_RADIUS_M)
         self.executor.reseed(self.seed * 1_000_003 + int(info.get("episode_seed", 0)))
         self._record = {"plans": [], "events": []}
         self.moved: int | None = None
@@ -311,6 +324,8 @@ class NSMAgent:
         """Plan from the perceived state; mid-episode, a failure first re-perceives (:meth:`_hold_and_reperceive`)."""
         from nsm_agent.symbolic.planners import PlannerError
 
+        if reason != "start" and self._replace_stray_block():
+            return
         nearest = False
         try:
             plan = self.model.domain.plan(self._problem(), planner=self.planner)
@@ -333,6 +348,30 @@ class NSMAgent:
             self.done = True
             return
         self._start_operator()
+
+    def _replace_stray_block(self) -> bool:
+        """Start putting a block that is off every area back onto its area (see STRAY_RADIUS_M)."""
+        config = nearest_configuration(self.positions, self.half, self.model.areas)
+        for area, stack in config.items():
+            if len(stack) != 1:  # only a block alone can be lifted straight off
+                continue
+            b = stack[0]
+            if b in self._anchors or len(self._estimates.get(b, ())) < self.median_window:
+                continue  # where it was put down or an estimate not yet refreshed: not evidence enough
+            off = float(np.linalg.norm(self.positions[b][:2] - np.asarray(self.model.areas[area]["position"][:2])))
+            if off <= STRAY_RADIUS_M:
+                continue
+            self._event("re-place", f"{block_name(b)} is {100 * off:.1f} cm from the centre of the {area} area, "
+                                    f"the nearest: putting it back onto it")
+            self.recoveries += 1  # bounded like the recoveries: a block that keeps landing off ends the episode
+            if self.recoveries > self.max_recoveries:
+                raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {block_name(b)} off the "
+                                   f"{area} area")
+            self._replacing = True
+            self.moved, self.onto = b, area
+            self.executor.start(SUBSTEPS[0])
+            return True
+        return False
 
     def _plan_from_nearest_configuration(self, reason: str, err: Exception):
         """The last resort when the perceived poses ground to a state with no plan.
@@ -423,6 +462,10 @@ class NSMAgent:
         if current != SUBSTEPS[-1]:
             self.executor.start(SUBSTEPS[SUBSTEPS.index(current) + 1])
             return
+        if self._replacing:
+            self._replacing = False
+            self._replan(f"put {block_name(self.moved)} back onto the {self.onto} area")
+            return
         self.step_index += 1
         if not self._rest_of_plan_valid():
             self._event("replan", "the perceived state left the plan")
@@ -489,6 +532,7 @@ class NSMAgent:
         """A failed sub-step: back off (open, rise; :meth:`_back_off`), then replan from what is seen."""
         self._event("recover", why)
         self._anchors.pop(self.moved, None)  # the failed sub-step may have moved it: look again
+        self._replacing = False  # a re-place that failed is looked at again at the replan
         self.recoveries += 1
         if self.recoveries > self.max_recoveries:
             raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {why}")
