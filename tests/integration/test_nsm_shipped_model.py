@@ -387,3 +387,46 @@ def test_a_block_knocked_off_its_area_is_put_back_before_the_replan():
     assert len(placed_back) == 1, record
     assert step_info.get("success"), (step_info.get("termination"), record)
     assert STRAY_RADIUS_M < 0.03  # below the evaluation's on(block, area) distance (FACTS.md)
+
+
+def test_a_block_that_landed_beside_the_block_it_was_put_onto_is_put_back_onto_it():
+    """Block 1 on the table 6 cm beside block 2 on the right area, where it was to stand (as
+    block 4 landed beside block 5 in traced 5-block games, which then found no plan): four
+    stacks for three areas, block 1 goes on top of block 2 in the nearest configuration, and
+    the agent first puts it back onto block 2, then completes the move."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import HOLD, NSMAgent
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=4, obs_mode="rgb").unwrapped
+    scene = {"initial": {"left": [4], "middle": [3], "right": [2, 1]},
+             "goal": {"left": [4, 1], "middle": [3], "right": [2]}}
+    try:
+        obs, info = env.reset(seed=11, options=scene)
+        agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
+        right = np.asarray(agent.model.areas["right"]["position"][:2])
+        env.scene.sim.data.set_joint_qpos(env.scene.blocks[1].joints[0],
+                                          np.array([0.0, right[1] - 0.06, 0.8 + agent.half[1], 1, 0, 0, 0]))
+        env.scene.sim.forward()
+        for _ in range(agent.median_window + 5):  # the agent looks while the arm holds still
+            agent.act({k: obs[k] for k in KEYS})
+            obs, *_ = env.step(HOLD.copy())
+        agent._replan("test: block 1 landed beside block 2")
+        assert (agent._replacing, agent.moved, agent.onto) == (True, 1, "block2"), agent.episode_record()
+        step_info: dict = {}
+        for _ in range(1500):
+            obs, _, terminated, truncated, step_info = env.step(agent.act({k: obs[k] for k in KEYS}))
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    record = agent.episode_record()
+    # the reach for a block on the table beside a stack may time out and be retried (no
+    # demonstration picks from there: the skills' weakness, not this rule's); every re-place
+    # is of block 1 onto block 2, and the game ends in success
+    replaces = [e["detail"] for e in record["events"] if e["event"] == "re-place"]
+    assert replaces and all(d.startswith("block1 is") and "off block2" in d for d in replaces), record
+    assert step_info.get("success"), (step_info.get("termination"), record)

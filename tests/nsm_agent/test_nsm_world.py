@@ -64,3 +64,12 @@ def test_more_stacks_than_areas_put_the_highest_standing_on_top_of_the_nearest()
     seen = {4: np.array([0.0, -0.18, 0.8285]), 3: np.array([0.0, 0.02, 0.826]),
             2: np.array([0.0, 0.22, 0.8235]), 1: np.array([0.0, 0.09, 0.86])}  # 1 mid-air near middle
     assert nearest_configuration(seen, HALF, AREAS) == {"left": [4], "middle": [3, 1], "right": [2]}
+
+
+def test_a_block_beside_the_stack_it_missed_goes_on_top_of_it():
+    # traced (5-block seed 1): block 4 meant for block 5 on the right landed on the table 6 cm
+    # beside it, four stacks for three areas; the extra one goes on top, never beneath
+    seen = {3: np.array([-0.001, -0.18, 0.825]), 2: np.array([0.009, 0.02, 0.822]), 1: np.array([0.002, 0.02, 0.864]),
+            4: np.array([-0.004, 0.161, 0.827]), 5: np.array([-0.009, 0.22, 0.830])}
+    half = {**HALF, 5: 0.029}
+    assert nearest_configuration(seen, half, AREAS) == {"left": [3], "middle": [2, 1], "right": [5, 4]}

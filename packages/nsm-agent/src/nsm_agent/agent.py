@@ -15,8 +15,8 @@ A replan that finds no plan from what it sees (a block still rolling after a kno
 estimate) holds still and looks again a few times; still without one, it plans from the
 configuration nearest to what it sees (a block where no demonstration put one, between
 two areas, grounds to no support) before the episode ends with that reason. Before a
-mid-episode replan, a block alone on the table off every area is first put back onto the
-area nearest it.
+mid-episode replan, a block off what it stands on in the nearest configuration (off every
+area, or beside the block it was put onto) is first put back onto it.
 
 It sees what a VLA sees: both 256x256 images, ``state`` (8,) and the reset info's task
 (``blocks``, ``goal``); never privileged poses or the detector.
@@ -90,15 +90,16 @@ PLACED_DOUBT_FRAMES = 10
 # agentview frame once block 2 was lifted (its true position unchanged); the next grasp of it
 # closed off-centre and the game made no more progress.
 SUPPORT_RADIUS_M = 0.05
-# A block alone on the table farther than STRAY_RADIUS_M (xy) from the centre of the area it
-# is nearest to (world.nearest_configuration) is off every area: there the evaluation's
-# on(block, area) does not hold (centres within 3 cm, FACTS.md), and the learned grounding,
-# which only ever saw blocks on the areas, may ground it on an area or on nothing. Before a
-# mid-episode replan the agent puts such a block back onto that area with its skills.
-# Traced (5-block seed 8): a grasp that timed out dropped block 4 11 cm from the middle
-# area's centre; the perceived poses grounded it on the middle, the plan went on without it,
-# and the evaluation saw no progress for 750 steps. Starts (1 cm noise) and the skills'
-# placements lie well within 2.5 cm.
+# The top block of a stack of the nearest configuration (world.nearest_configuration) farther
+# than STRAY_RADIUS_M (xy) from what it stands on there (the block beneath, or the area's
+# centre) is off it: the evaluation's on(a, b) needs centres within 3 cm (FACTS.md), and the
+# learned grounding, which only ever saw blocks on areas and stacks, may ground it on
+# something or on nothing. Before a mid-episode replan the agent puts such a block back onto
+# its support with its skills. Traced (5-block games): a grasp that timed out dropped block 4
+# 11 cm from the middle area's centre, the perceived poses grounded it on the middle, the plan
+# went on without it, and the evaluation saw no progress for 750 steps (seed 8); block 4, put
+# onto block 5, landed on the table 6 cm beside it, and no plan was found (seeds 1 and 7).
+# Starts (1 cm noise) and the skills' placements lie well within 2.5 cm.
 STRAY_RADIUS_M = 0.025
 
 
@@ -350,25 +351,26 @@ class NSMAgent:
         self._start_operator()
 
     def _replace_stray_block(self) -> bool:
-        """Start putting a block that is off every area back onto its area (see STRAY_RADIUS_M)."""
+        """Start putting a block that is off what it stands on back onto it (see STRAY_RADIUS_M)."""
         config = nearest_configuration(self.positions, self.half, self.model.areas)
         for area, stack in config.items():
-            if len(stack) != 1:  # only a block alone can be lifted straight off
+            if not stack:
                 continue
-            b = stack[0]
+            b = stack[-1]  # only the top of a stack can be lifted straight off
             if b in self._anchors or len(self._estimates.get(b, ())) < self.median_window:
                 continue  # where it was put down or an estimate not yet refreshed: not evidence enough
-            off = float(np.linalg.norm(self.positions[b][:2] - np.asarray(self.model.areas[area]["position"][:2])))
+            support = block_name(stack[-2]) if len(stack) > 1 else area
+            centre = self.positions[stack[-2]][:2] if len(stack) > 1 else np.asarray(self.model.areas[area]["position"][:2])
+            off = float(np.linalg.norm(self.positions[b][:2] - centre))
             if off <= STRAY_RADIUS_M:
                 continue
-            self._event("re-place", f"{block_name(b)} is {100 * off:.1f} cm from the centre of the {area} area, "
-                                    f"the nearest: putting it back onto it")
+            self._event("re-place", f"{block_name(b)} is {100 * off:.1f} cm off {support} (the {area} area's "
+                                    f"stack in the nearest configuration): putting it back onto it")
             self.recoveries += 1  # bounded like the recoveries: a block that keeps landing off ends the episode
             if self.recoveries > self.max_recoveries:
-                raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {block_name(b)} off the "
-                                   f"{area} area")
+                raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {block_name(b)} off {support}")
             self._replacing = True
-            self.moved, self.onto = b, area
+            self.moved, self.onto = b, support
             self.executor.start(SUBSTEPS[0])
             return True
         return False
@@ -464,7 +466,7 @@ class NSMAgent:
             return
         if self._replacing:
             self._replacing = False
-            self._replan(f"put {block_name(self.moved)} back onto the {self.onto} area")
+            self._replan(f"put {block_name(self.moved)} back onto {self.onto}")
             return
         self.step_index += 1
         if not self._rest_of_plan_valid():

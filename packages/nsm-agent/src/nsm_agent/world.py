@@ -146,8 +146,8 @@ def nearest_configuration(positions: Mapping[int, np.ndarray], half_sizes: Mappi
         return config
     distance = np.linalg.norm(xy[:, None, :] - centres[None, :, :], axis=2)
     rows, cols = linear_sum_assignment(distance)
-    assigned = dict(zip(rows.tolist(), cols.tolist(), strict=True))
-    for i, stack in enumerate(stacks):
-        area = names[assigned[i]] if i in assigned else names[int(np.argmin(distance[i]))]
-        config[area].extend(stack)
+    for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
+        config[names[j]].extend(stacks[i])
+    for i in sorted(set(range(len(stacks))) - set(rows.tolist())):  # the others on top, lowest-standing first
+        config[names[int(np.argmin(distance[i]))]].extend(stacks[i])
     return config
