@@ -349,15 +349,41 @@ def test_a_block_between_two_areas_is_planned_from_the_nearest_configuration_and
     assert abs(truth[2][2] - truth[4][2] - half[2] - half[4]) < 0.005, truth
 
 
+def _knock_and_replan(env, agent, obs, block: int, y: float, reason: str) -> dict:
+    """Put ``block`` on the table at (0, ``y``), let the agent look while the arm holds still,
+    then replan; returns the latest observation."""
+    import numpy as np
+
+    from nsm_agent.agent import HOLD
+
+    env.scene.sim.data.set_joint_qpos(env.scene.blocks[block].joints[0],
+                                      np.array([0.0, y, 0.8 + agent.half[block], 1, 0, 0, 0]))
+    env.scene.sim.forward()
+    for _ in range(agent.median_window + 5):
+        agent.act({k: obs[k] for k in KEYS})
+        obs, *_ = env.step(HOLD.copy())
+    agent._replan(reason)
+    return obs
+
+
+def _play_on(env, agent, obs, max_steps: int) -> dict:
+    """Step the agent until the episode ends or ``max_steps``; returns the last step info."""
+    step_info: dict = {}
+    for _ in range(max_steps):
+        obs, _, terminated, truncated, step_info = env.step(agent.act({k: obs[k] for k in KEYS}))
+        if terminated or truncated:
+            break
+    return step_info
+
+
 def test_a_block_knocked_off_its_area_is_put_back_before_the_replan():
     """Block 2 moved 10 cm off the right area (as a timed-out grasp dropped block 4 in a traced
     5-block game): at the next replan the agent first puts it back onto the right area, then
     plans and completes the move onto block 4, which the evaluation counts as a success."""
     import gymnasium as gym
-    import numpy as np
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.agent import HOLD, STRAY_RADIUS_M, NSMAgent
+    from nsm_agent.agent import STRAY_RADIUS_M, NSMAgent
 
     agent = NSMAgent()
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
@@ -365,20 +391,10 @@ def test_a_block_knocked_off_its_area_is_put_back_before_the_replan():
     try:
         obs, info = env.reset(seed=11, options=scene)
         agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
-        right = np.asarray(agent.model.areas["right"]["position"][:2])
-        env.scene.sim.data.set_joint_qpos(env.scene.blocks[2].joints[0],
-                                          np.array([0.0, right[1] - 0.1, 0.8 + agent.half[2], 1, 0, 0, 0]))
-        env.scene.sim.forward()
-        for _ in range(agent.median_window + 5):  # the agent looks while the arm holds still
-            agent.act({k: obs[k] for k in KEYS})
-            obs, *_ = env.step(HOLD.copy())
-        agent._replan("test: block 2 was knocked")
+        right = agent.model.areas["right"]["position"]
+        obs = _knock_and_replan(env, agent, obs, 2, right[1] - 0.1, "test: block 2 was knocked")
         assert (agent._replacing, agent.moved, agent.onto) == (True, 2, "right"), agent.episode_record()
-        step_info: dict = {}
-        for _ in range(1200):
-            obs, _, terminated, truncated, step_info = env.step(agent.act({k: obs[k] for k in KEYS}))
-            if terminated or truncated:
-                break
+        step_info = _play_on(env, agent, obs, 1200)
         placed_back = [p["step"] for p in agent.episode_record()["plans"] if p["reason"].startswith("put block2")]
     finally:
         env.close()
@@ -395,10 +411,9 @@ def test_a_block_that_landed_beside_the_block_it_was_put_onto_is_put_back_onto_i
     stacks for three areas, block 1 goes on top of block 2 in the nearest configuration, and
     the agent first puts it back onto block 2, then completes the move."""
     import gymnasium as gym
-    import numpy as np
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.agent import HOLD, NSMAgent
+    from nsm_agent.agent import NSMAgent
 
     agent = NSMAgent()
     env = gym.make("HanoiRobosuite-v0", n_blocks=4, obs_mode="rgb").unwrapped
@@ -407,20 +422,10 @@ def test_a_block_that_landed_beside_the_block_it_was_put_onto_is_put_back_onto_i
     try:
         obs, info = env.reset(seed=11, options=scene)
         agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
-        right = np.asarray(agent.model.areas["right"]["position"][:2])
-        env.scene.sim.data.set_joint_qpos(env.scene.blocks[1].joints[0],
-                                          np.array([0.0, right[1] - 0.06, 0.8 + agent.half[1], 1, 0, 0, 0]))
-        env.scene.sim.forward()
-        for _ in range(agent.median_window + 5):  # the agent looks while the arm holds still
-            agent.act({k: obs[k] for k in KEYS})
-            obs, *_ = env.step(HOLD.copy())
-        agent._replan("test: block 1 landed beside block 2")
+        right = agent.model.areas["right"]["position"]
+        obs = _knock_and_replan(env, agent, obs, 1, right[1] - 0.06, "test: block 1 landed beside block 2")
         assert (agent._replacing, agent.moved, agent.onto) == (True, 1, "block2"), agent.episode_record()
-        step_info: dict = {}
-        for _ in range(1500):
-            obs, _, terminated, truncated, step_info = env.step(agent.act({k: obs[k] for k in KEYS}))
-            if terminated or truncated:
-                break
+        step_info = _play_on(env, agent, obs, 1500)
     finally:
         env.close()
     record = agent.episode_record()

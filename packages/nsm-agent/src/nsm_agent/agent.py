@@ -315,10 +315,11 @@ class NSMAgent:
     def _problem(self, nearest: bool = False) -> str:
         """The planning problem from the perceived poses, or (``nearest``) from the configuration
         nearest to them (:func:`~nsm_agent.world.nearest_configuration`)."""
-        poses = self._poses()
         if nearest:
             poses = configuration_poses(nearest_configuration(self.positions, self.half, self.model.areas),
                                         self.half, self.model.areas)
+        else:
+            poses = self._poses()
         return self.model.domain.make_problem(self.model.domain.ground_state(poses), self.goal_facts, sorted(poses))
 
     def _replan(self, reason: str, tries: int = 0) -> None:

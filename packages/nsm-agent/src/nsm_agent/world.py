@@ -140,10 +140,10 @@ def nearest_configuration(positions: Mapping[int, np.ndarray], half_sizes: Mappi
     stacks = [sorted(stack, key=lambda b: float(positions[b][2]))
               for stack in _stacks(positions, half_sizes, list(positions), xy_radius, height_overlap)]
     stacks.sort(key=lambda stack: float(positions[stack[0]][2]))  # the lowest-standing first
-    xy = np.array([np.median([np.asarray(positions[b][:2], dtype=np.float64) for b in st], axis=0) for st in stacks])
     config: dict[str, list[int]] = {n: [] for n in names}
     if not stacks:
         return config
+    xy = np.array([np.median([np.asarray(positions[b][:2], dtype=np.float64) for b in st], axis=0) for st in stacks])
     distance = np.linalg.norm(xy[:, None, :] - centres[None, :, :], axis=2)
     rows, cols = linear_sum_assignment(distance)
     for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
