@@ -435,3 +435,33 @@ def test_a_block_that_landed_beside_the_block_it_was_put_onto_is_put_back_onto_i
     replaces = [e["detail"] for e in record["events"] if e["event"] == "re-place"]
     assert replaces and all(d.startswith("block1 is") and "off block2" in d for d in replaces), record
     assert step_info.get("success"), (step_info.get("termination"), record)
+
+
+def test_after_a_recovery_the_replan_waits_for_fresh_estimates_of_every_block():
+    """A recovery with the arm already at the back-off height holds there until every block's
+    median window is full again: the stray check at the replan skips a block seen only once
+    (traced, 5-block seed 8: a block dragged by a timed-out grasp was re-placed one operator late)."""
+    import gymnasium as gym
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import BACK_OFF_STEPS, NSMAgent
+
+    agent = NSMAgent()
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        obs = _start_move(env, agent)
+        agent.table_z = float(obs["state"][2]) - 0.2  # the arm is above the back-off height already
+        agent._estimates[2] = agent._estimates[2][-1:]  # as if just let go of: one fresh estimate
+        agent._recover(obs, "a test recovery")
+        replanned_at = windows = None
+        for t in range(BACK_OFF_STEPS):
+            action = agent.act({k: obs[k] for k in KEYS})
+            if len(agent.episode_record()["plans"]) == 2:
+                replanned_at, windows = t, {b: len(w) for b, w in agent._estimates.items()}
+                break
+            obs, *_ = env.step(action)
+    finally:
+        env.close()
+    assert replanned_at is not None, "no replan after the back-off"
+    assert replanned_at >= agent.median_window - 2, replanned_at
+    assert all(n >= agent.median_window for n in windows.values()), windows

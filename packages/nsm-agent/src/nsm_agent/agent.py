@@ -439,14 +439,17 @@ class NSMAgent:
 
     # -- hand-over between sub-steps -------------------------------------------------------------
     def _back_off(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Recovery: open and rise straight up to the demonstrations' start heights, then replan.
+        """Recovery: open and rise straight up to the demonstrations' start heights, hold there
+        until every block's estimate is fresh (:meth:`_windows_full`, at most REPERCEIVE_STEPS
+        more steps), then replan.
 
         A fixed motion, not a learned skill: after a failed sub-step the arm can be anywhere
         (fingers on a block, below a stack top), where no demonstration starts.
         """
         self._retreat_steps += 1
         dz = self.table_z + BACK_OFF_HEIGHT - float(obs["state"][2])
-        if dz <= 0.01 or self._retreat_steps > BACK_OFF_STEPS:
+        risen = dz <= 0.01 or self._retreat_steps > BACK_OFF_STEPS
+        if risen and (self._windows_full() or self._retreat_steps > BACK_OFF_STEPS + REPERCEIVE_STEPS):
             why, self._retreat_reason = self._retreat_reason, None
             self._replan(why)
             if self.done or self._reperceive is not None:
@@ -454,8 +457,19 @@ class NSMAgent:
             action = self.executor.step(self._features(obs["state"]))
             return HOLD.copy() if action is None else action
         action = HOLD.copy()
-        action[2] = np.clip(12.0 * dz, 0.0, 0.6)
+        if not risen:
+            action[2] = np.clip(12.0 * dz, 0.0, 0.6)
         return action
+
+    def _windows_full(self) -> bool:
+        """Whether every block not kept where it was put has a full median window of fresh estimates.
+
+        After a recovery the moved block's window holds only where the hand last had it:
+        a stray check on that (:meth:`_replace_stray_block`) skips it, and the plan goes on
+        without it. Traced (5-block seed 8): block 4, dragged 10 cm by a grasp that timed
+        out, was re-placed only one operator later.
+        """
+        return all(b in self._anchors or len(self._estimates.get(b, ())) >= self.median_window for b in self.blocks)
 
     def _advance(self, obs: Mapping[str, np.ndarray]) -> None:
         current = self.executor.substep

@@ -82,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("planners", help="list the planners installed here and their searches")
 
     t = sub.add_parser("train", help="train a complete NSM model (domain, perception, skills) from an NSM collection")
-    t.add_argument("--dataset", required=True, type=Path, help="a hanoi-env nsm-50 collection directory")
+    t.add_argument("--dataset", required=True, type=Path, help="a hanoi-env NSM collection directory (preset nsm-50 or nsm-100)")
     t.add_argument("--out", required=True, type=Path, help="model directory to write")
     mode = t.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true", help="continue an interrupted training in --out")

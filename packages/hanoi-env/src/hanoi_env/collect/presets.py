@@ -11,7 +11,7 @@ import random
 from dataclasses import asdict, dataclass
 from itertools import combinations
 
-from hanoi_env.task import Configuration, sample_configuration
+from hanoi_env.task import Configuration, Move, sample_configuration
 
 __all__ = ["PRESETS", "EpisodeSpec", "episode_specs"]
 
@@ -63,6 +63,49 @@ def _nsm_50(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
     return specs
 
 
+LARGE_BLOCK_POOL = (1, 2, 3, 4, 5)
+NSM_100_BASE = 50  # nsm-100 begins with exactly the nsm-50 list of the same seed
+MAX_DRAWS = 200
+
+
+def _large_block_move(subsets: list[tuple[int, ...]], rng: random.Random) -> tuple[Configuration, Move]:
+    """A random configuration of one of ``subsets`` and, in equal shares, a move in it of
+    block 4 or 5, a move onto block 4 or 5, or block 4 onto block 5 (configurations are
+    drawn until one has such a move; any legal move where MAX_DRAWS show none, as with
+    one or two blocks)."""
+    kind = rng.randrange(3)
+    if kind == 2:
+        subsets = [s for s in subsets if {4, 5} <= set(s)] or subsets
+    ids = rng.choice(subsets)
+    wanted = {0: lambda m: m.block >= 4, 1: lambda m: (m.onto or 0) >= 4,
+              2: lambda m: (m.block, m.onto) == (4, 5) or {4, 5} - set(ids)}[kind]
+    for _ in range(MAX_DRAWS):
+        initial = sample_configuration(ids, rng)
+        moves = [m for m in initial.legal_moves() if wanted(m)]
+        if moves:
+            return initial, rng.choice(moves)
+    return initial, rng.choice(list(initial.legal_moves()))
+
+
+def _nsm_100(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
+    """nsm-50's demonstrations, then single moves of and onto the larger blocks, block 5 included.
+
+    The first ``NSM_100_BASE`` episodes are nsm-50's (the same random draws). The rest draw
+    ``n_blocks`` of blocks 1-5 with block 4 or 5 among them, so the purple block 5 is seen in
+    3-block scenes (the 4- and 5-block settings never are), and move block 4 or 5, put a
+    block onto one of them, or put block 4 onto block 5 (:func:`_large_block_move`):
+    nsm-50's uniform choice of a legal move mostly moves blocks 1 and 2, and never puts a
+    block onto block 4.
+    """
+    specs = _nsm_50(min(n, NSM_100_BASE), rng, n_blocks)
+    subsets = [s for s in combinations(LARGE_BLOCK_POOL, n_blocks) if max(s) >= 4]
+    for i in range(len(specs), n):
+        initial, move = _large_block_move(subsets, rng)
+        specs.append(EpisodeSpec(i, "stack", initial.blocks, initial.to_mapping(), initial.apply(move).to_mapping(),
+                                 rng.randrange(2**31)))
+    return specs
+
+
 PRESETS = {
     "vla-300": {"episodes": 300, "build": _vla_300, "node_transitions": False, "labels": False, "complete": False,
                 "video": True, "random_arm_start": False},
@@ -73,6 +116,9 @@ PRESETS = {
     # "random_arm_start": each demonstration starts from a seeded arm position over the areas
     "nsm-50": {"episodes": 50, "build": _nsm_50, "node_transitions": True, "labels": True, "complete": True,
                "video": False, "random_arm_start": True},
+    # nsm-50 plus 50 moves of the larger blocks (block 5 in 3-block scenes): see _nsm_100
+    "nsm-100": {"episodes": 100, "build": _nsm_100, "node_transitions": True, "labels": True, "complete": True,
+                "video": False, "random_arm_start": True},
 }
 
 

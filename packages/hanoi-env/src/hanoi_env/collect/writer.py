@@ -14,7 +14,7 @@ row per control step, fps = the control frequency, 20):
 | ``observation.symbolic_state`` | int64 | (5,) | per block id 1..5: ``area * 8 + height`` or -1 (see ``Configuration.state_vector``) |
 | ``task`` | string | | the current sub-task command, or the single end-to-end prompt |
 
-Presets with training labels (``nsm-50``) add ground truth for perception, one row per
+Presets with training labels (``nsm-50``, ``nsm-100``) add ground truth for perception, one row per
 frame, taken from the simulator at the frame's observation. They are labels for training
 and evaluation, never observations: agents must not read them at run time (they are not
 ``observation.*`` keys, and the environment's ``rgb`` mode has no such data).
