@@ -186,7 +186,7 @@ def test_a_reach_pick_that_stands_still_at_the_block_hands_over_whatever_its_ter
         agent.executor.threshold = 1.01  # a probability never exceeds it: only the stall rule can hand over
         monkeypatch.setattr(agent.executor, "done_probability", lambda features: 0.0)
         steps = 0
-        while steps < agent.substep_timeout:
+        while steps < agent.timeouts["reach_pick"]:
             action = agent.act({k: obs[k] for k in KEYS})
             if agent.executor.substep != "reach_pick":
                 break
@@ -198,7 +198,7 @@ def test_a_reach_pick_that_stands_still_at_the_block_hands_over_whatever_its_ter
     events = agent.episode_record()["events"]
     assert agent.executor.substep == "grasp", events
     assert [e["event"] for e in events] == ["stall"] and "reach_pick" in events[0]["detail"], events
-    assert STALL_STEPS <= steps < agent.substep_timeout and reach < 0.015, (steps, reach)
+    assert STALL_STEPS <= steps < agent.timeouts["reach_pick"] and reach < 0.015, (steps, reach)
 
 
 def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_moved():

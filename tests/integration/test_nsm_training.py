@@ -51,7 +51,11 @@ def test_training_writes_a_complete_model(tiny_model, tiny_collection):
     assert manifest["dataset"]["sha256"] and manifest["config"]["seed"] == 0
     assert manifest["versions"]["nsm-agent"] and manifest["versions"]["torch"]
     assert manifest["skills"]["reach_pick"]["samples"] > 0
+    for substep in ("reach_pick", "grasp", "reach_place", "release"):  # what the agent's timeouts come from
+        lengths = manifest["skills"][substep]
+        assert 0 < lengths["frames_median"] <= lengths["frames_max"] < 400, (substep, lengths)
     model = NSMModel.load(tiny_model)
+    assert model.skills.summary["per_substep"]["grasp"]["frames_max"] == manifest["skills"]["grasp"]["frames_max"]
     assert [a.name for a in model.domain.domain.actions] == ["move"]
     assert sorted(model.skills.policies) == ["grasp", "reach_pick", "reach_place", "release"]
 

@@ -71,3 +71,16 @@ def test_agent_availability_names_the_model_problem(tmp_path):
     assert reason is not None and "no NSM model" in reason and "--agent-opt model=DIR" in reason
     with pytest.raises(ModelError, match="no NSM model"):
         NSMAgent(model=str(tmp_path / "nowhere"))
+
+
+def test_substep_timeouts_come_from_the_longest_demonstration_within_the_cap():
+    pytest.importorskip("torch")
+    pytest.importorskip("diffusers")
+    from nsm_agent.agent import TIMEOUT_FACTOR, TIMEOUT_FLOOR, substep_timeouts
+
+    summary = {"per_substep": {"reach_pick": {"frames_max": 70}, "grasp": {"frames_max": 12},
+                               "reach_place": {"frames_max": 150}, "release": {}}}
+    timeouts = substep_timeouts(summary, cap=200)
+    assert timeouts == {"reach_pick": int(TIMEOUT_FACTOR * 70), "grasp": TIMEOUT_FLOOR, "reach_place": 200,
+                        "release": 200}
+    assert substep_timeouts({}, cap=120) == dict.fromkeys(("reach_pick", "grasp", "reach_place", "release"), 120)

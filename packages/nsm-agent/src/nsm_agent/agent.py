@@ -24,6 +24,7 @@ It sees what a VLA sees: both 256x256 images, ``state`` (8,) and the reset info'
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -103,6 +104,25 @@ SUPPORT_RADIUS_M = 0.05
 STRAY_RADIUS_M = 0.025
 
 
+# A sub-step that runs TIMEOUT_FACTOR times longer than the longest demonstration of it (at
+# least TIMEOUT_FLOOR steps, at most ``substep_timeout``) has failed. Traced (5-block seed 8,
+# one 200-step timeout for every sub-step): a grasp of block 4 that demonstrations end in
+# 20-40 frames pushed it 10 cm across the table before it timed out.
+TIMEOUT_FACTOR = 2.0
+TIMEOUT_FLOOR = 40
+
+
+def substep_timeouts(skills_summary: Mapping[str, Any], cap: int) -> dict[str, int]:
+    """Each sub-step's timeout from the demonstrations' longest (``frames_max`` in the skills'
+    training summary); ``cap`` for all where the model does not record it (trained before)."""
+    per_substep = skills_summary.get("per_substep", {})
+    timeouts = {}
+    for substep in SUBSTEPS:
+        longest = per_substep.get(substep, {}).get("frames_max")
+        timeouts[substep] = cap if longest is None else min(cap, max(TIMEOUT_FLOOR, math.ceil(TIMEOUT_FACTOR * longest)))
+    return timeouts
+
+
 class AgentFailure(RuntimeError):
     """The episode cannot go on (its message is the reason the harness records)."""
 
@@ -117,7 +137,9 @@ class NSMAgent:
     Options (``hanoi-bench run --agent nsm --agent-opt KEY=VALUE``): ``model`` (a model
     directory; default ``$NSM_AGENT_MODEL`` or the shipped one), ``planner`` (``auto``,
     ``fast-downward``, ``pyperplan``, ``metric-ff``), ``seed``, ``substep_timeout`` (control
-    steps before a sub-step counts as failed), ``max_recoveries`` (replans and retries per
+    steps before a sub-step counts as failed, at most: models that record how long the
+    demonstrations of each sub-step took get TIMEOUT_FACTOR times the longest, see
+    :func:`substep_timeouts`), ``max_recoveries`` (replans and retries per
     episode before it gives up), ``median_window`` (frames in each block's position median),
     ``occlusion_radius`` (metres: a block the agent does not hold keeps its estimate while the
     grip site is this close to it; 0 turns it off).
@@ -149,6 +171,7 @@ class NSMAgent:
         self.planner = planner
         self.seed = seed
         self.substep_timeout = substep_timeout
+        self.timeouts = substep_timeouts(self.model.skills.summary, substep_timeout)
         self.max_recoveries = max_recoveries
         self.executor = SkillExecutor(self.model.skills, seed)
         self.table_z = float(np.mean([a["position"][2] for a in self.model.areas.values()]))
@@ -217,8 +240,9 @@ class NSMAgent:
             if self._retreat_reason is not None:
                 return self._back_off(observation)
             action = self.executor.step(self._features(observation["state"]))
-        if self.executor.steps > self.substep_timeout:
-            self._recover(observation, f"{self.executor.substep} did not terminate in {self.substep_timeout} steps")
+        timeout = self.timeouts[self.executor.substep]
+        if self.executor.steps > timeout:
+            self._recover(observation, f"{self.executor.substep} did not terminate in {timeout} steps")
             return HOLD.copy()
         empty = self._empty_grasp(observation["state"])
         if empty is not None:

@@ -259,7 +259,12 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
     import numpy as np
     from tqdm import tqdm
 
-    from nsm_agent.skills.demonstrations import SUBSTEPS, load_demonstrations, mirrored
+    from nsm_agent.skills.demonstrations import (
+        SUBSTEPS,
+        load_demonstrations,
+        mirrored,
+        segment_length_summary,
+    )
     from nsm_agent.skills.diffusion import DiffusionConfig
     from nsm_agent.skills.features import FEATURE_NAMES
     from nsm_agent.skills.training import (
@@ -316,6 +321,7 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
             "termination_frames": len(X), "termination_positives": int(y.sum()),
             "loss_first_50": float(sum(losses[:50]) / min(50, len(losses))),
             "loss_last_50": float(sum(losses[-50:]) / min(50, len(losses))),
+            **segment_length_summary(demos, substep),
         }
         _write_json(out / MANIFEST, manifest)
     library = _assemble(parts, SUBSTEPS)

@@ -30,7 +30,8 @@ import numpy as np
 from nsm_agent.skills.features import skill_features_batch
 from nsm_agent.world import Poses, area_poses_from_node_file, block_name, object_poses, top_of
 
-__all__ = ["SUBSTEPS", "Demonstration", "DemonstrationSet", "load_demonstrations", "mirrored", "segment_boundaries"]
+__all__ = ["SUBSTEPS", "Demonstration", "DemonstrationSet", "load_demonstrations", "mirrored", "segment_boundaries",
+           "segment_length_summary"]
 
 SUBSTEPS: tuple[str, ...] = ("reach_pick", "grasp", "reach_place", "release")
 _EXPECTED = ((0, -1.0), (0, 1.0), (1, 1.0), (1, -1.0))  # (sub-task, gripper sign) per sub-step
@@ -81,6 +82,15 @@ def mirrored(demo: Demonstration) -> Demonstration:
         features[:, FEATURE_NAMES.index(name)] *= -1.0
     return Demonstration(demo.episode, demo.step, demo.moved, demo.onto, features, demo.actions * _MIRROR_ACTION,
                          dict(demo.segments))
+
+
+def segment_length_summary(demos: DemonstrationSet, substep: str) -> dict[str, int]:
+    """Frames the demonstrations spent in ``substep``: ``frames_median`` and ``frames_max``
+    (the agent's per-sub-step timeouts are set from them; see ``NSMAgent``)."""
+    lengths = [d.segments[substep][1] - d.segments[substep][0] for d in demos.demonstrations if substep in d.segments]
+    if not lengths:
+        return {}
+    return {"frames_median": int(np.median(lengths)), "frames_max": int(max(lengths))}
 
 
 def segment_boundaries(subtask: np.ndarray, gripper: np.ndarray) -> list[tuple[tuple[int, float], int, int]]:
