@@ -47,7 +47,7 @@ TESTS_energy-meter := tests/energy_meter
 NEEDS_TORCH := hanoi-env nsm-agent
 
 # The NSM model shipped inside nsm-agent, and the collection it is trained on.
-NSM_DATA := data/nsm-50
+NSM_DATA := data/nsm-100
 NSM_MODEL := packages/nsm-agent/src/nsm_agent/models/default
 
 .PHONY: help setup test test-slow lint demo bench reproduce train clean $(addprefix test-,$(PACKAGES))
@@ -60,7 +60,7 @@ help:
 	@echo "make test-<pkg>     one package alone in its own fresh venv: $(PACKAGES)"
 	@echo "make lint           ruff"
 	@echo "make bench          the benchmarks under bench/"
-	@echo "make train          collect nsm-50 (resumable) and train the NSM model shipped in nsm-agent"
+	@echo "make train          collect nsm-100 (resumable) and train the NSM model shipped in nsm-agent"
 	@echo "make reproduce      the full protocol (all settings, 50 episodes, all installed agents) -> docs/RESULTS.md"
 
 $(BIN)/python:
@@ -107,7 +107,7 @@ reproduce: setup
 	$(BIN)/hanoi-bench reproduce --out docs/RESULTS.md --results docs/results
 
 train: setup
-	$(BIN)/hanoi-env collect --preset nsm-50 --out $(NSM_DATA) --resume
+	$(BIN)/hanoi-env collect --preset nsm-100 --out $(NSM_DATA) --resume
 	$(BIN)/nsm-agent train --dataset $(NSM_DATA) --out $(NSM_MODEL) --overwrite
 
 bench: setup
