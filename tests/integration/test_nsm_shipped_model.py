@@ -14,6 +14,11 @@ KEYS = ("agentview_image", "wrist_image", "state")
 def _play(env, agent, seed: int, options: dict, max_steps: int) -> dict:
     obs, info = env.reset(seed=seed, options=options)
     agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": seed})
+    return _play_on(env, agent, obs, max_steps)
+
+
+def _play_on(env, agent, obs, max_steps: int) -> dict:
+    """Step the agent until the episode ends or ``max_steps``; returns the last step info."""
     step_info: dict = {}
     for _ in range(max_steps):
         obs, _, terminated, truncated, step_info = env.step(agent.act({k: obs[k] for k in KEYS}))
@@ -364,16 +369,6 @@ def _knock_and_replan(env, agent, obs, block: int, y: float, reason: str) -> dic
         obs, *_ = env.step(HOLD.copy())
     agent._replan(reason)
     return obs
-
-
-def _play_on(env, agent, obs, max_steps: int) -> dict:
-    """Step the agent until the episode ends or ``max_steps``; returns the last step info."""
-    step_info: dict = {}
-    for _ in range(max_steps):
-        obs, _, terminated, truncated, step_info = env.step(agent.act({k: obs[k] for k in KEYS}))
-        if terminated or truncated:
-            break
-    return step_info
 
 
 def test_a_block_knocked_off_its_area_is_put_back_before_the_replan():
