@@ -44,7 +44,9 @@ def main() -> None:
         return
 
     ds = NSMDataset(args.dataset)
-    X, Y, _ = dataset_samples(ds, tqdm(range(len(ds)), desc="perception data", unit="ep"))
+    load = os.getloadavg()[0]
+    X, Y, meta = dataset_samples(ds, tqdm(range(len(ds)), desc="perception data", unit="ep"))
+    trained_ids = sorted({int(m[0]) for m in meta})
     model = BlockPerception().fit(X, Y)
     node_file = args.dataset / "node_transitions.json"
     learned = learn_domain(node_file)
@@ -85,10 +87,11 @@ def main() -> None:
     table += [f"| {n} | {m} | {ok} ({100 * ok / m:.1f} %) | {med:.1f} | {p95:.1f} |" for n, m, ok, med, p95 in rows]
     text = (
         f"### NSM perception + grounding of start states ({dt.date.today().isoformat()})\n\n"
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores; load average at the start {os.getloadavg()[0]:.1f}. "
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores; load average at the start {load:.1f}. "
         f"Command: `python bench/perception_grounding.py --dataset {args.dataset} --states {args.states} --write`. "
-        "Perception trained on all 50 episodes of the 3-block collection; random valid starts, 1 cm noise, seeds "
-        f"{args.seed}+1000n+k; 4- and 5-block scenes (and the purple block 5) never appear in training. Target >= 99 %.\n\n"
+        f"Perception trained on all {len(ds)} episodes of `{args.dataset}` (3-block scenes; blocks "
+        f"{', '.join(map(str, trained_ids))} appear in them); random valid starts, 1 cm noise, seeds "
+        f"{args.seed}+1000n+k; 4- and 5-block scenes never appear in training. Target >= 99 %.\n\n"
         + "\n".join(table) + "\n"
         + (f"\nFailures: {json.dumps(failures[:10])}\n" if failures else "")
     )
