@@ -40,8 +40,7 @@ def main() -> None:
 
     import hanoi_env  # noqa: F401
     from nsm_agent.model import NSMModel
-    from nsm_agent.perception.features import block_features, column_context
-    from nsm_agent.perception.model import _frame_blobs
+    from nsm_agent.perception.model import frame_features
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", default=None, help="model directory (default: the shipped one)")
@@ -62,25 +61,22 @@ def main() -> None:
                        position_noise_std=args.noise).unwrapped
         for k in tqdm(range(args.states), desc=f"{n} blocks", unit="state"):
             obs, info = env.reset(seed=args.seed + 1000 * n + k)
-            blocks = info["blocks"]
-            blobs = _frame_blobs(obs["agentview_image"], obs["wrist_image"], [b["colour"] for b in blocks])
-            columns = column_context({b["id"]: blobs[b["colour"]][0] for b in blocks},
-                                     {b["id"]: b["half_size"] for b in blocks})
+            ids, X = frame_features(obs["agentview_image"], obs["wrist_image"], obs["state"], info["blocks"])
             truth = env._world_view().block_pos  # privileged: this is a measurement, not an agent
-            for b in blocks:
-                agent_blob, wrist_blob = blobs[b["colour"]]
-                if agent_blob is None:
+            if not len(X):
+                continue
+            estimate, prior = perception.predict(X), perception.prior.transform(X)
+            for row, (bid, cameras) in enumerate((bid, cameras) for bid, cameras in ids if cameras):
+                if "agentview" not in cameras:
                     continue
-                X = np.array([block_features(agent_blob, wrist_blob, obs["state"], b["half_size"], 256,
-                                             columns[b["id"]])])
-                t = np.asarray(truth[b["id"]])
+                t = np.asarray(truth[bid])
                 area = min(areas, key=lambda a: np.linalg.norm(areas[a] - t[:2]))
-                e = perception.predict(X)[0] - t
+                e = estimate[row] - t
                 offset.append(np.linalg.norm(t[:2] - areas[area]))
                 err.append(np.linalg.norm(e))
                 err_x.append(e[0])
                 err_y.append(e[1])
-                prior_err.append(np.linalg.norm(perception.prior.transform(X)[0] - t))
+                prior_err.append(np.linalg.norm(prior[row] - t))
         env.close()
     offset, err, err_x, err_y, prior_err = (np.array(v) * 1000 for v in (offset, err, err_x, err_y, prior_err))
     rows = ["| xy distance from the area centre (mm) | blocks | median error (mm) | 95th percentile | max | "

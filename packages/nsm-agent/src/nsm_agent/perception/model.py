@@ -29,7 +29,8 @@ from nsm_agent.perception.features import FEATURE_NAMES, block_features, column_
 from nsm_agent.perception.geometry import GeometricPrior
 from nsm_agent.perception.segmentation import find_blob, hsv
 
-__all__ = ["BlockPerception", "ModelFileError", "PerceivedBlock", "dataset_samples", "episode_samples"]
+__all__ = ["BlockPerception", "ModelFileError", "PerceivedBlock", "dataset_samples", "episode_samples",
+           "frame_features"]
 
 HGB_PARAMS = {"max_iter": 500, "max_depth": 8, "learning_rate": 0.05}
 SMALL_BATCH = 64  # rows up to which prediction runs single-threaded
@@ -87,6 +88,26 @@ def dataset_samples(dataset: NSMDataset, episodes: Iterable[int] | None = None):
     return np.concatenate(Xs), np.concatenate(Ys), meta
 
 
+
+def frame_features(agent_rgb: np.ndarray, wrist_rgb: np.ndarray, state: np.ndarray,
+                   blocks: Iterable[Mapping[str, Any]]) -> tuple[list[tuple[int, tuple[str, ...]]], np.ndarray]:
+    """One frame's regressor inputs: ``(id, cameras that see it)`` per block, in ``blocks``' order,
+    and the feature rows of the blocks some camera sees (in the same order)."""
+    blocks = list(blocks)
+    blobs = _frame_blobs(agent_rgb, wrist_rgb, [b["colour"] for b in blocks])
+    columns = column_context({int(b["id"]): blobs[b["colour"]][0] for b in blocks},
+                             {int(b["id"]): float(b["half_size"]) for b in blocks})
+    ids, rows = [], []
+    for b in blocks:
+        agent, wrist = blobs[b["colour"]]
+        seen = tuple(n for n, blob in (("agentview", agent), ("wrist", wrist)) if blob is not None)
+        ids.append((int(b["id"]), seen))
+        if seen:
+            rows.append(block_features(agent, wrist, state, float(b["half_size"]), agent_rgb.shape[0],
+                                       columns[int(b["id"])]))
+    return ids, np.array(rows)
+
+
 @dataclass
 class BlockPerception:
     """Per-axis gradient-boosted regressors from blob features to block centres."""
@@ -136,24 +157,9 @@ class BlockPerception:
     def perceive(self, agent_rgb: np.ndarray, wrist_rgb: np.ndarray, state: np.ndarray,
                  blocks: Iterable[Mapping[str, Any]]) -> dict[int, PerceivedBlock]:
         """Positions of ``blocks`` (the reset info's entries: id, colour, half_size) in one frame."""
-        blocks = list(blocks)
-        blobs = _frame_blobs(agent_rgb, wrist_rgb, [b["colour"] for b in blocks])
-        columns = column_context({int(b["id"]): blobs[b["colour"]][0] for b in blocks},
-                                 {int(b["id"]): float(b["half_size"]) for b in blocks})
-        rows, ids, out = [], [], {}
-        size = agent_rgb.shape[0]
-        for b in blocks:
-            agent, wrist = blobs[b["colour"]]
-            seen = tuple(n for n, blob in (("agentview", agent), ("wrist", wrist)) if blob is not None)
-            if not seen:
-                out[int(b["id"])] = PerceivedBlock(int(b["id"]), None, ())
-                continue
-            rows.append(block_features(agent, wrist, state, float(b["half_size"]), size, columns[int(b["id"])]))
-            ids.append((int(b["id"]), seen))
-        if rows:
-            for (bid, seen), pos in zip(ids, self.predict(np.array(rows)), strict=True):
-                out[bid] = PerceivedBlock(bid, pos, seen)
-        return out
+        ids, X = frame_features(agent_rgb, wrist_rgb, state, blocks)
+        positions = iter(self.predict(X)) if len(X) else iter(())
+        return {bid: PerceivedBlock(bid, next(positions) if seen else None, seen) for bid, seen in ids}
 
     # -- files -------------------------------------------------------------------------------
     def save(self, directory: str | Path) -> None:
