@@ -174,13 +174,13 @@ def test_a_held_block_follows_the_grip_site():
 
 def test_a_reach_pick_that_stands_still_at_the_block_hands_over_whatever_its_termination_says(monkeypatch):
     """With its termination at zero, a reach that has arrived at the block and stands still
-    hands over to the grasp after STALL_STEPS steps, not after the 200-step timeout; the
+    hands over to the grasp after at most STALL_STEPS steps, not after the 200-step timeout; the
     other sub-steps still need their termination to be likely (releasing mid-air drops)."""
     import gymnasium as gym
     import numpy as np
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.agent import STALL_DONE_PROBABILITY, STALL_STEPS, NSMAgent
+    from nsm_agent.agent import REACH_ARRIVED_STALL_STEPS, STALL_DONE_PROBABILITY, NSMAgent
 
     assert STALL_DONE_PROBABILITY["reach_pick"] == 0.0
     assert min(v for k, v in STALL_DONE_PROBABILITY.items() if k != "reach_pick") > 0.1
@@ -203,7 +203,7 @@ def test_a_reach_pick_that_stands_still_at_the_block_hands_over_whatever_its_ter
     events = agent.episode_record()["events"]
     assert agent.executor.substep == "grasp", events
     assert [e["event"] for e in events] == ["stall"] and "reach_pick" in events[0]["detail"], events
-    assert STALL_STEPS <= steps < agent.timeouts["reach_pick"] and reach < 0.015, (steps, reach)
+    assert REACH_ARRIVED_STALL_STEPS <= steps < agent.timeouts["reach_pick"] and reach < 0.015, (steps, reach)
 
 
 def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_moved():
@@ -460,3 +460,37 @@ def test_after_a_recovery_the_replan_waits_for_fresh_estimates_of_every_block():
     assert replanned_at is not None, "no replan after the back-off"
     assert replanned_at >= agent.median_window - 2, replanned_at
     assert all(n >= agent.median_window for n in windows.values()), windows
+
+
+def test_a_grasp_that_missed_a_block_perceived_off_is_retried_aimed_along_the_viewing_direction(monkeypatch):
+    """A stack perceived 25 mm off towards the agentview camera (as 5-block seeds 10 and 38 saw a
+    tower off the area centre): the first grasp closes beside block 2, the retry aims half a
+    block farther along the viewing direction, holds it, and the move completes."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import NSMAgent
+    from nsm_agent.perception.model import PerceivedBlock
+
+    agent = NSMAgent()
+    bias = np.r_[-0.025 * agent.viewing_direction, 0.0]
+    perceive = agent.model.perception.perceive
+
+    def biased(*args, **kwargs):
+        out = perceive(*args, **kwargs)
+        return {b: PerceivedBlock(b, p.position + bias, p.seen_by) if b in (2, 3) and p.found else p
+                for b, p in out.items()}
+
+    monkeypatch.setattr(agent.model.perception, "perceive", biased)
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        obs = _start_move(env, agent)
+        info = _play_on(env, agent, obs, max_steps=1200)
+    finally:
+        env.close()
+    events = agent.episode_record()["events"]
+    kinds = [e["event"] for e in events]
+    assert info.get("success"), (info.get("termination"), events)
+    assert kinds[:2] == ["recover", "grasp-search"] and "grasp of block2" in events[0]["detail"], events
+    assert "+22 mm" in events[1]["detail"], events  # half of block 2's 45 mm, away from the camera

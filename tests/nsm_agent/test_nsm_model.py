@@ -84,3 +84,24 @@ def test_substep_timeouts_come_from_the_longest_demonstration_within_the_cap():
     assert timeouts == {"reach_pick": int(TIMEOUT_FACTOR * 70), "grasp": TIMEOUT_FLOOR, "reach_place": 200,
                         "release": 200}
     assert substep_timeouts({}, cap=120) == dict.fromkeys(("reach_pick", "grasp", "reach_place", "release"), 120)
+
+
+@pytest.mark.parametrize("scale", [1.0, -3.0])  # a projection matrix is defined up to scale, sign included
+def test_the_horizontal_viewing_direction_of_a_camera_matrix(scale):
+    pytest.importorskip("torch")
+    pytest.importorskip("diffusers")
+    import numpy as np
+
+    from nsm_agent.agent import horizontal_viewing_direction
+
+    # a camera at (1.0, 0.3, 1.5) looking down at (0, 0, 0.8) (robosuite's agentview faces -x like this)
+    centre, target = np.array([1.0, 0.3, 1.5]), np.array([0.0, 0.0, 0.8])
+    forward = (target - centre) / np.linalg.norm(target - centre)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    R = np.stack([right, down, forward])  # camera axes x (right), y (down), z (optical axis) as rows
+    K = np.array([[300.0, 0.0, 128.0], [0.0, 300.0, 128.0], [0.0, 0.0, 1.0]])
+    P = scale * K @ np.c_[R, -R @ centre]
+    expected = (target - centre)[:2] / np.linalg.norm((target - centre)[:2])
+    np.testing.assert_allclose(horizontal_viewing_direction(P), expected, atol=1e-12)

@@ -73,8 +73,17 @@ HOLD_MARGIN = 0.006
 # aperture anyway (a miss is recovered at once). Traced: 3-block seeds 6 and 14 of the
 # acceptance run stood at the block with the termination at 0.05-0.1 and timed out three
 # times in a row; handing over, both finish. Releasing mid-air drops a block, so the other
-# sub-steps keep the threshold.
+# sub-steps keep the threshold. A reach-pick that has arrived (grip site within
+# REACH_ARRIVED_M of where it aims: the block centre, see GRASP_SEARCH) hands over after
+# REACH_ARRIVED_STALL_STEPS still steps: in the 50 5-block games of the acceptance run 187
+# reach-picks stood still the full 25 steps before handing over (1-9 a game), and the three
+# games that ran out of steps stopped at 61 of 62 sub-tasks with 5-9 such waits each. Not
+# arrived, it waits the full STALL_STEPS: reaches also pause 10-20 steps on the way (a trial
+# that handed over after any 10 still steps closed the fingers in mid-air 8 times in one
+# 5-block game).
 STALL_STEPS = 25
+REACH_ARRIVED_STALL_STEPS = 10
+REACH_ARRIVED_M = 0.015
 STALL_MOTION_M = 0.002
 STALL_DONE_PROBABILITY = {"reach_pick": 0.0, "grasp": 0.15, "reach_place": 0.15, "release": 0.15}
 # A block the agent put down stays where it let go of it (the grip site plus the grasp
@@ -104,6 +113,20 @@ SUPPORT_RADIUS_M = 0.05
 STRAY_RADIUS_M = 0.025
 
 
+# A grasp whose fingers closed on less than the block's width (or on nothing) missed a block
+# that perception puts where it is not; retried at the same estimate it misses the same way
+# (every such grasp failure in the shipped model's acceptance runs: 5-block seeds 10 and 38
+# closed on block 1's edge 8 times each, 4-block random seeds 33 and 46, 5-block seeds 17 and
+# 45, none ever followed by a grasp that held). The n-th retry of a block aims
+# GRASP_SEARCH[n % len] of its half size off the estimate along the agentview camera's
+# horizontal viewing direction (its optical axis, from the learned camera model: see
+# horizontal_viewing_direction), the direction a single static camera resolves worst (5-block
+# seeds 10 and 38: every block of a tower 23 mm off the area centre along it was perceived
+# 13-32 mm off along it, and 0-5 mm across it). A grasp that holds after a shifted aim moves
+# the block's estimate, and those of the blocks beneath it (one stack), by the same shift.
+GRASP_SEARCH = (0.0, 1.0, -1.0, 2.0, -2.0)
+
+
 # A sub-step that runs TIMEOUT_FACTOR times longer than the longest demonstration of it (at
 # least TIMEOUT_FLOOR steps, at most ``substep_timeout``) has failed. Traced (5-block seed 8,
 # one 200-step timeout for every sub-step): a grasp of block 4 that demonstrations end in
@@ -121,6 +144,14 @@ def substep_timeouts(skills_summary: Mapping[str, Any], cap: int) -> dict[str, i
         longest = per_substep.get(substep, {}).get("frames_max")
         timeouts[substep] = cap if longest is None else min(cap, max(TIMEOUT_FLOOR, math.ceil(TIMEOUT_FACTOR * longest)))
     return timeouts
+
+
+def horizontal_viewing_direction(projection: np.ndarray) -> np.ndarray:
+    """Unit xy vector of a 3x4 camera matrix's optical axis (``P = K [R | t]``: its third row's
+    first three entries, signed by ``det(P[:, :3])``, point from the camera into the scene)."""
+    P = np.asarray(projection, dtype=np.float64)
+    axis = np.sign(np.linalg.det(P[:, :3])) * P[2, :3]
+    return axis[:2] / np.linalg.norm(axis[:2])
 
 
 class AgentFailure(RuntimeError):
@@ -175,6 +206,8 @@ class NSMAgent:
         self.max_recoveries = max_recoveries
         self.executor = SkillExecutor(self.model.skills, seed)
         self.table_z = float(np.mean([a["position"][2] for a in self.model.areas.values()]))
+        # the learned agentview camera's (-x here: the camera faces the robot across the table)
+        self.viewing_direction = horizontal_viewing_direction(self.model.perception.prior.projection)
         self._record: dict[str, Any] = {}
 
     @staticmethod
@@ -200,6 +233,8 @@ class NSMAgent:
         self._grip_offset: np.ndarray | None = None  # held block centre minus grip site
         self._anchors: dict[int, np.ndarray] = {}  # blocks put down, or under a lifted one: kept there
         self._handled: set[int] = set()  # blocks the agent has had in its fingers
+        self._misses: dict[int, int] = {}  # grasps of a block in a row that did not hold it
+        self._aim_shift = np.zeros(3)  # where the reach and grasp aim off the moved block's estimate
         self._doubts: dict[int, int] = {}  # frames in a row seen far from there
         self._motion: list[np.ndarray] = []  # grip site and aperture in the current sub-step
         self._motion_started = -1  # agent step at which that sub-step started
@@ -283,8 +318,11 @@ class NSMAgent:
         if self._moved_may_be_held() and self.moved in self.positions and self._fingers_on_moved(obs["state"]):
             held = self.moved
             if self._grip_offset is None:  # the estimate kept from before the hand came close
+                shift, self._aim_shift = self._aim_shift, np.zeros(3)
+                self._anchor_supports(held, shift)
+                self.positions[held] = self.positions[held] + shift
                 self._grip_offset = self.positions[held] - eef
-                self._anchor_supports(held)
+                self._misses.pop(held, None)
             self.positions[held] = eef + self._grip_offset
             self._estimates[held] = [self.positions[held]]
             self._anchors.pop(held, None)
@@ -321,12 +359,14 @@ class NSMAgent:
                 names = ", ".join(f"block {b} ({self.blocks[b]['colour']})" for b in lost)
                 raise PerceptionError(f"perception cannot find {names} in either camera")
 
-    def _anchor_supports(self, lifted: int) -> None:
-        """Keep the blocks under ``lifted`` where they are now (see SUPPORT_RADIUS_M)."""
+    def _anchor_supports(self, lifted: int, shift: np.ndarray) -> None:
+        """Keep the blocks under ``lifted`` where they are now (see SUPPORT_RADIUS_M), moved by
+        ``shift`` (the aim that found ``lifted`` off its estimate: see GRASP_SEARCH)."""
         top = self.positions[lifted]
         for b, p in self.positions.items():
             if b != lifted and p[2] < top[2] and np.linalg.norm(p[:2] - top[:2]) < SUPPORT_RADIUS_M:
-                self._anchors[b] = p.copy()
+                self._anchors[b] = p + shift
+                self.positions[b] = self._anchors[b].copy()
                 self._doubts[b] = 0
 
     def _moved_may_be_held(self) -> bool:
@@ -396,7 +436,7 @@ class NSMAgent:
                 raise AgentFailure(f"gave up after {self.max_recoveries} recoveries; last: {block_name(b)} off {support}")
             self._replacing = True
             self.moved, self.onto = b, support
-            self.executor.start(SUBSTEPS[0])
+            self._start_reach()
             return True
         return False
 
@@ -429,6 +469,16 @@ class NSMAgent:
             raise AgentFailure(f"the learned action {roles.action} has no moved/onto roles to execute")
         self.moved = int(roles.moved.removeprefix("block"))
         self.onto = roles.onto
+        self._start_reach()
+
+    def _start_reach(self) -> None:
+        """Start the reach-pick of the moved block, aimed where the grasp search says (GRASP_SEARCH)."""
+        tries = self._misses.get(self.moved, 0)
+        step = GRASP_SEARCH[tries % len(GRASP_SEARCH)] * self.half[self.moved]
+        self._aim_shift = np.r_[step * self.viewing_direction, 0.0]
+        if step:
+            self._event("grasp-search", f"{block_name(self.moved)} missed {tries} time(s) in a row at its estimate: "
+                                        f"aiming {1000 * step:+.0f} mm along the agentview viewing direction")
         self.executor.start(SUBSTEPS[0])
 
     def _onto_top(self) -> np.ndarray:
@@ -440,6 +490,8 @@ class NSMAgent:
 
     def _features(self, state: np.ndarray) -> np.ndarray:
         moved = self.positions[self.moved]
+        if self._grip_offset is None and self.executor.substep in ("reach_pick", "grasp"):
+            moved = moved + self._aim_shift
         onto_top = self._onto_top()
         others = [self.positions[b][2] + self.half[b] for b in self.positions if b != self.moved]
         return skill_features(np.asarray(state, dtype=np.float64), moved, self.half[self.moved], onto_top, others,
@@ -534,12 +586,19 @@ class NSMAgent:
             self._motion_started, self._motion = started, []
         self._motion.append(np.r_[np.asarray(state[:3], dtype=np.float64), float(state[6] - state[7])])
         del self._motion[:-STALL_STEPS]
-        if len(self._motion) < STALL_STEPS or np.ptp(np.array(self._motion), axis=0).max() >= STALL_MOTION_M:
+        window, where = STALL_STEPS, ""
+        if self.executor.substep == "reach_pick":
+            off = float(np.linalg.norm(np.asarray(state[:3], dtype=np.float64)
+                                       - (self.positions[self.moved] + self._aim_shift)))
+            window = REACH_ARRIVED_STALL_STEPS if off < REACH_ARRIVED_M else STALL_STEPS
+            where = f", {1000 * off:.0f} mm from its aim"
+        motion = self._motion[-window:]
+        if len(motion) < window or np.ptp(np.array(motion), axis=0).max() >= STALL_MOTION_M:
             return False
         p = self.executor.done_probability(features)
         if p < STALL_DONE_PROBABILITY[self.executor.substep]:
             return False
-        self._event("stall", f"{self.executor.substep} stood still {STALL_STEPS} steps with its termination "
+        self._event("stall", f"{self.executor.substep} stood still {window} steps{where} with its termination "
                              f"at {p:.2f}: handed over")
         return True
 
@@ -572,6 +631,9 @@ class NSMAgent:
     def _recover(self, obs: Mapping[str, np.ndarray], why: str) -> None:
         """A failed sub-step: back off (open, rise; :meth:`_back_off`), then replan from what is seen."""
         self._event("recover", why)
+        if why.startswith("grasp of"):  # the fingers closed on less than the block (see GRASP_SEARCH)
+            self._misses[self.moved] = self._misses.get(self.moved, 0) + 1
+        self._aim_shift = np.zeros(3)
         self._anchors.pop(self.moved, None)  # the failed sub-step may have moved it: look again
         self._replacing = False  # a re-place that failed is looked at again at the replan
         self.recoveries += 1

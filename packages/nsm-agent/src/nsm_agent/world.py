@@ -129,9 +129,14 @@ def nearest_configuration(positions: Mapping[int, np.ndarray], half_sizes: Mappi
     Blocks are grouped into stacks as :func:`align_stacks` links them, ordered by height;
     the stacks go to distinct areas at the least total distance from their median xy to the
     areas' centres (scipy's ``linear_sum_assignment``); stacks beyond the number of areas
-    go on top of the area nearest them. Every perceived scene maps to some configuration,
-    also one the demonstrations never showed (a block dropped on the table between two
-    areas), which the learned grounding of the raw poses may leave without a support.
+    go on top of the area nearest them. Each area's blocks are then ordered by size, the
+    largest at the bottom (heights break ties): the only order a Hanoi state can have, so a
+    plan exists from every configuration this returns. Traced (5-block seeds 17 and 45 of the
+    acceptance run): ordered by perceived height, block 4 went on top of block 1 or block 2
+    (seed 45's true stack was [4, 3, 2]), and nothing was plannable. Every perceived scene
+    maps to some configuration, also one the demonstrations never showed (a block dropped on
+    the table between two areas), which the learned grounding of the raw poses may leave
+    without a support.
     """
     from scipy.optimize import linear_sum_assignment
 
@@ -150,4 +155,4 @@ def nearest_configuration(positions: Mapping[int, np.ndarray], half_sizes: Mappi
         config[names[j]].extend(stacks[i])
     for i in sorted(set(range(len(stacks))) - set(rows.tolist())):  # the others on top, lowest-standing first
         config[names[int(np.argmin(distance[i]))]].extend(stacks[i])
-    return config
+    return {n: sorted(ids, key=lambda b: (-float(half_sizes[b]), float(positions[b][2]))) for n, ids in config.items()}
