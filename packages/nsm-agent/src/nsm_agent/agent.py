@@ -7,7 +7,8 @@ executed as four diffusion sub-policies (reach-pick, grasp, reach-place, release
 learned terminations hand over to the next. After a grasp it checks that the block came
 along, and while it carries one that the fingers did not close on nothing; a failed grasp
 or a sub-step that does not terminate in time is recovered by backing off (open, rise straight up: a fixed motion, not a skill) and planning again
-from what it then sees. After each operator it re-perceives, checks
+from what it then sees; a grasp that missed is retried aimed off the estimate along the
+agentview camera's viewing direction (GRASP_SEARCH), never at the same estimate again. After each operator it re-perceives, checks
 that the rest of the plan still reaches the goal from the perceived state, and replans
 from perception when it does not (a dropped or pushed block). The plan and every replan
 are in :meth:`NSMAgent.episode_record`, which the harness stores in the episode row.
