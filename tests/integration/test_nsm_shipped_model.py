@@ -494,3 +494,38 @@ def test_a_grasp_that_missed_a_block_perceived_off_is_retried_aimed_along_the_vi
     assert info.get("success"), (info.get("termination"), events)
     assert kinds[:2] == ["recover", "grasp-search"] and "grasp of block2" in events[0]["detail"], events
     assert "+22 mm" in events[1]["detail"], events  # half of block 2's 45 mm, away from the camera
+
+
+def test_a_grasp_search_that_misses_twice_aims_the_other_way(monkeypatch):
+    """A stack perceived 35 mm off away from the agentview camera: the grasp at the estimate and
+    the retry half a block farther away both miss (the fingers pass block 2's width on their way
+    closed, which must not end the search), the next retry aims half a block the other way,
+    holds it 13 mm off, and the move completes (the agent of e29f301 aimed +22 mm at every retry
+    and gave up after 10 recoveries, as 4-block random seed 46 missed block 2 nine times)."""
+    import gymnasium as gym
+    import numpy as np
+
+    import hanoi_env  # noqa: F401
+    from nsm_agent.agent import NSMAgent
+    from nsm_agent.perception.model import PerceivedBlock
+
+    agent = NSMAgent()
+    bias = np.r_[0.035 * agent.viewing_direction, 0.0]
+    perceive = agent.model.perception.perceive
+
+    def biased(*args, **kwargs):
+        out = perceive(*args, **kwargs)
+        return {b: PerceivedBlock(b, p.position + bias, p.seen_by) if b in (2, 3) and p.found else p
+                for b, p in out.items()}
+
+    monkeypatch.setattr(agent.model.perception, "perceive", biased)
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
+    try:
+        obs = _start_move(env, agent)
+        info = _play_on(env, agent, obs, max_steps=1800)
+    finally:
+        env.close()
+    events = agent.episode_record()["events"]
+    aims = [e["detail"] for e in events if e["event"] == "grasp-search"]
+    assert info.get("success"), (info.get("termination"), events)
+    assert len(aims) >= 2 and "+22 mm" in aims[0] and "-22 mm" in aims[1], events

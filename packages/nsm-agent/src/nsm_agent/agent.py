@@ -123,8 +123,12 @@ STRAY_RADIUS_M = 0.025
 # horizontal viewing direction (its optical axis, from the learned camera model: see
 # horizontal_viewing_direction), the direction a single static camera resolves worst (5-block
 # seeds 10 and 38: every block of a tower 23 mm off the area centre along it was perceived
-# 13-32 mm off along it, and 0-5 mm across it). A grasp that holds after a shifted aim moves
-# the block's estimate, and those of the blocks beneath it (one stack), by the same shift.
+# 13-32 mm off along it, and 0-5 mm across it). Fingers that close onto the block's width after
+# a shifted aim move the block's estimate, and those of the blocks beneath it (one stack), by
+# the same shift; if the grasp then misses, the blocks beneath go back. Only a grasp that holds
+# (its sub-step hands over with the block in the fingers) ends the block's search: fingers
+# passing its width on their way closed do not (they did in e29f301, whose every retry of a
+# block then aimed +1 half size: 4-block random seed 46 missed block 2 nine times at +22 mm).
 GRASP_SEARCH = (0.0, 1.0, -1.0, 2.0, -2.0)
 
 
@@ -235,6 +239,7 @@ class NSMAgent:
         self._anchors: dict[int, np.ndarray] = {}  # blocks put down, or under a lifted one: kept there
         self._handled: set[int] = set()  # blocks the agent has had in its fingers
         self._misses: dict[int, int] = {}  # grasps of a block in a row that did not hold it
+        self._contact: tuple[np.ndarray, list[int]] | None = None  # aim shift, supports moved by it
         self._aim_shift = np.zeros(3)  # where the reach and grasp aim off the moved block's estimate
         self._doubts: dict[int, int] = {}  # frames in a row seen far from there
         self._motion: list[np.ndarray] = []  # grip site and aperture in the current sub-step
@@ -320,10 +325,9 @@ class NSMAgent:
             held = self.moved
             if self._grip_offset is None:  # the estimate kept from before the hand came close
                 shift, self._aim_shift = self._aim_shift, np.zeros(3)
-                self._anchor_supports(held, shift)
+                self._contact = (shift, self._anchor_supports(held, shift))
                 self.positions[held] = self.positions[held] + shift
                 self._grip_offset = self.positions[held] - eef
-                self._misses.pop(held, None)
             self.positions[held] = eef + self._grip_offset
             self._estimates[held] = [self.positions[held]]
             self._anchors.pop(held, None)
@@ -360,15 +364,17 @@ class NSMAgent:
                 names = ", ".join(f"block {b} ({self.blocks[b]['colour']})" for b in lost)
                 raise PerceptionError(f"perception cannot find {names} in either camera")
 
-    def _anchor_supports(self, lifted: int, shift: np.ndarray) -> None:
+    def _anchor_supports(self, lifted: int, shift: np.ndarray) -> list[int]:
         """Keep the blocks under ``lifted`` where they are now (see SUPPORT_RADIUS_M), moved by
-        ``shift`` (the aim that found ``lifted`` off its estimate: see GRASP_SEARCH)."""
+        ``shift`` (the aim that found ``lifted`` off its estimate: see GRASP_SEARCH); returns them."""
         top = self.positions[lifted]
-        for b, p in self.positions.items():
-            if b != lifted and p[2] < top[2] and np.linalg.norm(p[:2] - top[:2]) < SUPPORT_RADIUS_M:
-                self._anchors[b] = p + shift
-                self.positions[b] = self._anchors[b].copy()
-                self._doubts[b] = 0
+        supports = [b for b, p in self.positions.items()
+                    if b != lifted and p[2] < top[2] and np.linalg.norm(p[:2] - top[:2]) < SUPPORT_RADIUS_M]
+        for b in supports:
+            self._anchors[b] = self.positions[b] + shift
+            self.positions[b] = self._anchors[b].copy()
+            self._doubts[b] = 0
+        return supports
 
     def _moved_may_be_held(self) -> bool:
         """Whether the moved block may be in the hand (from the grasp on; the grasp sub-step lifts it)."""
@@ -553,6 +559,9 @@ class NSMAgent:
         if current == "grasp" and not self._holding(obs):
             self._recover(obs, f"grasp of {block_name(self.moved)} failed: it is not in the gripper")
             return
+        if current == "grasp":  # it holds: the search for this block is over (see GRASP_SEARCH)
+            self._misses.pop(self.moved, None)
+            self._contact = None
         if current != SUBSTEPS[-1]:
             self.executor.start(SUBSTEPS[SUBSTEPS.index(current) + 1])
             return
@@ -634,6 +643,13 @@ class NSMAgent:
         self._event("recover", why)
         if why.startswith("grasp of"):  # the fingers closed on less than the block (see GRASP_SEARCH)
             self._misses[self.moved] = self._misses.get(self.moved, 0) + 1
+            if self._contact is not None and self._contact[0].any():  # a wrong aim moved the supports
+                shift, supports = self._contact
+                for b in supports:
+                    if b in self._anchors:
+                        self._anchors[b] = self._anchors[b] - shift
+                        self.positions[b] = self._anchors[b].copy()
+        self._contact = None
         self._aim_shift = np.zeros(3)
         self._anchors.pop(self.moved, None)  # the failed sub-step may have moved it: look again
         self._replacing = False  # a re-place that failed is looked at again at the replan
