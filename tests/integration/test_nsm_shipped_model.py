@@ -462,10 +462,9 @@ def test_after_a_recovery_the_replan_waits_for_fresh_estimates_of_every_block():
     assert all(n >= agent.median_window for n in windows.values()), windows
 
 
-def test_a_grasp_that_missed_a_block_perceived_off_is_retried_aimed_along_the_viewing_direction(monkeypatch):
-    """A stack perceived 25 mm off towards the agentview camera (as 5-block seeds 10 and 38 saw a
-    tower off the area centre): the first grasp closes beside block 2, the retry aims half a
-    block farther along the viewing direction, holds it, and the move completes."""
+def _move_with_the_stack_perceived_off(monkeypatch, offset_m: float, max_steps: int):
+    """Play :data:`MOVE` with blocks 2 and 3 (the middle stack) perceived ``offset_m`` off along the
+    agentview viewing direction; returns the last step info and the agent's events."""
     import gymnasium as gym
     import numpy as np
 
@@ -474,7 +473,7 @@ def test_a_grasp_that_missed_a_block_perceived_off_is_retried_aimed_along_the_vi
     from nsm_agent.perception.model import PerceivedBlock
 
     agent = NSMAgent()
-    bias = np.r_[-0.025 * agent.viewing_direction, 0.0]
+    bias = np.r_[offset_m * agent.viewing_direction, 0.0]
     perceive = agent.model.perception.perceive
 
     def biased(*args, **kwargs):
@@ -486,10 +485,17 @@ def test_a_grasp_that_missed_a_block_perceived_off_is_retried_aimed_along_the_vi
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
     try:
         obs = _start_move(env, agent)
-        info = _play_on(env, agent, obs, max_steps=1200)
+        info = _play_on(env, agent, obs, max_steps=max_steps)
     finally:
         env.close()
-    events = agent.episode_record()["events"]
+    return info, agent.episode_record()["events"]
+
+
+def test_a_grasp_that_missed_a_block_perceived_off_is_retried_aimed_along_the_viewing_direction(monkeypatch):
+    """A stack perceived 25 mm off towards the agentview camera (as 5-block seeds 10 and 38 saw a
+    tower off the area centre): the first grasp closes beside block 2, the retry aims half a
+    block farther along the viewing direction, holds it, and the move completes."""
+    info, events = _move_with_the_stack_perceived_off(monkeypatch, -0.025, max_steps=1200)
     kinds = [e["event"] for e in events]
     assert info.get("success"), (info.get("termination"), events)
     assert kinds[:2] == ["recover", "grasp-search"] and "grasp of block2" in events[0]["detail"], events
@@ -502,30 +508,7 @@ def test_a_grasp_search_that_misses_twice_aims_the_other_way(monkeypatch):
     closed, which must not end the search), the next retry aims half a block the other way,
     holds it 13 mm off, and the move completes (the agent of e29f301 aimed +22 mm at every retry
     and gave up after 10 recoveries, as 4-block random seed 46 missed block 2 nine times)."""
-    import gymnasium as gym
-    import numpy as np
-
-    import hanoi_env  # noqa: F401
-    from nsm_agent.agent import NSMAgent
-    from nsm_agent.perception.model import PerceivedBlock
-
-    agent = NSMAgent()
-    bias = np.r_[0.035 * agent.viewing_direction, 0.0]
-    perceive = agent.model.perception.perceive
-
-    def biased(*args, **kwargs):
-        out = perceive(*args, **kwargs)
-        return {b: PerceivedBlock(b, p.position + bias, p.seen_by) if b in (2, 3) and p.found else p
-                for b, p in out.items()}
-
-    monkeypatch.setattr(agent.model.perception, "perceive", biased)
-    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
-    try:
-        obs = _start_move(env, agent)
-        info = _play_on(env, agent, obs, max_steps=1800)
-    finally:
-        env.close()
-    events = agent.episode_record()["events"]
+    info, events = _move_with_the_stack_perceived_off(monkeypatch, 0.035, max_steps=1800)
     aims = [e["detail"] for e in events if e["event"] == "grasp-search"]
     assert info.get("success"), (info.get("termination"), events)
     assert len(aims) >= 2 and "+22 mm" in aims[0] and "-22 mm" in aims[1], events
