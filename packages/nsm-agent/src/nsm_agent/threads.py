@@ -1,7 +1,8 @@
-"""One-thread OpenMP sections for batch-1 inference (perception trees, termination classifiers).
+"""One-thread OpenMP sections: fitting the gradient-boosted trees (their float sums depend on the
+thread count, so training is deterministic only with one).
 
 ``threadpoolctl.threadpool_limits`` inspects every loaded library on each use (1.3 ms
-here, as much as the prediction it guards); a ``ThreadpoolController`` created once and
+here); a ``ThreadpoolController`` created once and
 reused limits in 0.01 ms. It is created on first use, after scikit-learn's OpenMP runtime
 is loaded.
 """

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable, Mapping
-from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from nsm_agent.forest import CompiledForest
 from nsm_agent.perception.dataset import EpisodeFrames, NSMDataset
 from nsm_agent.perception.features import FEATURE_NAMES, block_features, column_context
 from nsm_agent.perception.geometry import GeometricPrior
@@ -33,7 +33,7 @@ __all__ = ["BlockPerception", "ModelFileError", "PerceivedBlock", "dataset_sampl
            "frame_features"]
 
 HGB_PARAMS = {"max_iter": 500, "max_depth": 8, "learning_rate": 0.05}
-SMALL_BATCH = 64  # rows up to which prediction runs single-threaded
+SMALL_BATCH = 64  # rows up to which prediction walks all trees at once (nsm_agent.forest)
 MODEL_FILE = "perception.joblib"
 META_FILE = "perception.json"
 
@@ -115,6 +115,7 @@ class BlockPerception:
     regressors: list = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
     prior: GeometricPrior | None = None
+    _compiled: list[CompiledForest] | None = field(default=None, init=False, repr=False, compare=False)
 
     def _inputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Regressor inputs (features plus the camera prior's position) and the base estimate.
@@ -141,18 +142,20 @@ class BlockPerception:
             HistGradientBoostingRegressor(**params, random_state=seed).fit(Z, target[:, axis]) for axis in range(3)
         ]
         self.summary = {"samples": len(X), "seed": seed, **params}
+        self._compiled = None
         return self
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         if not self.regressors:
             raise RuntimeError("BlockPerception.predict() before fit() or load()")
         Z, base = self._inputs(X)
-        # a frame's few blocks: OpenMP's thread start-up costs more than the trees (7.5 ms
-        # with 2 threads against 2.8 ms with one, here)
-        from nsm_agent.threads import single_openmp_thread
-
-        with single_openmp_thread() if len(Z) <= SMALL_BATCH else nullcontext():
-            return base + np.stack([r.predict(Z) for r in self.regressors], axis=1)
+        if len(Z) <= SMALL_BATCH:
+            # a frame's few blocks: scikit-learn's tree-by-tree loop costs ten times the trees
+            # themselves here; the compiled forest gives the same numbers (nsm_agent.forest)
+            if self._compiled is None:
+                self._compiled = [CompiledForest(r) for r in self.regressors]
+            return base + np.stack([c.predict(Z) for c in self._compiled], axis=1)
+        return base + np.stack([r.predict(Z) for r in self.regressors], axis=1)
 
     def perceive(self, agent_rgb: np.ndarray, wrist_rgb: np.ndarray, state: np.ndarray,
                  blocks: Iterable[Mapping[str, Any]]) -> dict[int, PerceivedBlock]:

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from nsm_agent.forest import CompiledForest
 from nsm_agent.skills.demonstrations import SUBSTEPS
 from nsm_agent.skills.features import (
     CLEARANCE_FLOOR_M,
@@ -54,6 +55,14 @@ class SkillLibrary:
     policies: dict[str, Any] = field(default_factory=dict)
     terminations: dict[str, Any] = field(default_factory=dict)
     summary: dict[str, Any] = field(default_factory=dict)
+    _compiled: dict[str, CompiledForest] = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def compiled_termination(self, substep: str) -> CompiledForest:
+        """``substep``'s termination classifier for one frame at a time: the same probabilities
+        as its ``predict_proba``, a tenth of the time (:mod:`nsm_agent.forest`)."""
+        if substep not in self._compiled:
+            self._compiled[substep] = CompiledForest(self.terminations[substep])
+        return self._compiled[substep]
 
     def save(self, directory: str | Path) -> None:
         import joblib
@@ -143,11 +152,8 @@ class SkillExecutor:
 
     def done_probability(self, features: np.ndarray) -> float:
         """The termination classifier's probability that the sub-step is over (all features in)."""
-        from nsm_agent.threads import single_openmp_thread
-
         x = np.asarray(features, dtype=np.float64)[self._columns]
-        with single_openmp_thread():  # one frame: threads cost more than they save
-            return float(self.library.terminations[self.substep].predict_proba(x[None])[0, 1])
+        return float(self.library.compiled_termination(self.substep).predict_proba(x[None])[0, 1])
 
     def step(self, features: np.ndarray) -> np.ndarray | None:
         """The next action (7,), or None when the sub-step's termination fires."""
