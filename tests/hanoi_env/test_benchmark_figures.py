@@ -84,3 +84,18 @@ def test_rows_record_their_concurrency_and_a_resumed_run_with_workers_is_flagged
         assert "(2 of 4) |" in md and "cover 2 of 4 episodes" in md
     else:
         pytest.skip("energy-meter not installed: the coverage part needs per-episode energy")
+
+
+def test_all_settings_power_covers_every_settings_run_share(tmp_path):
+    """Each setting numbers its episodes from 0: a segment's share covers its own setting's only."""
+    for setting, power in (("move", 6.0), ("hanoi3", 9.0)):
+        rows = [row(i, True, 14, wall=5.0, e=UNAVAILABLE) | {"concurrency": {"mode": "processes", "workers": 2,
+                                                                              "cpus": 2}} for i in range(2)]
+        seg = {"type": "segment", "status": "completed", "mode": "processes", "workers": 2, "episodes": [0, 1],
+               "wall_time_s": 10.0, "energy": energy(power * 10.0, 10.0)}
+        write(tmp_path / f"nsm_{setting}.jsonl", "nsm", setting, rows, segments=[seg])
+    md = to_markdown(table2(load_groups([tmp_path]))[0])
+    assert "(all settings) cover" not in md  # all 4 episodes are covered, not 2 of 4
+    all_settings = md.split("| Individual Move")[0]
+    assert "| Total power (W) | 7.5 (est.) (run share) |" in all_settings or \
+           "| Total power (W) | 7.5 (run share) |" in all_settings, all_settings

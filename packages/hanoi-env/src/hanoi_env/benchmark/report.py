@@ -452,6 +452,16 @@ def _protocol_title(groups: Sequence[Group]) -> str:
     return f"{' / '.join(names)} protocol" if names else "no results"
 
 
+def _across_settings(groups: Sequence[Group]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Every episode row and run segment of ``groups``, episodes numbered ``(setting key, episode)``:
+    each setting numbers its episodes from 0, and a segment's energy share must cover its own
+    setting's episodes only."""
+    rows = [{**r, "episode": (g.key, r["episode"])} for g in groups for r in g.episodes]
+    segments = [{**s, "episodes": [(g.key, i) for i in (s.get("episodes") or [])]}
+                for g in groups for s in g.segments]
+    return rows, segments
+
+
 def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[dict[str, Any]]]:
     """Table II (and its CSV records) for ``groups``."""
     agents = _columns(groups)
@@ -474,7 +484,8 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
     all_stats = {}
     for a in agents:
         gs = [g for g in groups if g.label == a]
-        all_stats[a] = group_stats([r for g in gs for r in g.episodes], [s for g in gs for s in g.segments])
+        rows, segments = _across_settings(gs)
+        all_stats[a] = group_stats(rows, segments)
         notes += coverage_notes(f"{a} (all settings)", all_stats[a], POWER_METRICS)
     blocks.append(("All settings", [
         (m, [_cells(all_stats[a])[m] for a in agents] + paper_cells("all", m)) for m in POWER_METRICS
