@@ -97,5 +97,4 @@ def test_all_settings_power_covers_every_settings_run_share(tmp_path):
     md = to_markdown(table2(load_groups([tmp_path]))[0])
     assert "(all settings) cover" not in md  # all 4 episodes are covered, not 2 of 4
     all_settings = md.split("| Individual Move")[0]
-    assert "| Total power (W) | 7.5 (est.) (run share) |" in all_settings or \
-           "| Total power (W) | 7.5 (run share) |" in all_settings, all_settings
+    assert "| Total power (W) | 7.5 (est.) (run share) |" in all_settings, all_settings

@@ -2,9 +2,8 @@
 thread count, so training is deterministic only with one).
 
 ``threadpoolctl.threadpool_limits`` inspects every loaded library on each use (1.3 ms
-here); a ``ThreadpoolController`` created once and
-reused limits in 0.01 ms. It is created on first use, after scikit-learn's OpenMP runtime
-is loaded.
+here); a ``ThreadpoolController`` created once and reused limits in 0.01 ms. It is created
+on first use, after scikit-learn's OpenMP runtime is loaded.
 """
 
 from __future__ import annotations
