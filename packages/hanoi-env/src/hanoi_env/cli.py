@@ -1,6 +1,6 @@
 """``hanoi-env``: collect demonstrations, view and summarise datasets.
 
-    hanoi-env collect --preset nsm-50 --out data/nsm-50
+    hanoi-env collect --preset nsm-50 --out data/nsm-50   # --workers N: N simulating processes
     hanoi-env collect --preset vla-300 --prompt "Play Towers of Hanoi" --out data/vla-300-e2e
     hanoi-env show data/nsm-50 --episode 3          # MP4 of both cameras with the command
     hanoi-env stats data/nsm-50
@@ -41,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--video", action=argparse.BooleanOptionalAction, default=None,
                    help="encode camera streams as AV1 video or store lossless PNG frames in parquet "
                         "(default: the preset's, video for vla-300, PNG for nsm-50)")
+    c.add_argument("--workers", type=int_at_least(1), default=None,
+                   help="processes simulating episodes in parallel (default: this machine's CPUs); the dataset "
+                        "is the same, byte for byte, for any number")
     g = c.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue an interrupted collection")
     g.add_argument("--overwrite", action="store_true", help="delete an existing output directory first")
@@ -57,13 +60,19 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "collect":
-            from hanoi_env.collect.runner import CollectionError, as_jsonable, collect
+            from hanoi_env.collect.runner import (
+                CollectionError,
+                as_jsonable,
+                collect,
+                default_workers,
+            )
 
             if args.n_blocks > 5:
                 raise CollectionError(f"--n-blocks must be from 1 to 5, got {args.n_blocks}")
             try:
+                workers = default_workers() if args.workers is None else args.workers
                 summary = collect(args.out, args.preset, args.episodes, args.seed, args.n_blocks, args.prompt,
-                                  args.video, args.resume, args.overwrite)
+                                  args.video, args.resume, args.overwrite, workers=workers)
             except KeyboardInterrupt:
                 print("interrupted: every completed episode is saved; continue with --resume", file=sys.stderr)
                 return 130

@@ -53,13 +53,17 @@ from hanoi_env.collect.node_transitions import NodeTransitionBuilder
 from hanoi_env.collect.presets import PRESETS, EpisodeSpec, episode_specs
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
+
     import numpy as np
 
-__all__ = ["FORMAT", "VERSION", "CollectionError", "CollectionSummary", "collect", "read_manifest"]
+__all__ = ["FORMAT", "VERSION", "CollectionError", "CollectionSummary", "EpisodeOutcome", "collect", "read_manifest",
+           "run_attempts"]
 
 MANIFEST = "hanoi_collection.json"
 EPISODES = "hanoi_episodes.jsonl"
 NODE_FILE = "node_transitions.json"
+STAGING = ".staging"  # parallel collection: simulated episodes waiting to be written
 MAX_ATTEMPT_STEPS_PER_MOVE = 600
 FORMAT = "hanoi-collection"
 # Bump when a column's meaning or the environment's dynamics change (module docstring).
@@ -258,6 +262,80 @@ def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None, comp
     return success, record
 
 
+def retry_spec(spec: EpisodeSpec, attempt: int) -> EpisodeSpec:
+    """The spec of a retry: the same episode with another reset seed (attempt 0 is ``spec``)."""
+    if attempt == 0:
+        return spec
+    return EpisodeSpec(spec.index, spec.kind, spec.block_ids, spec.initial, spec.goal,
+                       spec.reset_seed + 7919 * attempt)
+
+
+@dataclass
+class EpisodeOutcome:
+    """One spec's attempts: the kept attempt's spec and record, and the failed attempts."""
+
+    spec: EpisodeSpec
+    ok: bool
+    record: dict
+    failures: list[dict]
+
+
+def run_attempts(env, spec: EpisodeSpec, writer, preset: str, prompt: str | None,
+                 max_attempts: int) -> EpisodeOutcome:
+    """Up to ``max_attempts`` demonstrations of ``spec``, frames into ``writer``.
+
+    ``writer`` has ``add_frame`` and ``discard_episode`` (a :class:`DatasetWriter`, or a
+    worker's recorder); a failed attempt's frames are discarded. On success the kept
+    attempt's frames are left in the writer's buffer.
+    """
+    failures: list[dict] = []
+    options = PRESETS[preset]
+    for attempt in range(max_attempts):
+        attempt_spec = retry_spec(spec, attempt)
+        ok, rec = _run_expert_episode(env, attempt_spec, writer, prompt, complete=options.get("complete", False),
+                                      random_arm_start=options.get("random_arm_start", False))
+        if ok:
+            return EpisodeOutcome(attempt_spec, True, rec, failures)
+        writer.discard_episode()
+        failures.append({"spec": spec.index, "attempt": attempt, "termination": rec["termination"]})
+    return EpisodeOutcome(attempt_spec, False, rec, failures)
+
+
+def make_collection_env(n_blocks: int):
+    """The environment every demonstration runs in (state mode: block poses for labels)."""
+    import gymnasium as gym
+
+    import hanoi_env  # noqa: F401
+
+    return gym.make("HanoiRobosuite-v0", n_blocks=n_blocks, obs_mode="state", no_progress_limit=750)
+
+
+def _serial_outcomes(specs: list[EpisodeSpec], writer, preset: str, n_blocks: int, prompt: str | None,
+                     max_attempts: int) -> Iterator[EpisodeOutcome]:
+    """Each spec's outcome, simulated here, its frames streamed into ``writer``."""
+    env = make_collection_env(n_blocks)
+    try:
+        for spec in specs:
+            yield run_attempts(env, spec, writer, preset, prompt, max_attempts)
+    finally:
+        env.close()
+
+
+def check_workers(workers: object) -> int:
+    """``workers`` as a positive int, else :class:`CollectionError`."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise CollectionError(f"workers must be a positive integer, got {workers!r}")
+    return workers
+
+
+def default_workers() -> int:
+    """The CPUs this process may run on (``--workers``' default)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def collect(
     out: Path,
     preset: str,
@@ -270,18 +348,22 @@ def collect(
     overwrite: bool = False,
     max_attempts: int = 3,
     progress: bool = True,
+    workers: int = 1,
 ) -> CollectionSummary:
-    """Collect a preset into ``out`` (see the module docstring)."""
-    import gymnasium as gym
+    """Collect a preset into ``out`` (see the module docstring).
+
+    ``workers`` > 1 simulates episodes in that many spawned processes
+    (:mod:`hanoi_env.collect.parallel`); the dataset is the same, byte for byte.
+    """
     from tqdm import tqdm
 
-    import hanoi_env  # noqa: F401
     from hanoi_env.collect.writer import DatasetWriter
 
     if preset not in PRESETS:
         raise CollectionError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
     if max_attempts < 1:
         raise CollectionError("max_attempts must be at least 1")
+    check_workers(workers)
     specs = episode_specs(preset, episodes, seed, n_blocks)
     if video is None:
         video = bool(PRESETS[preset].get("video", True))
@@ -318,51 +400,55 @@ def collect(
 
     summary = CollectionSummary(skipped_existing=len(records))
     done_specs = {r["spec"]["index"] for r in records}
-    env = gym.make("HanoiRobosuite-v0", n_blocks=n_blocks, obs_mode="state", no_progress_limit=750)
+    todo = [spec for spec in specs if spec.index not in done_specs]
     t0 = time.perf_counter()
     bar = tqdm(total=len(specs), initial=len(done_specs), desc=f"collect {preset}", unit="ep", disable=not progress)
+    if workers == 1:
+        shutil.rmtree(out / STAGING, ignore_errors=True)  # a parallel run's leftovers: simulated again here
+        outcomes = _serial_outcomes(todo, writer, preset, n_blocks, prompt, max_attempts)
+    else:
+        from hanoi_env.collect.parallel import WorkerConfig, parallel_outcomes
+
+        config = WorkerConfig(preset, n_blocks, prompt, max_attempts, seed)
+        outcomes = parallel_outcomes(out, todo, writer, config, workers)
     try:
-        for spec in specs:
-            if spec.index in done_specs:
-                continue
-            for attempt in range(max_attempts):
-                attempt_spec = spec if attempt == 0 else EpisodeSpec(
-                    spec.index, spec.kind, spec.block_ids, spec.initial, spec.goal, spec.reset_seed + 7919 * attempt)
-                ok, rec = _run_expert_episode(env, attempt_spec, writer, prompt,
-                                               complete=PRESETS[preset].get("complete", False),
-                                               random_arm_start=PRESETS[preset].get("random_arm_start", False))
-                if ok:
-                    break
-                writer.discard_episode()
-                summary.failed += 1
-                summary.failures.append({"spec": spec.index, "attempt": attempt, "termination": rec["termination"]})
-            if not ok:
+        for outcome in outcomes:
+            summary.failed += len(outcome.failures)
+            summary.failures.extend(outcome.failures)
+            if not outcome.ok:
                 continue  # every attempt failed: this spec is left out, and counted
-            rec = {"dataset_episode": writer.num_episodes, "spec": attempt_spec.to_dict(), **rec}
-            writer.save_episode()
-            with open(out / EPISODES, "a") as f:
-                f.write(json.dumps(rec) + "\n")
+            rec = _save_outcome(out, writer, outcome, nodes)
             summary.saved += 1
             summary.frames += rec["steps"]
-            if nodes is not None:
-                from hanoi_env.task import Configuration
-
-                nodes.add_demonstration(
-                    rec["dataset_episode"], Configuration.from_mapping(spec.initial),
-                    Configuration.from_mapping(spec.goal),
-                    {int(k): v for k, v in rec["poses_before"].items()},
-                    {int(k): v for k, v in rec["poses_after"].items()},
-                    rec["moves"][0]["commands"] if rec["moves"] else [],
-                )
-                nodes.write(out / NODE_FILE)
             bar.update(1)
             bar.set_postfix(frames=summary.frames, failed=summary.failed)
     finally:
+        outcomes.close()  # stops the workers (if any) before the writer lets go of the dataset
         bar.close()
         writer.close()
-        env.close()
         summary.seconds = time.perf_counter() - t0
     return summary
+
+
+def _save_outcome(out: Path, writer, outcome: EpisodeOutcome, nodes: NodeTransitionBuilder | None) -> dict:
+    """Save the buffered episode, append its record, update the node-transition file."""
+    from hanoi_env.task import Configuration
+
+    spec = outcome.spec
+    rec = {"dataset_episode": writer.num_episodes, "spec": spec.to_dict(), **outcome.record}
+    writer.save_episode()
+    with open(out / EPISODES, "a") as f:
+        f.write(json.dumps(rec) + "\n")
+    if nodes is not None:
+        nodes.add_demonstration(
+            rec["dataset_episode"], Configuration.from_mapping(spec.initial),
+            Configuration.from_mapping(spec.goal),
+            {int(k): v for k, v in rec["poses_before"].items()},
+            {int(k): v for k, v in rec["poses_after"].items()},
+            rec["moves"][0]["commands"] if rec["moves"] else [],
+        )
+        nodes.write(out / NODE_FILE)
+    return rec
 
 
 def as_jsonable(summary: CollectionSummary) -> dict:

@@ -58,7 +58,7 @@ import numpy as np
 
 from hanoi_env.scene import CONTROL_FREQ
 
-__all__ = ["DatasetWriter", "dataset_features"]
+__all__ = ["DatasetWriter", "build_frame", "dataset_features"]
 
 MAX_BLOCKS = 5
 ROBOT_TYPE = "panda"
@@ -92,6 +92,29 @@ def dataset_features(image_size: int = 256, video: bool = True, labels: bool = F
     if labels:
         features.update({k: dict(v) for k, v in LABEL_FEATURES.items()})
     return features
+
+
+def build_frame(obs: Mapping[str, np.ndarray], action: np.ndarray, task: str, subtask_index: int,
+                move_index: int, symbolic_state: list[int], grasped: frozenset[int] | set[int] = frozenset(),
+                labels: bool = False) -> dict:
+    """One dataset row: ``obs`` is a state-mode observation with both images (its privileged
+    block poses become the ``label.*`` columns when ``labels``)."""
+    frame = {
+        "observation.images.image": obs["agentview_image"],
+        "observation.images.wrist_image": obs["wrist_image"],
+        "observation.state": np.asarray(obs["state"], dtype=np.float32),
+        "action": np.asarray(action, dtype=np.float32),
+        "subtask_index": np.array([subtask_index], dtype=np.int64),
+        "move_index": np.array([move_index], dtype=np.int64),
+        "observation.symbolic_state": np.asarray(symbolic_state, dtype=np.int64),
+        "task": task,
+    }
+    if labels:
+        frame["label.block_pos"] = np.asarray(obs["block_pos"], dtype=np.float32).reshape(3 * MAX_BLOCKS)
+        frame["label.block_present"] = np.asarray(obs["blocks_present"], dtype=np.int64)
+        frame["label.block_grasped"] = np.array(
+            [int(b in grasped) for b in range(1, MAX_BLOCKS + 1)], dtype=np.int64)
+    return frame
 
 
 class DatasetWriter:
@@ -134,23 +157,12 @@ class DatasetWriter:
     def add_frame(self, obs: Mapping[str, np.ndarray], action: np.ndarray, task: str,
                   subtask_index: int, move_index: int, symbolic_state: list[int],
                   grasped: frozenset[int] | set[int] = frozenset()) -> None:
-        """Buffer one frame; ``obs`` is a state-mode observation with both images (its
-        privileged block poses become the ``label.*`` columns when the dataset has them)."""
-        frame = {
-            "observation.images.image": obs["agentview_image"],
-            "observation.images.wrist_image": obs["wrist_image"],
-            "observation.state": np.asarray(obs["state"], dtype=np.float32),
-            "action": np.asarray(action, dtype=np.float32),
-            "subtask_index": np.array([subtask_index], dtype=np.int64),
-            "move_index": np.array([move_index], dtype=np.int64),
-            "observation.symbolic_state": np.asarray(symbolic_state, dtype=np.int64),
-            "task": task,
-        }
-        if self.labels:
-            frame["label.block_pos"] = np.asarray(obs["block_pos"], dtype=np.float32).reshape(3 * MAX_BLOCKS)
-            frame["label.block_present"] = np.asarray(obs["blocks_present"], dtype=np.int64)
-            frame["label.block_grasped"] = np.array(
-                [int(b in grasped) for b in range(1, MAX_BLOCKS + 1)], dtype=np.int64)
+        """Buffer one frame (the arguments of :func:`build_frame`)."""
+        self.add_built_frame(build_frame(obs, action, task, subtask_index, move_index, symbolic_state,
+                                         grasped, self.labels))
+
+    def add_built_frame(self, frame: dict) -> None:
+        """Buffer one frame made by :func:`build_frame` (LeRobot consumes the dict)."""
         self.dataset.add_frame(frame)
 
     def discard_episode(self) -> None:
@@ -159,14 +171,47 @@ class DatasetWriter:
             self.dataset.clear_episode_buffer()
 
     def save_episode(self) -> None:
-        """Write the buffered episode, close the files, reopen for the next one."""
-        self.dataset.save_episode()
+        """Write the buffered episode, close the files, reopen for the next one.
+
+        The files are the same bytes for the same episodes, in any process
+        (:meth:`_reproducible_save`).
+        """
+        self._reproducible_save()
         self.dataset.finalize()
         old = self._generation
         self._generation += 1
         self._use_cache(self._generation)
         self.dataset = self._cls(self.repo_id, root=self.root)
         shutil.rmtree(self._hf_cache / str(old), ignore_errors=True)
+
+    def _reproducible_save(self) -> None:
+        """``save_episode`` without what would differ from process to process.
+
+        Hugging Face ``datasets`` stamps every parquet file with a fingerprint drawn from an
+        unseeded random generator: it is seeded from the episode index here. LeRobot orders
+        new task indices, an episode's ``tasks`` and ``meta/stats.json`` by ``set``s of
+        strings (which follow the process's string hash seed): tasks are registered here in
+        the order they first appear, the episode's list is put in that order before it is
+        written, and the stats are rewritten in the features' order.
+        """
+        import datasets.fingerprint
+        from lerobot.datasets.utils import write_stats
+
+        meta = self.dataset.meta
+        episode = self.num_episodes
+        tasks = list(dict.fromkeys(self.dataset.episode_buffer["task"]))
+        known = set() if meta.tasks is None else set(meta.tasks.index)
+        if any(t not in known for t in tasks):
+            meta.save_episode_tasks([t for t in tasks if t not in known])
+        datasets.fingerprint.fingerprint_rng.seed(f"hanoi-env episode {episode}")
+        self.dataset.save_episode()
+        buffered = getattr(meta, "metadata_buffer", None)
+        if buffered and buffered[-1].get("episode_index") == [episode]:  # not yet written (finalize writes it)
+            buffered[-1]["tasks"] = [tasks]
+        stats = meta.stats
+        order = [k for k in self.dataset.features if k in stats] + sorted(set(stats) - set(self.dataset.features))
+        meta.stats = {k: stats[k] for k in order}
+        write_stats(meta.stats, self.root)
 
     def _use_cache(self, generation: int) -> None:
         import datasets

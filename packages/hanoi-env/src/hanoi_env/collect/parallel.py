@@ -1,0 +1,247 @@
+"""Parallel collection (``hanoi-env collect --workers N``): simulate in N processes, write in one.
+
+Each of N ``spawn``-ed worker processes (not ``fork``: an EGL context and a forked MuJoCo
+do not mix) keeps one environment and runs whole specs (every attempt, as
+:func:`~hanoi_env.collect.runner.run_attempts` does in a serial collection). A worker
+records the rows it would have handed to the dataset writer (:func:`build_frame`'s dicts)
+and stages them, with the outcome, as one file ``OUT/.staging/episode-NNNNNN.npz``
+(written to a temporary name, then renamed: a staged file is always whole).
+
+This process adds the staged episodes to the LeRobot dataset strictly in spec order,
+through the same :class:`~hanoi_env.collect.writer.DatasetWriter` calls as a serial
+collection, so the dataset (frames, labels, stats, node transitions, every file) is the
+same, byte for byte. A staged file is deleted only after its episode is saved and
+recorded. Episodes that finished out of order wait on disk, so a kill loses only the
+episodes being simulated; ``--resume`` re-uses every staged file whose header matches
+its spec and the collection (preset, seed, blocks, prompt, format version) and simulates
+the rest. At most ``2 * N`` specs are handed out ahead of the next one to write, which
+bounds the staging area (an nsm episode stages about 90 MB).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import shutil
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hanoi_env.collect.presets import PRESETS, EpisodeSpec
+from hanoi_env.collect.runner import (
+    STAGING,
+    VERSION,
+    EpisodeOutcome,
+    make_collection_env,
+    run_attempts,
+)
+from hanoi_env.collect.writer import build_frame
+
+__all__ = ["STAGING", "WorkerConfig", "parallel_outcomes", "staged_path"]
+
+STAGED_FORMAT = "hanoi-staged-episode"
+LOOKAHEAD = 2  # specs handed out per worker ahead of the next one to write
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    """What a worker needs to simulate a spec exactly as a serial collection would."""
+
+    preset: str
+    n_blocks: int
+    prompt: str | None
+    max_attempts: int
+    seed: int
+
+    def header(self, spec: EpisodeSpec) -> dict[str, Any]:
+        """What a staged file of ``spec`` must say to be re-used."""
+        return {"format": STAGED_FORMAT, "version": VERSION, "config": asdict(self), "spec": spec.to_dict()}
+
+
+class EpisodeRecorder:
+    """The writer a worker hands to ``run_attempts``: keeps each row in memory."""
+
+    def __init__(self, labels: bool) -> None:
+        self.labels = labels
+        self.frames: list[dict] = []
+
+    def add_frame(self, obs, action, task: str, subtask_index: int, move_index: int,
+                  symbolic_state: list[int], grasped: frozenset[int] | set[int] = frozenset()) -> None:
+        self.frames.append(build_frame(obs, action, task, subtask_index, move_index, symbolic_state, grasped,
+                                       self.labels))
+
+    def discard_episode(self) -> None:
+        self.frames = []
+
+
+def staged_path(out: Path, index: int) -> Path:
+    """Where spec ``index``'s staged episode lives."""
+    return Path(out) / STAGING / _staged_name(index)
+
+
+def _staged_name(index: int) -> str:
+    return f"episode-{index:06d}.npz"
+
+
+def _write_staged(path: Path, header: dict, outcome: EpisodeOutcome, frames: list[dict]) -> None:
+    """One staged episode, atomically: header + outcome as JSON, the rows as stacked columns."""
+    meta = {**header, "ok": outcome.ok, "attempt_spec": outcome.spec.to_dict(), "record": outcome.record,
+            "failures": outcome.failures, "tasks": [f["task"] for f in frames]}
+    columns = {k: np.stack([f[k] for f in frames]) for k in (frames[0] if frames else {}) if k != "task"}
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    with open(tmp, "wb") as f:
+        np.savez(f, meta=np.array(json.dumps(meta)), **columns)
+    os.replace(tmp, path)
+
+
+def _read_staged(path: Path) -> tuple[dict, dict[str, np.ndarray]] | None:
+    """A staged file's header and columns (None if it cannot be read)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            columns = {k: z[k] for k in z.files if k != "meta"}
+    except (OSError, ValueError, KeyError, json.JSONDecodeError):
+        return None
+    return meta, columns
+
+
+def _outcome(meta: dict) -> EpisodeOutcome:
+    spec = meta["attempt_spec"]
+    spec = EpisodeSpec(spec["index"], spec["kind"], tuple(spec["block_ids"]), spec["initial"], spec["goal"],
+                       spec["reset_seed"])
+    return EpisodeOutcome(spec, bool(meta["ok"]), meta["record"], meta["failures"])
+
+
+# -- worker side ------------------------------------------------------------------------------
+
+_ENV = None
+_STATE: dict[str, Any] = {}
+
+
+def _init_worker(config: WorkerConfig, staging: str, parent_pid: int) -> None:
+    """Pool initializer: Ctrl-C is the parent's business; the env is built on the first spec;
+    a worker whose parent is gone (killed) exits."""
+    import signal
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _STATE.update(config=config, staging=Path(staging))
+    threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True).start()
+
+
+def _exit_when_orphaned(parent_pid: int, period_s: float = 0.5) -> None:
+    import time
+
+    while os.getppid() == parent_pid:
+        time.sleep(period_s)
+    os._exit(1)
+
+
+def _close_env() -> None:
+    global _ENV
+    if _ENV is not None:
+        _ENV.close()
+        _ENV = None
+
+
+def _simulate(spec: EpisodeSpec) -> int:
+    """Run ``spec``'s attempts and stage the outcome; returns the spec's index."""
+    global _ENV
+    config: WorkerConfig = _STATE["config"]
+    first = _ENV is None
+    if first:
+        _ENV = make_collection_env(config.n_blocks)
+    recorder = EpisodeRecorder(PRESETS[config.preset]["labels"])
+    outcome = run_attempts(_ENV, spec, recorder, config.preset, config.prompt, config.max_attempts)
+    if first:
+        # After the first render, so it runs before MuJoCo's own EGL teardown (atexit is
+        # last-in first-out): the GL context is freed while EGL is still up.
+        import atexit
+
+        atexit.register(_close_env)
+    frames = recorder.frames if outcome.ok else []
+    _write_staged(_STATE["staging"] / _staged_name(spec.index), config.header(spec), outcome, frames)
+    return spec.index
+
+
+# -- writer side ------------------------------------------------------------------------------
+
+
+def _reusable(out: Path, specs: list[EpisodeSpec], config: WorkerConfig) -> set[int]:
+    """Indices of ``specs`` whose staged file matches; every other staged file is deleted."""
+    staging = Path(out) / STAGING
+    wanted = {spec.index: spec for spec in specs}
+    keep: set[int] = set()
+    for path in sorted(staging.glob("*")):
+        spec = wanted.get(_index_of(path))
+        staged = _read_staged(path) if spec is not None else None
+        if staged is not None and all(staged[0].get(k) == v for k, v in config.header(spec).items()):
+            keep.add(spec.index)
+        else:  # a temporary file, another collection's, a saved episode's, or unreadable
+            path.unlink()
+    return keep
+
+
+def _index_of(path: Path) -> int | None:
+    name = path.name
+    if not (name.startswith("episode-") and name.endswith(".npz") and name[8:14].isdigit() and len(name) == 18):
+        return None
+    return int(name[8:14])
+
+
+def _feed(writer, columns: dict[str, np.ndarray], tasks: list[str]) -> None:
+    """Hand a staged episode's rows to the writer, as the serial collection does."""
+    for i, task in enumerate(tasks):
+        frame = {k: v[i] for k, v in columns.items()}
+        frame["task"] = task
+        writer.add_built_frame(frame)
+
+
+def parallel_outcomes(out: Path, specs: list[EpisodeSpec], writer, config: WorkerConfig,
+                      workers: int) -> Iterator[EpisodeOutcome]:
+    """Each spec's outcome in spec order, a successful one's frames in ``writer``'s buffer.
+
+    The caller saves the episode before asking for the next; its staged file is deleted then.
+    """
+    staging = Path(out) / STAGING
+    staging.mkdir(parents=True, exist_ok=True)
+    staged = _reusable(out, specs, config)
+    queue = [spec for spec in specs if spec.index not in staged]
+    pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker,
+                                        initargs=(config, str(staging), os.getpid()))
+    position_of = {spec.index: i for i, spec in enumerate(specs)}
+    pending: dict[int, Any] = {}
+    finished = False
+    try:
+        for position, spec in enumerate(specs):
+            while queue and position_of[queue[0].index] < position + LOOKAHEAD * workers:
+                job = queue.pop(0)
+                pending[job.index] = pool.apply_async(_simulate, (job,))
+            if spec.index in pending:
+                pending.pop(spec.index).get()
+            yield _load(writer, staged_path(out, spec.index))
+            staged_path(out, spec.index).unlink()
+        finished = True
+    finally:
+        if finished:
+            pool.close()  # workers leave through their exit handlers (GL teardown)
+        else:
+            pool.terminate()  # an error, Ctrl-C or an early close: in-flight episodes are lost
+        pool.join()
+        if finished:
+            shutil.rmtree(staging, ignore_errors=True)
+
+
+def _load(writer, path: Path) -> EpisodeOutcome:
+    staged = _read_staged(path)
+    if staged is None:
+        raise RuntimeError(f"staged episode {path} cannot be read")
+    meta, columns = staged
+    outcome = _outcome(meta)
+    if outcome.ok:
+        _feed(writer, columns, meta["tasks"])
+    return outcome
