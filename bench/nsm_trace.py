@@ -25,10 +25,11 @@ def _print_symbolic_state(agent, env, t: int) -> None:
     for b in sorted(agent.positions):
         print(f"t={t}   block {b}: kept={np.round(1000 * agent.positions[b]).astype(int).tolist()} "
               f"truth={np.round(1000 * np.asarray(truth.block_pos[b])).astype(int).tolist()}"
-              f"{' anchored' if b in agent._anchors else ''}")
+              f"{' anchored' if b in agent.tracker.anchors else ''}")
     true_poses = object_poses({b: np.asarray(truth.block_pos[b]) for b in agent.positions}, agent.half,
                               agent.model.areas)
-    seen, true = agent.model.domain.ground_state(agent._poses()), agent.model.domain.ground_state(true_poses)
+    seen_poses = object_poses(agent.positions, agent.half, agent.model.areas)
+    seen, true = agent.model.domain.ground_state(seen_poses), agent.model.domain.ground_state(true_poses)
     print(f"t={t}   facts only perceived: {sorted(map(str, set(seen) - set(true)))}")
     print(f"t={t}   facts only true: {sorted(map(str, set(true) - set(seen)))}")
 
@@ -69,7 +70,7 @@ def main() -> None:
             print(f"t={t} agent failure: {err}")
             _print_symbolic_state(agent, env, t)
             break
-        cur = (agent.step_index if hasattr(agent, "step_index") else None, agent.executor.substep)
+        cur = (getattr(agent, "step_index", None), agent.executor.substep)
         events = agent.episode_record()["events"]
         for e in events[n_events:]:
             print(f"t={t} EVENT {e['event']}: {e['detail']}")
@@ -83,7 +84,7 @@ def main() -> None:
             err = {b: 1000 * np.linalg.norm(agent.positions[b] - truth.block_pos[b]) for b in agent.positions}
             rel_true = truth.block_pos[mv] - eef
             rel_seen = agent.positions[mv] - eef
-            p_done = agent.executor.done_probability(agent._features(obs["state"])) if agent.executor.substep else 0
+            p_done = agent.executor.done_probability(agent.features(obs["state"])) if agent.executor.substep else 0
             tag = "HANDOVER" if cur != last else "        "
             print(f"t={t} {tag} op={cur[0]} {cur[1]:<11} moved={mv} onto={agent.onto} "
                   f"rel_true={rel_true} rel_seen={rel_seen} aperture={obs['state'][6] - obs['state'][7]:.3f} "

@@ -85,7 +85,7 @@ def test_a_replan_from_a_stale_estimate_looks_again_instead_of_giving_up():
     import numpy as np
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.agent import REPERCEIVE_STEPS, NSMAgent
+    from nsm_agent.agent import Mode, NSMAgent
 
     agent = NSMAgent()
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
@@ -94,10 +94,10 @@ def test_a_replan_from_a_stale_estimate_looks_again_instead_of_giving_up():
         # block 3 believed 10 cm to the side, between two areas, block 2 then on nothing: no plan
         # reaches the goal from there (checked: the planner proves it unsolvable)
         agent.positions[3] = agent.positions[3] + np.array([0.0, 0.1, 0.0])
-        agent._estimates.clear()
-        agent._replan("test: stale estimate")
-        assert agent._reperceive is not None and not agent.done
-        for _ in range(REPERCEIVE_STEPS):
+        agent.tracker.estimates.clear()
+        agent.replan("test: stale estimate")
+        assert agent.mode is Mode.REPERCEIVE and not agent.done
+        for _ in range(agent.config.recovery.reperceive_steps):
             action = agent.act({k: obs[k] for k in KEYS})
             assert np.array_equal(action[:6], np.zeros(6))  # holds still while it looks
             obs, *_ = env.step(action)
@@ -107,7 +107,7 @@ def test_a_replan_from_a_stale_estimate_looks_again_instead_of_giving_up():
     record = agent.episode_record()
     assert [e["event"] for e in record["events"]] == ["reperceive"]
     assert record["plans"][-1]["reason"] == "test: stale estimate" and len(record["plans"][-1]["plan"]) == 1
-    assert agent._reperceive is None and abs(agent.positions[3][1] - agent.positions[2][1]) < 0.02
+    assert agent.mode is Mode.ACT and abs(agent.positions[3][1] - agent.positions[2][1]) < 0.02
 
 
 def test_a_grasp_that_closes_on_nothing_is_recovered_at_once():
@@ -180,16 +180,17 @@ def test_a_reach_pick_that_stands_still_at_the_block_hands_over_whatever_its_ter
     import numpy as np
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.agent import REACH_ARRIVED_STALL_STEPS, STALL_DONE_PROBABILITY, NSMAgent
+    from nsm_agent.agent import NSMAgent, NSMAgentConfig
 
-    assert STALL_DONE_PROBABILITY["reach_pick"] == 0.0
-    assert min(v for k, v in STALL_DONE_PROBABILITY.items() if k != "reach_pick") > 0.1
-    agent = NSMAgent()
+    stall_done = NSMAgentConfig().handover.stall_done_probability
+    assert stall_done.reach_pick == 0.0
+    assert min(stall_done.grasp, stall_done.reach_place, stall_done.release) > 0.1
+    # a probability never exceeds the threshold 1: only the stall rule can hand over
+    agent = NSMAgent(**{"handover.termination_threshold": 1.0})
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
     try:
         obs = _start_move(env, agent)
-        agent.executor.threshold = 1.01  # a probability never exceeds it: only the stall rule can hand over
-        monkeypatch.setattr(agent.executor, "done_probability", lambda features: 0.0)
+        monkeypatch.setattr(agent.executor.skills, "done_probability", lambda features: 0.0)
         steps = 0
         while steps < agent.timeouts["reach_pick"]:
             action = agent.act({k: obs[k] for k in KEYS})
@@ -203,7 +204,7 @@ def test_a_reach_pick_that_stands_still_at_the_block_hands_over_whatever_its_ter
     events = agent.episode_record()["events"]
     assert agent.executor.substep == "grasp", events
     assert [e["event"] for e in events] == ["stall"] and "reach_pick" in events[0]["detail"], events
-    assert REACH_ARRIVED_STALL_STEPS <= steps < agent.timeouts["reach_pick"] and reach < 0.015, (steps, reach)
+    assert agent.config.handover.reach_arrived_stall_steps <= steps < agent.timeouts["reach_pick"] and reach < 0.015, (steps, reach)
 
 
 def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_moved():
@@ -213,7 +214,7 @@ def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_mov
     import numpy as np
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.agent import HOLD, PLACED_DOUBT_FRAMES, NSMAgent
+    from nsm_agent.agent import HOLD, NSMAgent
 
     agent = NSMAgent()
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
@@ -223,20 +224,20 @@ def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_mov
             obs, *_ = env.step(agent.act({k: obs[k] for k in KEYS}))
             if agent.done:
                 break
-        assert agent.done and 2 in agent._anchors, agent.episode_record()
+        assert agent.done and 2 in agent.tracker.anchors, agent.episode_record()
         true_before = env._world_view().block_pos[2]
         assert np.linalg.norm(agent.positions[2] - true_before) < 0.01
         # take block 2 off block 4 and put it on the right area's table, 40 cm away
         qpos = np.array([0.0, 0.22, 0.8 + agent.half[2], 1.0, 0.0, 0.0, 0.0])
         env.scene.sim.data.set_joint_qpos(env.scene.blocks[2].joints[0], qpos)
         env.scene.sim.forward()
-        for _ in range(PLACED_DOUBT_FRAMES + agent.median_window + 5):
+        for _ in range(agent.config.tracking.placed_doubt_frames + agent.config.tracking.median_window + 5):
             agent.act({k: obs[k] for k in KEYS})
             obs, *_ = env.step(HOLD.copy())
         true_after = env._world_view().block_pos[2]
     finally:
         env.close()
-    assert 2 not in agent._anchors
+    assert 2 not in agent.tracker.anchors
     assert np.linalg.norm(agent.positions[2] - true_after) < 0.02, (agent.positions[2], true_after)
 
 
@@ -293,7 +294,7 @@ def test_the_block_under_a_lifted_one_keeps_its_estimate_from_before_the_lift(mo
 
     def uncovered_seen_off(*args, **kwargs):
         seen = honest(*args, **kwargs)
-        if agent._grip_offset is not None and seen[3].found:  # block 2 is in the fingers
+        if agent.tracker.holding and seen[3].found:  # block 2 is in the fingers
             seen[3] = dataclasses.replace(seen[3], position=seen[3].position + np.array([0.03, 0.0, 0.0]))
         return seen
 
@@ -338,7 +339,7 @@ def test_a_block_between_two_areas_is_planned_from_the_nearest_configuration_and
             obs, *_ = env.step(HOLD.copy())
         agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
         with pytest.raises(PlannerError):
-            agent.model.domain.plan(agent._problem(), planner=agent.planner)
+            agent.planner.plan(agent.positions)
         plan = agent.episode_record()["plans"][0]
         assert plan["grounding"] == "nearest configuration" and plan["plan"] == ["(move block2 block4 block3)"], plan
         for _ in range(600):
@@ -364,10 +365,10 @@ def _knock_and_replan(env, agent, obs, block: int, y: float, reason: str) -> dic
     env.scene.sim.data.set_joint_qpos(env.scene.blocks[block].joints[0],
                                       np.array([0.0, y, 0.8 + agent.half[block], 1, 0, 0, 0]))
     env.scene.sim.forward()
-    for _ in range(agent.median_window + 5):
+    for _ in range(agent.config.tracking.median_window + 5):
         agent.act({k: obs[k] for k in KEYS})
         obs, *_ = env.step(HOLD.copy())
-    agent._replan(reason)
+    agent.replan(reason)
     return obs
 
 
@@ -378,7 +379,7 @@ def test_a_block_knocked_off_its_area_is_put_back_before_the_replan():
     import gymnasium as gym
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.agent import STRAY_RADIUS_M, NSMAgent
+    from nsm_agent.agent import NSMAgent
 
     agent = NSMAgent()
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
@@ -388,7 +389,7 @@ def test_a_block_knocked_off_its_area_is_put_back_before_the_replan():
         agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
         right = agent.model.areas["right"]["position"]
         obs = _knock_and_replan(env, agent, obs, 2, right[1] - 0.1, "test: block 2 was knocked")
-        assert (agent._replacing, agent.moved, agent.onto) == (True, 2, "right"), agent.episode_record()
+        assert (agent.replacing, agent.moved, agent.onto) == (True, 2, "right"), agent.episode_record()
         step_info = _play_on(env, agent, obs, 1200)
         placed_back = [p["step"] for p in agent.episode_record()["plans"] if p["reason"].startswith("put block2")]
     finally:
@@ -397,7 +398,7 @@ def test_a_block_knocked_off_its_area_is_put_back_before_the_replan():
     assert [e["event"] for e in record["events"] if e["event"] != "stall"] == ["re-place"], record
     assert len(placed_back) == 1, record
     assert step_info.get("success"), (step_info.get("termination"), record)
-    assert STRAY_RADIUS_M < 0.03  # below the evaluation's on(block, area) distance (FACTS.md)
+    assert agent.config.recovery.stray_radius_m < 0.03  # below the evaluation's on(block, area) distance (FACTS.md)
 
 
 def test_a_block_that_landed_beside_the_block_it_was_put_onto_is_put_back_onto_it():
@@ -419,7 +420,7 @@ def test_a_block_that_landed_beside_the_block_it_was_put_onto_is_put_back_onto_i
         agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})
         right = agent.model.areas["right"]["position"]
         obs = _knock_and_replan(env, agent, obs, 1, right[1] - 0.06, "test: block 1 landed beside block 2")
-        assert (agent._replacing, agent.moved, agent.onto) == (True, 1, "block2"), agent.episode_record()
+        assert (agent.replacing, agent.moved, agent.onto) == (True, 1, "block2"), agent.episode_record()
         step_info = _play_on(env, agent, obs, 1500)
     finally:
         env.close()
@@ -439,27 +440,28 @@ def test_after_a_recovery_the_replan_waits_for_fresh_estimates_of_every_block():
     import gymnasium as gym
 
     import hanoi_env  # noqa: F401
-    from nsm_agent.agent import BACK_OFF_STEPS, NSMAgent
+    from nsm_agent.agent import Failure, FailureKind, NSMAgent
 
     agent = NSMAgent()
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
     try:
         obs = _start_move(env, agent)
         agent.table_z = float(obs["state"][2]) - 0.2  # the arm is above the back-off height already
-        agent._estimates[2] = agent._estimates[2][-1:]  # as if just let go of: one fresh estimate
-        agent._recover(obs, "a test recovery")
+        estimates = agent.tracker.estimates
+        estimates[2] = estimates[2][-1:]  # as if just let go of: one fresh estimate
+        agent.recover(Failure(FailureKind.EXTERNAL, "a test recovery"))
         replanned_at = windows = None
-        for t in range(BACK_OFF_STEPS):
+        for t in range(agent.config.recovery.back_off_steps):
             action = agent.act({k: obs[k] for k in KEYS})
             if len(agent.episode_record()["plans"]) == 2:
-                replanned_at, windows = t, {b: len(w) for b, w in agent._estimates.items()}
+                replanned_at, windows = t, {b: len(w) for b, w in agent.tracker.estimates.items()}
                 break
             obs, *_ = env.step(action)
     finally:
         env.close()
     assert replanned_at is not None, "no replan after the back-off"
-    assert replanned_at >= agent.median_window - 2, replanned_at
-    assert all(n >= agent.median_window for n in windows.values()), windows
+    assert replanned_at >= agent.config.tracking.median_window - 2, replanned_at
+    assert all(n >= agent.config.tracking.median_window for n in windows.values()), windows
 
 
 def _move_with_the_stack_perceived_off(monkeypatch, offset_m: float, max_steps: int):

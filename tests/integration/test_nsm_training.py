@@ -54,6 +54,10 @@ def test_training_writes_a_complete_model(tiny_model, tiny_collection):
     for substep in ("reach_pick", "grasp", "reach_place", "release"):  # what the agent's timeouts come from
         lengths = manifest["skills"][substep]
         assert 0 < lengths["frames_median"] <= lengths["frames_max"] < 400, (substep, lengths)
+    runtime = manifest["runtime"]  # what the agent's runtime configuration is checked against
+    assert runtime["substep_frames_max"] == {s: manifest["skills"][s]["frames_max"] for s in runtime["substep_frames_max"]}
+    low, high = runtime["start_heights_m"]
+    assert 0.05 < low <= high < 0.4, runtime
     model = NSMModel.load(tiny_model)
     assert model.skills.summary["per_substep"]["grasp"]["frames_max"] == manifest["skills"]["grasp"]["frames_max"]
     assert [a.name for a in model.domain.domain.actions] == ["move"]
@@ -132,3 +136,10 @@ def test_the_harness_runs_the_trained_agent_and_records_its_plan(tiny_model, tmp
     assert episode["termination"] in ("time_limit", "success"), episode.get("error")
     plans = episode["agent_record"]["plans"]
     assert plans[0]["reason"] == "start" and plans[0]["plan"][0].startswith("(move ")
+
+
+def test_a_back_off_height_outside_the_demonstrations_start_heights_is_refused(tiny_model):
+    from nsm_agent.agent import ConfigError, NSMAgent
+
+    with pytest.raises(ConfigError, match="recovery.back_off_height_m=0.9 lies outside"):
+        NSMAgent(model=str(tiny_model), **{"recovery.back_off_height_m": 0.9})

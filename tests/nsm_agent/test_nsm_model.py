@@ -76,14 +76,18 @@ def test_agent_availability_names_the_model_problem(tmp_path):
 def test_substep_timeouts_come_from_the_longest_demonstration_within_the_cap():
     pytest.importorskip("torch")
     pytest.importorskip("diffusers")
-    from nsm_agent.agent import TIMEOUT_FACTOR, TIMEOUT_FLOOR, substep_timeouts
+    from nsm_agent.agent import substep_timeouts
+    from nsm_agent.agent.config import TimeoutConfig
+    from nsm_agent.agent.executor import demonstrated_lengths
 
     summary = {"per_substep": {"reach_pick": {"frames_max": 70}, "grasp": {"frames_max": 12},
                                "reach_place": {"frames_max": 150}, "release": {}}}
-    timeouts = substep_timeouts(summary, cap=200)
-    assert timeouts == {"reach_pick": int(TIMEOUT_FACTOR * 70), "grasp": TIMEOUT_FLOOR, "reach_place": 200,
+    config = TimeoutConfig(cap=200)
+    timeouts = substep_timeouts(demonstrated_lengths(summary), config)
+    assert timeouts == {"reach_pick": int(config.factor * 70), "grasp": config.floor, "reach_place": 200,
                         "release": 200}
-    assert substep_timeouts({}, cap=120) == dict.fromkeys(("reach_pick", "grasp", "reach_place", "release"), 120)
+    assert substep_timeouts(demonstrated_lengths({}), TimeoutConfig(cap=120)) == \
+        dict.fromkeys(("reach_pick", "grasp", "reach_place", "release"), 120)
 
 
 @pytest.mark.parametrize("scale", [1.0, -3.0])  # a projection matrix is defined up to scale, sign included

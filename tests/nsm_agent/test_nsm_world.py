@@ -75,15 +75,22 @@ def test_a_block_beside_the_stack_it_missed_goes_on_top_of_it():
     assert nearest_configuration(seen, half, AREAS) == {"left": [3], "middle": [2, 1], "right": [5, 4]}
 
 
-def test_each_area_of_the_nearest_configuration_is_ordered_by_block_size():
-    # traced (5-block seed 45): block 4 seen higher than blocks 3 and 2 on the middle area, whose
-    # true stack was [4, 3, 2]; by height the configuration put the largest block on top, an
-    # illegal state from which nothing was plannable
+def test_each_area_of_the_nearest_configuration_is_ordered_by_the_given_rule():
+    """Without a rule each area keeps its stacks' height order; the agent passes the learned
+    domain's (tests/nsm_agent/test_nsm_agent_parts.py), here a stand-in by size."""
+    by_size = {**HALF, 5: 0.029}
+
+    def largest_first(ids):
+        return sorted(ids, key=lambda b: -by_size[b])
+
+    # block 4 seen higher than blocks 3 and 2 on the middle area, whose true stack was [4, 3, 2]
     seen = {4: np.array([0.004, 0.03, 0.905]), 3: np.array([0.0, 0.02, 0.826]), 2: np.array([0.002, 0.021, 0.8735]),
             1: np.array([0.0, -0.18, 0.821])}
-    assert nearest_configuration(seen, HALF, AREAS) == {"left": [1], "middle": [4, 3, 2], "right": []}
-    # a larger block beside a smaller stack (more stacks than areas) goes beneath it, never on top
+    assert nearest_configuration(seen, HALF, AREAS) == {"left": [1], "middle": [3, 2, 4], "right": []}
+    assert nearest_configuration(seen, HALF, AREAS, order=largest_first) == \
+        {"left": [1], "middle": [4, 3, 2], "right": []}
+    # a larger block beside a smaller stack (more stacks than areas) is ordered into it by the rule
     beside = {2: np.array([0.0, 0.02, 0.8235]), 1: np.array([0.0, 0.02, 0.866]), 4: np.array([0.0, 0.075, 0.8285]),
               3: np.array([0.0, -0.18, 0.826]), 5: np.array([0.0, 0.22, 0.830])}
-    half = {**HALF, 5: 0.029}
-    assert nearest_configuration(beside, half, AREAS) == {"left": [3], "middle": [4, 2, 1], "right": [5]}
+    assert nearest_configuration(beside, by_size, AREAS, order=largest_first) == \
+        {"left": [3], "middle": [4, 2, 1], "right": [5]}

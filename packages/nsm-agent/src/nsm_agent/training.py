@@ -264,6 +264,7 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
         load_demonstrations,
         mirrored,
         segment_length_summary,
+        start_height_range,
     )
     from nsm_agent.skills.diffusion import DiffusionConfig
     from nsm_agent.skills.features import FEATURE_NAMES
@@ -324,6 +325,9 @@ def _stage_skills(dataset: Path, out: Path, config: TrainConfig, manifest, progr
             **segment_length_summary(demos, substep),
         }
         _write_json(out / MANIFEST, manifest)
+    # what the agent's runtime settings depend on (nsm_agent.agent.provenance)
+    manifest["runtime"] = {"substep_frames_max": {s: manifest["skills"][s].get("frames_max") for s in SUBSTEPS},
+                           "start_heights_m": start_height_range(demos)}
     library = _assemble(parts, SUBSTEPS)
     library.summary = {"demonstrations": n_demos, "mirrored": config.skills.mirror, "skipped": demos.skipped,
                        "per_substep": manifest["skills"]}

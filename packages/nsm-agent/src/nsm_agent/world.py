@@ -12,7 +12,7 @@ boxes on their areas.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -108,8 +108,7 @@ def align_stacks(positions: Mapping[int, np.ndarray], half_sizes: Mapping[int, f
     connected group of such pairs; its members keep their own heights. Blocks not in
     ``members`` are returned unchanged and do not vote. The environment stacks blocks
     centred on each other, and the cameras see the lower blocks of a tower better than its
-    top (perceived 34 mm off in a traced 4-high tower, 5-9 mm beneath it): the median of
-    the stack is the better estimate of each. Union-find over a handful of blocks, written
+    top: the median of the stack is the better estimate of each. Union-find over a handful of blocks, written
     here rather than scipy's ``connected_components``: that finds the same stacks (checked on
     5000 random scenes) but took 242 us a call against 53 here, and this runs every step.
     """
@@ -123,20 +122,19 @@ def align_stacks(positions: Mapping[int, np.ndarray], half_sizes: Mapping[int, f
 
 
 def nearest_configuration(positions: Mapping[int, np.ndarray], half_sizes: Mapping[int, float], areas: Poses,
-                          xy_radius: float = 0.05, height_overlap: float = 0.9) -> dict[str, list[int]]:
+                          xy_radius: float = 0.05, height_overlap: float = 0.9,
+                          order: Callable[[list[int]], list[int]] | None = None) -> dict[str, list[int]]:
     """The configuration (area -> block ids, bottom to top) nearest to perceived block centres.
 
     Blocks are grouped into stacks as :func:`align_stacks` links them, ordered by height;
     the stacks go to distinct areas at the least total distance from their median xy to the
     areas' centres (scipy's ``linear_sum_assignment``); stacks beyond the number of areas
-    go on top of the area nearest them. Each area's blocks are then ordered by size, the
-    largest at the bottom (heights break ties): the only order a Hanoi state can have, so a
-    plan exists from every configuration this returns. Traced (5-block seeds 17 and 45 of the
-    acceptance run): ordered by perceived height, block 4 went on top of block 1 or block 2
-    (seed 45's true stack was [4, 3, 2]), and nothing was plannable. Every perceived scene
-    maps to some configuration, also one the demonstrations never showed (a block dropped on
-    the table between two areas), which the learned grounding of the raw poses may leave
-    without a support.
+    go on top of the area nearest them. ``order`` then orders each area's blocks (given
+    bottom to top as stacked so) into a legal stack: the agent passes the learned
+    domain's rule (:class:`nsm_agent.agent.planning.LearnedStacking`), so that a plan exists
+    from the result; without it they stay as stacked. Every perceived scene maps to some
+    configuration, also one the demonstrations never showed (a block dropped on the table
+    between two areas), which the learned grounding of the raw poses may leave without a support.
     """
     from scipy.optimize import linear_sum_assignment
 
@@ -155,4 +153,4 @@ def nearest_configuration(positions: Mapping[int, np.ndarray], half_sizes: Mappi
         config[names[j]].extend(stacks[i])
     for i in sorted(set(range(len(stacks))) - set(rows.tolist())):  # the others on top, lowest-standing first
         config[names[int(np.argmin(distance[i]))]].extend(stacks[i])
-    return {n: sorted(ids, key=lambda b: (-float(half_sizes[b]), float(positions[b][2]))) for n, ids in config.items()}
+    return config if order is None else {n: order(ids) for n, ids in config.items()}

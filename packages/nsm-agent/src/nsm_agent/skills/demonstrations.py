@@ -31,7 +31,7 @@ from nsm_agent.skills.features import skill_features_batch
 from nsm_agent.world import Poses, area_poses_from_node_file, block_name, object_poses, top_of
 
 __all__ = ["SUBSTEPS", "Demonstration", "DemonstrationSet", "load_demonstrations", "mirrored", "segment_boundaries",
-           "segment_length_summary"]
+           "segment_length_summary", "start_height_range"]
 
 SUBSTEPS: tuple[str, ...] = ("reach_pick", "grasp", "reach_place", "release")
 _EXPECTED = ((0, -1.0), (0, 1.0), (1, 1.0), (1, -1.0))  # (sub-task, gripper sign) per sub-step
@@ -50,6 +50,7 @@ class Demonstration:
     features: np.ndarray  # (T, F)
     actions: np.ndarray  # (T, 7)
     segments: dict[str, tuple[int, int]]  # sub-step -> [start, end) frames
+    start_height_m: float = float("nan")  # the grip site's height above the table at the first frame
 
 
 @dataclass
@@ -81,7 +82,7 @@ def mirrored(demo: Demonstration) -> Demonstration:
     for name in _MIRROR_FEATURES:
         features[:, FEATURE_NAMES.index(name)] *= -1.0
     return Demonstration(demo.episode, demo.step, demo.moved, demo.onto, features, demo.actions * _MIRROR_ACTION,
-                         dict(demo.segments))
+                         dict(demo.segments), demo.start_height_m)
 
 
 def segment_length_summary(demos: DemonstrationSet, substep: str) -> dict[str, int]:
@@ -91,6 +92,13 @@ def segment_length_summary(demos: DemonstrationSet, substep: str) -> dict[str, i
     if not lengths:
         return {}
     return {"frames_median": int(np.median(lengths)), "frames_max": int(max(lengths))}
+
+
+def start_height_range(demos: DemonstrationSet) -> list[float] | None:
+    """The lowest and highest grip-site height above the table the demonstrations start from
+    (the agent's back-off must end within it: see ``nsm_agent.agent.provenance``)."""
+    heights = [d.start_height_m for d in demos.demonstrations if np.isfinite(d.start_height_m)]
+    return [round(min(heights), 4), round(max(heights), 4)] if heights else None
 
 
 def segment_boundaries(subtask: np.ndarray, gripper: np.ndarray) -> list[tuple[tuple[int, float], int, int]]:
@@ -200,5 +208,6 @@ def load_demonstrations(root: str | Path, learned, planner: str = "auto",
             episode=int(ep), step=(plan.steps[0].action, *plan.steps[0].args), moved=roles.moved, onto=roles.onto,
             features=features, actions=action,
             segments={name: (s, e) for name, (_, s, e) in zip(SUBSTEPS, runs, strict=True)},
+            start_height_m=float(state[0, 2] - table_z),
         ))
     return out
