@@ -141,5 +141,5 @@ def test_the_harness_runs_the_trained_agent_and_records_its_plan(tiny_model, tmp
 def test_a_back_off_height_outside_the_demonstrations_start_heights_is_refused(tiny_model):
     from nsm_agent.agent import ConfigError, NSMAgent
 
-    with pytest.raises(ConfigError, match="recovery.back_off_height_m=0.9 lies outside"):
+    with pytest.raises(ConfigError, match=r"recovery\.back_off_height_m=0\.9 lies outside"):
         NSMAgent(model=str(tiny_model), **{"recovery.back_off_height_m": 0.9})

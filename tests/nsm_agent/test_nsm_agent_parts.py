@@ -327,9 +327,11 @@ def test_the_model_fixes_the_back_off_height_range_and_the_demonstrations_length
     manifest = {"runtime": {"substep_frames_max": {"reach_pick": 100}, "start_heights_m": [0.1, 0.24]}}
     limits = runtime_limits(manifest, {"reach_pick": 5})
     assert limits == RuntimeLimits({"reach_pick": 100}, (0.1, 0.24))
-    limits.check(NSMAgentConfig())
+    assert limits.fit(NSMAgentConfig()) == NSMAgentConfig()
+    high = NSMAgentConfig.from_options({"recovery.back_off_height_m": 0.3})
     with pytest.raises(ConfigError, match=r"recovery.back_off_height_m=0.3 lies outside .*\[0.100, 0.240\]"):
-        limits.check(NSMAgentConfig.from_options({"recovery.back_off_height_m": 0.3}))
+        limits.fit(high, explicit=True)
+    assert limits.fit(high).recovery.back_off_height_m == 0.24  # a default outside moves into the range
     assert runtime_limits({}, {"reach_pick": 5}) == RuntimeLimits({"reach_pick": 5})
     (tmp_path / "a.json").write_text("1")
     first = model_digest(tmp_path)
@@ -396,7 +398,7 @@ def test_a_domain_learned_where_larger_blocks_go_on_smaller_ones_orders_stacks_s
 class _Policy:
     """A diffusion policy stand-in: chunks of zero actions, gripper open."""
 
-    class cfg:  # noqa: N801 - the attribute name DiffusionPolicy has
+    class cfg:  # the attribute name DiffusionPolicy has
         n_obs_steps = 1
         n_action_steps = 4
 

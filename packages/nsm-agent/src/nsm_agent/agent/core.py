@@ -62,7 +62,8 @@ class NSMAgent:
         torch.set_num_threads(1)  # batch-1 inference: more threads only add synchronisation
         self.model = model if isinstance(model, NSMModel) else NSMModel.load(model)
         limits = runtime_limits(self.model.manifest, demonstrated_lengths(self.model.skills.summary))
-        limits.check(self.config)
+        explicit = config is not None or "recovery.back_off_height_m" in options
+        self.config = limits.fit(self.config, explicit=explicit)
         self.model_digest = model_digest(self.model.directory)
         h = self.config.handover
         skills = SkillExecutor(self.model.skills, self.config.seed, threshold=h.termination_threshold,

@@ -10,6 +10,7 @@ lengths from its skills summary and no height range.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -28,13 +29,19 @@ class RuntimeLimits:
     substep_frames_max: Mapping[str, int | None]
     start_heights_m: tuple[float, float] | None = None
 
-    def check(self, config: NSMAgentConfig) -> None:
-        """Refuse a configuration that disagrees with the training data (:class:`ConfigError`)."""
+    def fit(self, config: NSMAgentConfig, explicit: bool = False) -> NSMAgentConfig:
+        """``config`` with its back-off height inside the demonstrations' start heights: a default
+        outside them is moved to the nearest end of the range; a value the user set (``explicit``)
+        outside them is refused (:class:`ConfigError`)."""
         h = config.recovery.back_off_height_m
-        if self.start_heights_m is not None and not self.start_heights_m[0] <= h <= self.start_heights_m[1]:
-            lo, hi = self.start_heights_m
+        if self.start_heights_m is None or self.start_heights_m[0] <= h <= self.start_heights_m[1]:
+            return config
+        lo, hi = self.start_heights_m
+        if explicit:
             raise ConfigError(f"nsm agent: recovery.back_off_height_m={h} lies outside the heights the model's "
                               f"demonstrations start from, [{lo:.3f}, {hi:.3f}] m above the table")
+        recovery = dataclasses.replace(config.recovery, back_off_height_m=min(max(h, lo), hi))
+        return dataclasses.replace(config, recovery=recovery)
 
 
 def runtime_limits(manifest: Mapping[str, Any], skills_lengths: Mapping[str, int | None]) -> RuntimeLimits:
