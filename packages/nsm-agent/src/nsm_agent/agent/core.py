@@ -1,4 +1,5 @@
-"""The NSM agent: the parts of :mod:`nsm_agent.agent` wired into the harness's agent protocol."""
+"""The NSM agent: the parts of :mod:`nsm_agent.agent` wired into the harness's agent protocol
+(what happens between sub-steps and operators is in :mod:`nsm_agent.agent.flow`)."""
 
 from __future__ import annotations
 
@@ -9,28 +10,20 @@ import numpy as np
 
 from nsm_agent.agent.config import ConfigError, NSMAgentConfig
 from nsm_agent.agent.executor import OperatorExecutor, demonstrated_lengths, substep_timeouts
-from nsm_agent.agent.failures import AgentFailure, Failure, FailureKind
+from nsm_agent.agent.flow import PlanFlow
+from nsm_agent.agent.grasp_search import GraspSearch, horizontal_viewing_direction
 from nsm_agent.agent.planning import PlanFinder
 from nsm_agent.agent.provenance import model_digest, runtime_limits
 from nsm_agent.agent.recovery import HOLD, Mode, Recovery
-from nsm_agent.agent.tracker import BlockTracker, Contact, fingers_on
+from nsm_agent.agent.tracker import BlockTracker
 from nsm_agent.model import ModelError, NSMModel, read_manifest, resolve_model_dir
-from nsm_agent.skills.demonstrations import SUBSTEPS
 from nsm_agent.skills.features import skill_features
-from nsm_agent.world import block_name, top_of
+from nsm_agent.world import top_of
 
-__all__ = ["NSMAgent", "horizontal_viewing_direction"]
-
-
-def horizontal_viewing_direction(projection: np.ndarray) -> np.ndarray:
-    """Unit xy vector of a 3x4 camera matrix's optical axis (``P = K [R | t]``: its third row's
-    first three entries, signed by ``det(P[:, :3])``, point from the camera into the scene)."""
-    P = np.asarray(projection, dtype=np.float64)
-    axis = np.sign(np.linalg.det(P[:, :3])) * P[2, :3]
-    return axis[:2] / np.linalg.norm(axis[:2])
+__all__ = ["NSMAgent"]
 
 
-class NSMAgent:
+class NSMAgent(PlanFlow):
     """Learned PDDL domain + planner + perception + diffusion skills.
 
     At reset it perceives every block of the task, grounds the start and the goal with the
@@ -105,9 +98,7 @@ class NSMAgent:
         self.tracker = BlockTracker(self.config.tracking, self.model.perception, blocks)
         self.half = self.tracker.half
         self.recovery = Recovery(self.config.recovery)
-        self.misses: dict[int, int] = {}  # grasps of a block in a row that did not hold it
-        self._contact: Contact | None = None  # the last grasp's aim shift and the supports it moved
-        self.aim_shift = np.zeros(3)  # where the reach and grasp aim off the moved block's estimate
+        self.grasp_search = GraspSearch(self.config.grasp_search, self.viewing_direction)
         self.t = 0
         self.nearest = False  # the plan came from the nearest configuration
         self.replacing = False  # the running operator puts a stray block back
@@ -188,10 +179,10 @@ class NSMAgent:
         may_hold = self.recovery.mode is not Mode.BACK_OFF and self.executor.substep in ("grasp", "reach_place",
                                                                                          "release")
         contact = self.tracker.update(obs, moved=self.moved, may_hold=may_hold,
-                                      releasing=self.executor.substep == "release", aim_shift=self.aim_shift,
-                                      onto_top=self._onto_top)
+                                      releasing=self.executor.substep == "release",
+                                      aim_shift=self.grasp_search.shift, onto_top=self._onto_top)
         if contact is not None:
-            self._contact, self.aim_shift = contact, np.zeros(3)
+            self.grasp_search.touched(contact)
 
     def _onto_top(self) -> np.ndarray:
         """Top centre of what the moved block goes onto (an area's surface or a block's top face)."""
@@ -201,14 +192,14 @@ class NSMAgent:
         return self.positions[b] + np.array([0.0, 0.0, self.half[b]])
 
     def _reach_aim(self) -> np.ndarray | None:
-        return self.positions[self.moved] + self.aim_shift if self.executor.substep == "reach_pick" else None
+        return self.positions[self.moved] + self.grasp_search.shift if self.executor.substep == "reach_pick" else None
 
     def features(self, state: np.ndarray) -> np.ndarray:
         """The running sub-policy's input: the moved block (at the grasp search's aim until it is
         held), what it goes onto and the other blocks' heights, relative to the hand."""
         moved = self.positions[self.moved]
         if not self.tracker.holding and self.executor.substep in ("reach_pick", "grasp"):
-            moved = moved + self.aim_shift
+            moved = moved + self.grasp_search.shift
         onto_top = self._onto_top()
         others = [self.positions[b][2] + self.half[b] for b in self.positions if b != self.moved]
         return skill_features(np.asarray(state, dtype=np.float64), moved, self.half[self.moved], onto_top, others,
@@ -216,144 +207,3 @@ class NSMAgent:
 
     def _event(self, kind: str, detail: str) -> None:
         self._record["events"].append({"step": self.t, "event": kind, "detail": detail})
-
-    # -- planning ------------------------------------------------------------------------------------
-    def replan(self, reason: str, tries: int = 0) -> None:
-        """Plan from what is seen; mid-episode a stray block is put back first, and no plan first
-        holds still to look again (``recovery.reperceive_tries`` times), then plans from the
-        nearest configuration."""
-        from nsm_agent.symbolic.planners import PlannerError
-
-        if reason != "start" and self.config.recovery.replace_stray and self._replace_stray_block():
-            return
-        nearest = False
-        try:
-            plan = self.planner.plan(self.positions)
-            self.nearest = False
-        except PlannerError as err:
-            if reason != "start" and self.recovery.may_look_again(tries):
-                self._event("reperceive", f"no plan from the perceived state ({err}); holding still to look again")
-                self.tracker.forget()
-                self.recovery.look_again(reason, tries + 1)
-                return
-            plan = self._plan_from_nearest_configuration(reason, err)
-            nearest = True
-        self.plan = list(plan.steps)
-        self.step_index = 0
-        self._record["plans"].append({"step": self.t, "reason": reason, "planner": plan.planner,
-                                      "plan": [str(s) for s in self.plan],
-                                      **({"grounding": "nearest configuration"} if nearest else {})})
-        if not self.plan:
-            self.recovery.finish()
-            return
-        self._start_operator()
-
-    def _plan_from_nearest_configuration(self, reason: str, err: Exception):
-        """The last resort when the perceived poses ground to a state with no plan; until a plan
-        from the perceived poses is found again, the rest of the plan is checked against the
-        nearest configuration too."""
-        from nsm_agent.symbolic.planners import PlannerError
-
-        if not self.config.planning.nearest_configuration:
-            raise AgentFailure(f"planning from the perceived state failed ({reason}): {err}") from err
-        try:
-            plan = self.planner.plan(self.positions, nearest=True)
-        except PlannerError as nearest_err:
-            raise AgentFailure(f"planning from the perceived state failed ({reason}): {err}; "
-                               f"from the nearest configuration: {nearest_err}") from err
-        config = self.planner.nearest(self.positions)
-        self._event("nearest-configuration", f"no plan from the perceived poses ({err}); planned from the nearest "
-                                             f"configuration {config}")
-        self.nearest = True
-        return plan
-
-    def _replace_stray_block(self) -> bool:
-        """Start putting a block that is off what it stands on back onto it."""
-        trusted = {b: b not in self.tracker.anchors and self.tracker.fresh(b) for b in self.positions}
-        stray = self.planner.stray(self.positions, trusted, self.config.recovery.stray_radius_m)
-        if stray is None:
-            return False
-        self._event("re-place", f"{block_name(stray.block)} is {100 * stray.off_m:.1f} cm off {stray.support} (the "
-                                f"{stray.area} area's stack in the nearest configuration): putting it back onto it")
-        self.recovery.count(f"{block_name(stray.block)} off {stray.support}")
-        self.replacing = True
-        self.moved, self.onto = stray.block, stray.support
-        self._start_reach()
-        return True
-
-    def _start_operator(self) -> None:
-        action, moved, onto = self.planner.step_roles(self.plan[self.step_index])
-        if moved is None or onto is None:
-            raise AgentFailure(f"the learned action {action} has no moved/onto roles to execute")
-        self.moved, self.onto = moved, onto
-        self._start_reach()
-
-    def _start_reach(self) -> None:
-        """Start the reach-pick of the moved block, aimed where the grasp search says."""
-        search = self.config.grasp_search
-        tries = self.misses.get(self.moved, 0) if search.enabled else 0
-        step = search.offsets[tries % len(search.offsets)] * self.half[self.moved]
-        self.aim_shift = np.r_[step * self.viewing_direction, 0.0]
-        if step:
-            self._event("grasp-search", f"{block_name(self.moved)} missed {tries} time(s) in a row at its estimate: "
-                                        f"aiming {1000 * step:+.0f} mm along the agentview viewing direction")
-        self.executor.start(SUBSTEPS[0])
-
-    # -- hand-over and recovery --------------------------------------------------------------------
-    def _advance(self, obs: Mapping[str, np.ndarray]) -> None:
-        current = self.executor.substep
-        if current == "grasp" and self._checks_grasps and \
-                not fingers_on(obs["state"], self.half[self.moved], self.config.tracking):
-            self.recover(Failure(FailureKind.NOT_HELD, f"grasp of {block_name(self.moved)} failed: it is not in "
-                                                       "the gripper"))
-            return
-        if current == "grasp":  # it holds: the search for this block is over
-            self.misses.pop(self.moved, None)
-            self._contact = None
-        if self.executor.start_next():
-            return
-        if self.replacing:
-            self.replacing = False
-            self.replan(f"put {block_name(self.moved)} back onto {self.onto}")
-            return
-        self.step_index += 1
-        if self.config.planning.replan_each_operator and not self._rest_of_plan_valid():
-            self._event("replan", "the perceived state left the plan")
-            self.replan("the perceived state left the plan")
-        elif self.step_index >= len(self.plan):
-            self.recovery.finish()
-        else:
-            self._start_operator()
-
-    def _rest_of_plan_valid(self) -> bool:
-        return self.planner.reaches_goal(self.positions, self.plan[self.step_index:], also_nearest=self.nearest)
-
-    def recover(self, failure: Failure) -> None:
-        """A failed sub-step: back off (open, rise), then replan from what is seen."""
-        self._event("recover", failure.reason)
-        if failure.kind.missed_grasp:  # the fingers closed on less than the block: aim elsewhere next
-            self.misses[self.moved] = self.misses.get(self.moved, 0) + 1
-            if self._contact is not None and self._contact.shift.any():  # a wrong aim moved the supports
-                self.tracker.undo_contact(self._contact)
-        self._contact = None
-        self.aim_shift = np.zeros(3)
-        self.tracker.doubt(self.moved)  # the failed sub-step may have moved it: look again
-        self.replacing = False  # a re-place that failed is looked at again at the replan
-        self.recovery.fail(failure)
-
-    def _continue(self, obs: Mapping[str, np.ndarray], reason: str, tries: int = 0) -> np.ndarray:
-        """Replan, then the first action of what it starts (holding still if it starts nothing)."""
-        self.replan(reason, tries=tries)
-        if self.recovery.mode is not Mode.ACT:
-            return HOLD.copy()
-        action = self.executor.step(self.features(obs["state"]))
-        return HOLD.copy() if action is None else action
-
-    def _back_off(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
-        action = self.recovery.back_off(self.table_z, float(obs["state"][2]), self.tracker.windows_full())
-        return self._continue(obs, self.recovery.reason) if action is None else action
-
-    def _hold_to_look(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
-        if self.recovery.hold_to_look():
-            return HOLD.copy()
-        return self._continue(obs, self.recovery.reason, tries=self.recovery.tries)
