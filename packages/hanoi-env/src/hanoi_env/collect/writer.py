@@ -173,8 +173,8 @@ class DatasetWriter:
     def save_episode(self) -> None:
         """Write the buffered episode, close the files, reopen for the next one.
 
-        The files are the same bytes for the same episodes, in any process
-        (:meth:`_reproducible_save`).
+        The files are the same bytes for the same episodes written to the same path, in any
+        process (:meth:`_reproducible_save`).
         """
         self._reproducible_save()
         self.dataset.finalize()
@@ -187,14 +187,13 @@ class DatasetWriter:
     def _reproducible_save(self) -> None:
         """``save_episode`` without what would differ from process to process.
 
-        Hugging Face ``datasets`` stamps every parquet file with a fingerprint drawn from an
-        unseeded random generator: it is seeded from the episode index here. LeRobot orders
-        new task indices, an episode's ``tasks`` and ``meta/stats.json`` by ``set``s of
-        strings (which follow the process's string hash seed): tasks are registered here in
-        the order they first appear, the episode's list is put in that order before it is
-        written, and the stats are rewritten in the features' order.
+        LeRobot orders new task indices, an episode's ``tasks`` and ``meta/stats.json`` by
+        ``set``s of strings (which follow the process's string hash seed): tasks are
+        registered here in the order they first appear, the episode's list is put in that
+        order before it is written, and the stats are rewritten in the features' order.
+        (The Hugging Face fingerprint in each data file hashes the episode's temporary image
+        paths, so the bytes also depend on the output directory's path.)
         """
-        import datasets.fingerprint
         from lerobot.datasets.utils import write_stats
 
         meta = self.dataset.meta
@@ -203,7 +202,6 @@ class DatasetWriter:
         known = set() if meta.tasks is None else set(meta.tasks.index)
         if any(t not in known for t in tasks):
             meta.save_episode_tasks([t for t in tasks if t not in known])
-        datasets.fingerprint.fingerprint_rng.seed(f"hanoi-env episode {episode}")
         self.dataset.save_episode()
         buffered = getattr(meta, "metadata_buffer", None)
         if buffered and buffered[-1].get("episode_index") == [episode]:  # not yet written (finalize writes it)

@@ -1,0 +1,111 @@
+"""``hanoi-env collect --workers N``: the same bytes as a serial collection, kill + resume, bad input."""
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("lerobot")
+
+from hanoi_env.collect.parallel import WorkerConfig, _reusable, _write_staged, staged_path
+from hanoi_env.collect.presets import episode_specs
+from hanoi_env.collect.runner import STAGING, CollectionError, EpisodeOutcome, collect
+
+# three short single-block demonstrations (about 220 frames each), labels and node transitions
+PRESET, EPISODES, SEED, N_BLOCKS = "nsm-50", 3, 3, 1
+
+
+def tree(root: Path) -> dict[str, str]:
+    """Every directory and file under ``root``: ``"dir"`` or the file's SHA-256."""
+    return {str(p.relative_to(root)): "dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*"))}
+
+
+def cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "hanoi_env.cli", "collect", *args]
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory) -> tuple[Path, dict[str, str]]:
+    """A serial collection's files; each test collects again into the same (emptied) path,
+    because the Hugging Face fingerprint in each data file hashes paths under it."""
+    out = tmp_path_factory.mktemp("collect") / "ds"
+    summary = collect(out, PRESET, EPISODES, SEED, N_BLOCKS, workers=1, progress=False)
+    assert summary.saved == EPISODES
+    files = tree(out)
+    shutil.rmtree(out)
+    return out, files
+
+
+def test_parallel_collection_is_byte_identical_to_serial(serial):
+    out, expected = serial
+    shutil.rmtree(out, ignore_errors=True)
+    summary = collect(out, PRESET, EPISODES, SEED, N_BLOCKS, workers=2, progress=False)
+    assert summary.saved == EPISODES and summary.failed == 0
+    assert not any(STAGING in k for k in expected)
+    assert {"node_transitions.json", "meta/stats.json", "meta/info.json", "hanoi_episodes.jsonl"} <= set(expected)
+    assert tree(out) == expected
+
+
+def test_killed_parallel_collection_resumes_to_the_same_bytes(serial):
+    out, expected = serial
+    shutil.rmtree(out, ignore_errors=True)
+    args = ["--preset", PRESET, "--episodes", str(EPISODES), "--seed", str(SEED), "--n-blocks", str(N_BLOCKS),
+            "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cli(*args), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    records = out / "hanoi_episodes.jsonl"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if records.exists() and records.read_text().count("\n") >= 1:
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None, "the collection ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)  # the writer and both workers, mid-run
+    proc.wait()
+    saved = records.read_text().count("\n")
+    assert 1 <= saved < EPISODES
+    r = subprocess.run(cli(*args, "--resume"), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["skipped_existing"] == saved and summary["saved"] == EPISODES - saved
+    assert tree(out) == expected
+
+
+def test_resume_reuses_only_staged_episodes_of_this_collection(tmp_path):
+    specs = episode_specs(PRESET, EPISODES, SEED, N_BLOCKS)
+    config = WorkerConfig(PRESET, N_BLOCKS, None, 3, SEED)
+    staging = tmp_path / STAGING
+    staging.mkdir()
+    outcome = EpisodeOutcome(specs[1], False, {"termination": "no_progress"}, [])
+    _write_staged(staged_path(tmp_path, 1), config.header(specs[1]), outcome, [])
+    other = WorkerConfig(PRESET, N_BLOCKS, "Play Towers of Hanoi", 3, SEED)  # another prompt
+    _write_staged(staged_path(tmp_path, 2), other.header(specs[2]), outcome, [])
+    (staging / "episode-000000.123.tmp.npz").write_bytes(b"half a file")
+    assert _reusable(tmp_path, specs, config) == {1}
+    assert sorted(p.name for p in staging.iterdir()) == [staged_path(tmp_path, 1).name]
+    assert _reusable(tmp_path, specs[2:], config) == set()  # spec 1 is saved now: its file goes
+    assert not any(staging.iterdir())
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "1.5", "two"])
+def test_bad_workers_is_a_one_line_error(tmp_path, value):
+    r = subprocess.run(cli("--preset", PRESET, "--workers", value, "--out", str(tmp_path / "x")),
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "argument --workers: expected an integer" in r.stderr
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("value", [0, -1, True, 2.0, "2"])
+def test_bad_workers_through_the_api_is_a_collection_error(tmp_path, value):
+    with pytest.raises(CollectionError, match="workers must be a positive integer"):
+        collect(tmp_path / "x", PRESET, 1, workers=value, progress=False)
+    assert not (tmp_path / "x").exists()
