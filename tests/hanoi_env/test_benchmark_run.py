@@ -141,12 +141,12 @@ def test_scripted_and_random_on_every_setting_give_results_and_reports(tmp_path)
     assert "| Success (%) | 100.0 [34.2, 100.0] |" not in md  # random column comes first
     assert "no-progress limit 150 steps" in md and "episodes cut at 600 steps" in md
     csv = (rep / "table2.csv").read_text().splitlines()
-    assert csv[0] == "agent,privileged,setting,metric,unit,value,ci_low,ci_high,n,provenance,run_share"
-    assert any(line.startswith("scripted (privileged),True,move,success_rate,fraction,1.0,") for line in csv)
+    assert csv[0] == "agent,privileged,setting,seed_set,metric,unit,value,ci_low,ci_high,n,provenance,run_share"
+    assert any(line.startswith("scripted (privileged),True,move,dev,success_rate,fraction,1.0,") for line in csv)
     tex = (rep / "table2.tex").read_text()
     assert r"\begin{tabular}{l l r r r r r}" in tex and r"\multirow{8}{*}{3-Block Hanoi}" in tex
     terms = (rep / "terminations.md").read_text()
-    assert "| random | hanoi3 | 2 | 0 | 0 | 2 | 0 | 0 |" in terms
+    assert "| random | hanoi3 | dev | 2 | 0 | 0 | 2 | 0 | 0 |" in terms
     # power traces need energy-meter's samples; hanoi-env alone (the CI matrix) has none
     traces = ("power_traces.png",) if importlib.util.find_spec("energy_meter") else ()
     for png in ("advancement_hist.png", "success_vs_blocks.png", *traces):
@@ -177,7 +177,8 @@ def test_agents_get_identical_initial_states_and_only_their_observations(tmp_pat
     assert all(r[1] == ["agentview_image", "state"] for r in resets)
     assert all(a[1] == ["agentview_image", "state"] and a[2] == (64, 64, 3) for a in acts)
     info_keys = set(resets[0][2])
-    assert "episode_seed" in info_keys and "initial" in info_keys and not info_keys & FORBIDDEN_INFO
+    # the task statement only: the start configuration is for privileged agents (they read the simulator)
+    assert info_keys == {"task", "prompt", "blocks", "goal", "episode_seed"} and not info_keys & FORBIDDEN_INFO
 
 
 def test_planner_guided_agent_gets_the_next_command_only_after_detection(tmp_path):

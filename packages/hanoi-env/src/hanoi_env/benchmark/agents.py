@@ -13,16 +13,19 @@ A *planner-guided* agent (``planner_guided = True``) instead has
 optimal plan. The harness gives the first command at the start and the next one only
 once the evaluation detector has seen the current one done, as in the paper's PG-VLA.
 
-``info`` is the environment's *reset* info (the task: ``blocks``, ``initial``, ``goal``,
-``prompt``, ``task``) plus ``episode_seed``. Agents never see the step info (the
-detector): the harness keeps it.
+``info`` is what the task statement gives (:data:`PUBLIC_INFO_KEYS`): ``task``,
+``prompt``, ``blocks`` (ids, names, colours, sizes), ``goal`` and ``episode_seed``. The
+start configuration (``initial``) and anything else the env's reset info holds are the
+simulator's knowledge, not the task's: only ``privileged`` agents get the whole reset info
+(:func:`agent_reset_info`); an image-based agent must see where the blocks are. Agents
+never see the step info (the detector): the harness keeps it.
 
 Optional class (or instance) attributes declare what an agent needs:
 
 - ``privileged`` (default False): reads true block poses (``block_pos``, ``block_quat``,
-  ``blocks_present``). Only then is the env made with ``obs_mode="state"``; every report
-  row of such an agent says "(privileged)". Real agents are evaluated with
-  ``obs_mode="rgb"``.
+  ``blocks_present``) and the whole reset info (``initial`` included). Only then is the
+  env made with ``obs_mode="state"``; every report row of such an agent says
+  "(privileged)". Real agents are evaluated with ``obs_mode="rgb"``.
 - ``cameras`` (default both ``("agentview_image", "wrist_image")``): the image keys it
   reads; ``()`` for none (the env then renders nothing, which is much faster). The
   observation passed to the agent holds exactly these keys, ``state``, and the
@@ -36,6 +39,10 @@ Optional class (or instance) attributes declare what an agent needs:
 - ``close()``: called once when the harness is done with the agent.
 - ``episode_record()``: called after each episode; a JSON-serialisable value stored as
   the episode row's ``agent_record`` (e.g. the NSM agent's plans and replans).
+- ``agent_config`` (on the built object): a JSON-serialisable mapping, the agent's full
+  effective configuration; ``model_digest``: a string digest of its model files. Both are
+  recorded in the results header (:mod:`hanoi_env.benchmark.provenance`), and ``--resume``
+  refuses to mix rows of another configuration or model without ``--allow-mixed``.
 
 One agent object plays all episodes of a run in its process (``reset`` starts each), so
 load models in ``__init__``. An exception from ``reset``/``act``, or an action that is not
@@ -50,7 +57,10 @@ Agent packages register a class or factory in the ``hanoi_env.agents`` entry-poi
     nsm = "nsm_agent.agent:NSMAgent"
 
 ``hanoi-bench run --agent nsm`` then builds it with the ``--agent-opt KEY=VALUE``
-options as keyword arguments. ``--agent package.module:Class`` runs an unregistered one.
+options as keyword arguments. A key may be dotted (``recovery.max_recoveries=0``: each
+segment an identifier); it is passed as is (``factory(**{"recovery.max_recoveries": 0})``),
+so only a factory taking ``**kwargs`` accepts it. An agent that rejects an option raises;
+its message (which should list the valid keys) is shown on one line. ``--agent package.module:Class`` runs an unregistered one.
 A name registered by several packages is never silently taken by one of them: the
 built-in ``scripted``/``random`` keep their names and the others become
 ``<package>/<name>``; see :func:`installed_agents` (``hanoi-bench agents`` says so).
@@ -79,6 +89,7 @@ __all__ = [
     "ALL_CAMERAS",
     "ENTRY_POINT_GROUP",
     "PRIVILEGED_KEYS",
+    "PUBLIC_INFO_KEYS",
     "Agent",
     "AgentRef",
     "AgentRequirements",
@@ -86,6 +97,7 @@ __all__ = [
     "PlannerGuidedAgent",
     "RandomAgent",
     "ScriptedAgent",
+    "agent_reset_info",
     "installed_agents",
     "resolve_agent",
 ]
@@ -93,6 +105,17 @@ __all__ = [
 ENTRY_POINT_GROUP = "hanoi_env.agents"
 ALL_CAMERAS: tuple[str, ...] = ("agentview_image", "wrist_image")
 PRIVILEGED_KEYS: tuple[str, ...] = ("block_pos", "block_quat", "blocks_present")
+PUBLIC_INFO_KEYS: tuple[str, ...] = ("task", "prompt", "blocks", "goal")  # + episode_seed
+
+
+def agent_reset_info(info: Mapping[str, Any], episode_seed: int, privileged: bool) -> dict[str, Any]:
+    """What an agent's ``reset`` gets: the task statement and ``episode_seed``; privileged: all reset info."""
+    given = dict(info) if privileged else {k: info[k] for k in PUBLIC_INFO_KEYS if k in info}
+    return {**given, "episode_seed": episode_seed}
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
 
 
 @runtime_checkable
@@ -227,12 +250,18 @@ class AgentRef:
             raise AgentUnavailableError(f"agent {self.name!r} cannot run here: {reason}")
         try:
             agent = factory(**dict(self.options))
-        except BenchmarkError:
-            raise
+        except BenchmarkError as err:
+            if "\n" not in str(err):
+                raise
+            try:  # the agent's own typed error: keep its type, on one line
+                flat = type(err)(_one_line(str(err)))
+            except TypeError:
+                flat = AgentLoadError(f"agent {self.name!r}: {_one_line(str(err))}")
+            raise flat from err
         except Exception as err:  # the agent's own __init__ failed: name it and the exception
             raise AgentLoadError(
                 f"cannot build agent {self.name!r} ({self.target}) with options {dict(self.options)}: "
-                f"{type(err).__name__}: {err}"
+                f"{type(err).__name__}: {_one_line(str(err))}"
             ) from err
         check_agent(agent, self.name)
         declared = AgentRequirements.of(factory)

@@ -21,7 +21,11 @@ Before the first episode (and the idle-power wait) every input is checked: each
 setting's agent and results file (``--resume`` compatibility included), ``reproduce``'s
 ``--training`` and ``--plans`` files and outputs, a ``--ray`` address (``--ray-timeout``).
 ``run --resume`` with a larger ``--episodes`` extends a run; ``--episode-range A:B`` runs a
-shard of the episode list (``report`` merges shards). ``--no-bars`` hides the progress
+shard of the episode list (``report`` merges shards). ``--seed-set test`` (``run``,
+``reproduce``) runs the reserved test seeds instead of the development ones; ``run
+--label`` names a configuration of an agent (an ablation) and keeps its results apart;
+``--resume --allow-mixed`` appends although the agent's code, model or configuration
+changed (:mod:`hanoi_env.benchmark.provenance`). ``--no-bars`` hides the progress
 bars (old name ``--no-progress``); ``--no-progress-limit`` is the 750-step rule.
 
 Exit status: 0 on success; 1 when ``run`` ran episodes and every one of them (the new
@@ -56,11 +60,13 @@ EPILOG = """exit status:
 
 
 def _agent_options(items: Sequence[str]) -> dict[str, Any]:
+    """``--agent-opt KEY=VALUE`` items as keyword arguments (KEY: identifiers joined by dots)."""
     opts: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
-        if not sep or not key.isidentifier():
-            raise UsageError(f"--agent-opt expects KEY=VALUE with KEY a Python identifier, got {item!r}")
+        if not sep or not all(part.isidentifier() for part in key.split(".")):
+            raise UsageError(f"--agent-opt expects KEY=VALUE with KEY a Python identifier or dotted identifiers "
+                             f"(seed=1, recovery.max_recoveries=0), got {item!r}")
         try:
             opts[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -101,10 +107,15 @@ def _add_protocol_option(p: argparse.ArgumentParser) -> None:
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
+    from hanoi_env.benchmark.settings import DEFAULT_SEED_SET, SEED_SETS
+
     _add_protocol_option(p)
     p.add_argument("--start", choices=["tower", "random"], default="tower", help="initial configurations (default tower)")
     p.add_argument("--episodes", type=int_at_least(1), default=50, help="episodes per setting (default 50)")
     p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed: episode i uses seed+i (default 0)")
+    p.add_argument("--seed-set", choices=list(SEED_SETS), default=DEFAULT_SEED_SET,
+                   help="dev (default): the development seeds; test: the reserved block nobody tunes on "
+                        f"(episode i uses {SEED_SETS['test']:,}+seed+i); recorded in the results and named in reports")
     p.add_argument("--workers", type=int_at_least(1), default=1,
                    help="local processes (default 1: this process); with more, durations include waiting for "
                         "shared cores and reports flag them")
@@ -116,6 +127,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--idle-seconds", type=float_at_least(0), default=10.0,
                    help="idle baseline before the run, in seconds (default %(default)g; 0 skips)")
     _add_bars_option(p)
+
+
+def _add_allow_mixed_option(p: argparse.ArgumentParser, prefix: str = "") -> None:
+    p.add_argument("--allow-mixed", action="store_true",
+                   help=f"{prefix}append to a results file even when the agent's code (commit), model digest or "
+                        "configuration differs from the file's; each segment records its own, and reports say "
+                        "which rows came from what")
 
 
 def _add_bars_option(p: argparse.ArgumentParser) -> None:
@@ -143,6 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--resume", action="store_true",
                    help="continue existing results files (same options; a larger --episodes extends them)")
     g.add_argument("--overwrite", action="store_true", help="replace existing results files")
+    _add_allow_mixed_option(p, "with --resume: ")
+    p.add_argument("--label", help="a free-text label for this configuration of the agent (e.g. an ablation): "
+                                   "recorded in the results, in the file name (OUT/<agent>-<label>_<setting>.jsonl) "
+                                   "and in report rows, so differently labelled runs stay apart")
     p.add_argument("--camera-size", type=int_at_least(1), default=256, help="camera images, pixels square (default 256)")
     p.add_argument("--max-steps", type=int_at_least(1), help="end an episode after this many steps (time_limit)")
     p.add_argument("--max-seconds", type=_positive_float, help="end an episode after this many wall seconds (time_limit)")
@@ -223,6 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="energy-meter JSON of a training run, for Table I (repeatable)")
     p.add_argument("--plans", action="append", default=[], type=Path, metavar="PLANS.jsonl",
                    help="plans to classify, for Tables III/IV (repeatable)")
+    _add_allow_mixed_option(p, "when resuming: ")
     _add_run_options(p)
     p.set_defaults(idle_seconds=30.0)
     return parser
@@ -305,7 +328,8 @@ def _cmd_run(args) -> int:
         seed=args.seed, out=args.out, resume=args.resume, overwrite=args.overwrite, workers=args.workers,
         ray=args.ray, ray_timeout=args.ray_timeout, video=args.video, camera_size=args.camera_size,
         max_steps=args.max_steps, max_seconds=args.max_seconds, no_progress_limit=args.no_progress_limit,
-        progress=not args.no_bars, protocol=args.protocol, episode_range=shard)) for s in settings]
+        progress=not args.no_bars, protocol=args.protocol, episode_range=shard, seed_set=args.seed_set,
+        label=args.label, allow_mixed=args.allow_mixed)) for s in settings]
     if args.ray:
         from hanoi_env.benchmark.parallel import check_ray_address
 
@@ -413,7 +437,7 @@ def _cmd_reproduce(args, argv: Sequence[str]) -> int:
               episodes=args.episodes, seed=args.seed, workers=args.workers, ray=args.ray, video=args.video,
               idle_seconds=args.idle_seconds, training=parse_training_args(args.training), plans=args.plans,
               energy=not args.no_energy, progress=not args.no_bars, protocol=args.protocol,
-              ray_timeout=args.ray_timeout, command="hanoi-bench " + " ".join(shlex.quote(a) for a in argv))
+              ray_timeout=args.ray_timeout, seed_set=args.seed_set, allow_mixed=args.allow_mixed, command="hanoi-bench " + " ".join(shlex.quote(a) for a in argv))
     return 0
 
 

@@ -15,6 +15,7 @@ __all__ = [
     "BenchmarkError",
     "PlanFileError",
     "ProtocolMismatchError",
+    "ProvenanceMismatchError",
     "ResultsExistError",
     "ResultsFormatError",
     "ResultsVersionError",
@@ -74,6 +75,11 @@ class ResultsExistError(BenchmarkError):
 
 class ResumeMismatchError(BenchmarkError):
     """``--resume`` on a results file recorded with different agent, setting, seeds or env."""
+
+
+class ProvenanceMismatchError(ResumeMismatchError):
+    """An agent whose code commit, model digest or configuration differs from the results file's
+    (``--resume`` without ``--allow-mixed``), or a worker that built another agent than the run's."""
 
 
 class ProtocolMismatchError(BenchmarkError):

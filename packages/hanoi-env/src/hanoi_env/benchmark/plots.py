@@ -34,10 +34,10 @@ def advancement_histograms(groups: Sequence[Any], path: Path) -> Path:
     from matplotlib.ticker import MaxNLocator
 
     agents = list(dict.fromkeys(g.label for g in groups))
-    keys = list(dict.fromkeys(g.key for g in groups))
+    keys = list(dict.fromkeys(g.task_group for g in groups))
     fig, axes = plt.subplots(len(agents), len(keys), figsize=(3.2 * len(keys), 2.4 * len(agents)),
                              squeeze=False, sharex=True)
-    index = {(g.label, g.key): g for g in groups}
+    index = {(g.label, g.task_group): g for g in groups}
     for i, a in enumerate(agents):
         for j, k in enumerate(keys):
             ax = axes[i][j]
@@ -77,6 +77,8 @@ def success_vs_blocks(groups: Sequence[Any], path: Path) -> Path | None:
     series: dict[str, list[tuple[int, Any]]] = {}
     for g in full:
         label = g.label if g.setting.get("start", "tower") == "tower" else f"{g.label}, {g.setting['start']} start"
+        if g.seed_set != "dev":
+            label += f", {g.seed_set} seeds"
         est = rate_ci(sum(bool(r["success"]) for r in g.episodes), len(g.episodes))
         series.setdefault(label, []).append((int(g.setting["n_blocks"]), est))
     for label, pts in series.items():
@@ -112,7 +114,7 @@ def power_traces(groups: Sequence[Any], path: Path) -> Path | None:
                 ax.plot([offset + t for t in tr["t"]], tr["power_w"], lw=0.8, label=device if offset == 0 else None)
                 end = max(end, offset + (tr["t"][-1] if tr["t"] else 0.0))
             offset = end
-        ax.set_title(f"{g.label} on {g.key}", fontsize=8)
+        ax.set_title(f"{g.label} on {g.task_group}", fontsize=8)
         ax.set_ylabel("power (W)", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.legend(fontsize=7, loc="upper right")

@@ -19,6 +19,12 @@ Files of the same agent and setting are merged (e.g. shards run on several machi
 when their headers agree; an episode index present twice is an error. All files of one
 report must share one evaluation protocol (:mod:`hanoi_env.benchmark.protocols`); Table
 II names it in its title and notes.
+
+Rows are kept apart by seed set (``dev``, or the reserved ``test`` seeds: a block titled
+"(test seeds)", ``task_group`` ``<key>@test`` in ``summary.json``) and by run label
+(``--label``: the column "nsm [full]"). A group whose episodes came from different agent
+builds (``--resume --allow-mixed``, or shards run from different code) gets a note naming
+which episodes came from which code commit, model digest and configuration.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from typing import Any
 from hanoi_env.benchmark.errors import ProtocolMismatchError, ResultsFormatError, UsageError
 from hanoi_env.benchmark.paper import PAPER_AGENTS, PAPER_TABLE2, PAPER_TRAINING
 from hanoi_env.benchmark.protocols import describe_protocol
+from hanoi_env.benchmark.provenance import PROVENANCE_KEYS, describe_provenance, provenance_digest
 from hanoi_env.benchmark.results import (
     ResultsFile,
     find_result_paths,
@@ -40,9 +47,11 @@ from hanoi_env.benchmark.results import (
     now,
     protocol_name,
     read_results,
+    run_label_of,
+    seed_set_of,
 )
 from hanoi_env.benchmark.runner import TERMINATIONS
-from hanoi_env.benchmark.settings import SETTINGS
+from hanoi_env.benchmark.settings import DEFAULT_SEED_SET, SEED_SETS, SETTINGS
 from hanoi_env.benchmark.stats import Estimate, mean_ci, rate_ci
 from hanoi_env.benchmark.tables import Table, to_latex, to_markdown, write_csv
 
@@ -79,6 +88,30 @@ class Group:
     expected: int
     files: list[ResultsFile] = field(default_factory=list)
     episodes: list[dict[str, Any]] = field(default_factory=list)
+    seed_set: str = DEFAULT_SEED_SET
+    run_label: str | None = None
+
+    @property
+    def task_group(self) -> str:
+        """The setting key, ``@test`` added for the test seeds (``summary.json``'s ``task_group``)."""
+        return self.key if self.seed_set == DEFAULT_SEED_SET else f"{self.key}@{self.seed_set}"
+
+    def provenance_note(self) -> str | None:
+        """Says which episodes came from which agent build, when they came from more than one."""
+        known: dict[str, str] = {}
+        for f in self.files:
+            for doc in (f.header, *[s.get("provenance") or {} for s in f.segments]):
+                if any(k in doc for k in PROVENANCE_KEYS):
+                    known.setdefault(provenance_digest(doc), describe_provenance(doc))
+        by_build: dict[str, list[int]] = {}
+        for r in self.episodes:
+            digest = r.get("provenance_sha256")
+            by_build.setdefault(known.get(digest, f"build {digest}") if digest else "provenance not recorded",
+                                []).append(int(r["episode"]))
+        if len(by_build) < 2:
+            return None
+        parts = [f"episodes {_ranges(eps)}: {what}" for what, eps in sorted(by_build.items(), key=lambda x: x[1][0])]
+        return f"{self.label} on {self.task_group}: rows of different agent builds (mixed): " + "; ".join(parts)
 
     @property
     def segments(self) -> list[dict[str, Any]]:
@@ -106,6 +139,27 @@ class Group:
     def protocol(self) -> dict[str, Any]:
         """The evaluation protocol the group's episodes ran under (header ``protocol``)."""
         return self.files[0].header["protocol"]
+
+
+def _ranges(indices: Sequence[int]) -> str:
+    """``0-24, 30`` for sorted episode indices."""
+    out: list[str] = []
+    for i in sorted(indices):
+        if out and (last := out[-1].split("-")[-1]) and int(last) == i - 1:
+            out[-1] = f"{out[-1].split('-')[0]}-{i}"
+        else:
+            out.append(str(i))
+    return ", ".join(out)
+
+
+def display_label(header: Mapping[str, Any]) -> str:
+    """A report column: the agent's label, `` [run label]`` when ``--label`` was given."""
+    label = run_label_of(header)
+    return str(header["agent"]["label"]) + (f" [{label}]" if label else "")
+
+
+def _seed_order(seed_set: str) -> int:
+    return list(SEED_SETS).index(seed_set) if seed_set in SEED_SETS else len(SEED_SETS)
 
 
 def _setting_order(key: str) -> tuple[int, str]:
@@ -141,31 +195,33 @@ def load_groups(paths: Iterable[Path | str], skipped: list[str] | None = None) -
         raise UsageError(f"no results files given (pass .jsonl files or folders holding them){extra}")
     files = [read_results(p) for p in found]
     check_one_protocol(files)
-    groups: dict[tuple[str, str], Group] = {}
+    groups: dict[tuple[str, str, str], Group] = {}
     for rf in files:
         path, h = rf.path, rf.header
-        k = (h["agent"]["label"], h["key"])
+        k = (display_label(h), h["key"], seed_set_of(h))
         if k not in groups:
             groups[k] = Group(k[0], h["agent"]["name"], bool(h["agent"].get("privileged")), h["key"],
-                              h["setting"], h["episodes"])
+                              h["setting"], h["episodes"], seed_set=k[2], run_label=run_label_of(h))
         g = groups[k]
+        where = f"{k[0]} on {g.task_group}"
         if g.files:
-            diffs = header_differences(g.files[0].header, h, ignore=("episode_range",))  # shards merge
+            # shards merge; provenance may differ between them (provenance_note says so)
+            diffs = header_differences(g.files[0].header, h, ignore=("episode_range",))
             if diffs:
                 raise ResultsFormatError(
-                    f"{path} and {g.files[0].path} are both {k[0]} on {k[1]} but were run differently: "
-                    + "; ".join(diffs)
+                    f"{path} and {g.files[0].path} are both {where} but were run differently: " + "; ".join(diffs)
                 )
             clash = {r["episode"] for r in g.episodes} & rf.done
             if clash:
                 raise ResultsFormatError(
-                    f"{path} repeats episode(s) {sorted(clash)[:10]} of {g.files[0].path} ({k[0]} on {k[1]})"
+                    f"{path} repeats episode(s) {sorted(clash)[:10]} of {g.files[0].path} ({where})"
                 )
         g.files.append(rf)
         g.episodes.extend(rf.episodes)
     for g in groups.values():
         g.episodes.sort(key=lambda r: r["episode"])
-    return sorted(groups.values(), key=lambda g: (g.privileged, _setting_order(g.key), g.label))
+    return sorted(groups.values(),
+                  key=lambda g: (g.privileged, _setting_order(g.key), _seed_order(g.seed_set), g.label))
 
 
 # -- statistics ------------------------------------------------------------------------------
@@ -413,9 +469,11 @@ def concurrency_note(who: str, st: GroupStats) -> str | None:
             "include waiting for shared CPU cores and are not comparable with serial ones; " + energy)
 
 
-def _records(label: str, key: str, st: GroupStats, privileged: bool) -> list[dict[str, Any]]:
+def _records(label: str, key: str, st: GroupStats, privileged: bool,
+             seed_set: str = DEFAULT_SEED_SET) -> list[dict[str, Any]]:
     def rec(metric, unit, e: Estimate, prov=None, share=False):
-        return {"agent": label, "privileged": privileged, "setting": key, "metric": metric, "unit": unit,
+        return {"agent": label, "privileged": privileged, "setting": key, "seed_set": seed_set,
+                "metric": metric, "unit": unit,
                 "value": e.value, "ci_low": e.low, "ci_high": e.high, "n": e.n,
                 "provenance": prov, "run_share": share or None}
 
@@ -431,7 +489,8 @@ def _records(label: str, key: str, st: GroupStats, privileged: bool) -> list[dic
         rec("total_power", "W", st.total_w.estimate, st.total_w.provenance, st.total_w.share),
     ]
     for t in TERMINATIONS:
-        out.append({"agent": label, "privileged": privileged, "setting": key, "metric": f"termination_{t}",
+        out.append({"agent": label, "privileged": privileged, "setting": key, "seed_set": seed_set,
+                    "metric": f"termination_{t}",
                     "unit": "episodes", "value": st.terminations.get(t, 0), "n": st.n})
     return out
 
@@ -462,13 +521,24 @@ def _across_settings(groups: Sequence[Group]) -> tuple[list[dict[str, Any]], lis
     return rows, segments
 
 
+def _seed_legend(seed_sets: Sequence[str]) -> str:
+    dev = f"dev seeds (the development seeds, episode i: reset seed base+i, below {SEED_SETS['test']:,})"
+    test = (f"test seeds (the reserved block nobody tunes on, episode i: reset seed "
+            f"{SEED_SETS['test']:,}+base+i)")
+    if list(seed_sets) == [DEFAULT_SEED_SET]:
+        return f"Seeds: every row is on the {dev}."
+    if DEFAULT_SEED_SET not in seed_sets:
+        return f"Seeds: every row is on the {test}."
+    return f"Seeds: rows titled (test seeds) are on the {test}; the others on the {dev}."
+
+
 def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[dict[str, Any]]]:
     """Table II (and its CSV records) for ``groups``."""
     agents = _columns(groups)
     columns = agents + ([f"{a} (paper)" for a in PAPER_AGENTS] if paper else [])
-    by_key: dict[str, dict[str, Group]] = {}
+    by_key: dict[tuple[str, str], dict[str, Group]] = {}
     for g in groups:
-        by_key.setdefault(g.key, {})[g.label] = g
+        by_key.setdefault((g.key, g.seed_set), {})[g.label] = g
     records: list[dict[str, Any]] = []
     notes: list[str] = []
     blocks: list[tuple[str, list[tuple[str, list[str]]]]] = []
@@ -490,15 +560,20 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
     blocks.append(("All settings", [
         (m, [_cells(all_stats[a])[m] for a in agents] + paper_cells("all", m)) for m in POWER_METRICS
     ]))
-    for key in sorted(by_key, key=_setting_order):
-        title = by_key[key][next(iter(by_key[key]))].setting.get("title", key)
-        if "-" in key:
-            title += f" ({key.partition('-')[2]} start)"
+    for key, seed_set in sorted(by_key, key=lambda k: (_setting_order(k[0]), _seed_order(k[1]))):
+        block = by_key[(key, seed_set)]
+        title = block[next(iter(block))].setting.get("title", key)
+        extra = [f"{key.partition('-')[2]} start"] if "-" in key else []
+        if seed_set != DEFAULT_SEED_SET:
+            extra.append(f"{seed_set} seeds")
+        if extra:
+            title += f" ({', '.join(extra)})"
         stats = {}
-        for a, g in by_key[key].items():
+        for a, g in block.items():
             stats[a] = group_stats(g.episodes, g.segments, g.expected)
             any_concurrent = any_concurrent or bool(stats[a].concurrent)
-            records += _records(a, key, stats[a], g.privileged)
+            records += _records(a, key, stats[a], g.privileged, seed_set)
+            key_named = g.task_group
             h = g.files[0].header
             deviations = []
             protocol_limit = g.protocol.get("no_progress_limit", 750)
@@ -511,30 +586,34 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
                 if (h.get("limits") or {}).get(limit) is not None:
                     deviations.append(f"episodes cut at {h['limits'][limit]} {unit} (time_limit)")
             if deviations:
-                notes.append(f"{a} on {key}: deviates from the {g.protocol.get('name')} protocol: "
+                notes.append(f"{a} on {key_named}: deviates from the {g.protocol.get('name')} protocol: "
                              + ", ".join(deviations))
             if (merged := g.merge_note()) is not None:
                 notes.append(merged)
+            if (mixed := g.provenance_note()) is not None:
+                notes.append(mixed)
             if stats[a].n < g.expected:
                 why = "shards missing or unfinished" if g.shards else "an unfinished run"
-                notes.append(f"{a} on {key}: {stats[a].n} of {g.expected} episodes ({why})")
+                notes.append(f"{a} on {key_named}: {stats[a].n} of {g.expected} episodes ({why})")
             if stats[a].videos:
-                notes.append(f"{a} on {key}: {stats[a].videos} episode(s) recorded video; their duration and "
+                notes.append(f"{a} on {key_named}: {stats[a].videos} episode(s) recorded video; their duration and "
                              "energy include rendering and encoding both cameras")
             if stats[a].energy_kj.estimate.value is None:
-                notes.append(f"energy of {a} on {key} unavailable: {stats[a].energy_kj.reason}")
+                notes.append(f"energy of {a} on {key_named} unavailable: {stats[a].energy_kj.reason}")
             elif stats[a].gpu_w.estimate.value is None:
-                notes.append(f"GPU power of {a} on {key} unavailable: {stats[a].gpu_w.reason}")
-            notes += coverage_notes(f"{a} on {key}", stats[a])
-            if (note := concurrency_note(f"{a} on {key}", stats[a])) is not None:
+                notes.append(f"GPU power of {a} on {key_named} unavailable: {stats[a].gpu_w.reason}")
+            notes += coverage_notes(f"{a} on {key_named}", stats[a])
+            if (note := concurrency_note(f"{a} on {key_named}", stats[a])) is not None:
                 notes.append(note)
         rows = []
         for m in METRICS:
             cells = [_cells(stats[a])[m] if a in stats else "" for a in agents]
             rows.append((m, cells + paper_cells(key, m)))
         blocks.append((title, rows))
+    seed_sets = list(dict.fromkeys(g.seed_set for g in groups))
     legend = [
         *(f"Evaluation {describe_protocol(p)}." for p in _protocols(groups)),
+        _seed_legend(seed_sets),
         "Mean [95 % CI] over episodes: Wilson interval for success, Student t for means.",
         "Duration: wall-clock seconds of the agent's reset and all control steps on this machine "
         "(simulated time, steps / 20 Hz, is in the CSV).",
@@ -560,13 +639,15 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
 
 
 def terminations_markdown(groups: Sequence[Group]) -> tuple[str, list[dict[str, Any]]]:
-    head = "| Agent | Setting | Episodes | " + " | ".join(t.replace("_", " ") for t in TERMINATIONS) + " |"
-    lines = ["**How episodes ended**", "", head, "|---|---|" + "---:|" * (1 + len(TERMINATIONS))]
+    head = "| Agent | Setting | Seeds | Episodes | " + " | ".join(t.replace("_", " ") for t in TERMINATIONS) + " |"
+    lines = ["**How episodes ended**", "", head, "|---|---|---|" + "---:|" * (1 + len(TERMINATIONS))]
     recs = []
     for g in groups:
         c = Counter(r["termination"] for r in g.episodes)
-        lines.append(f"| {g.label} | {g.key} | {len(g.episodes)} | " + " | ".join(str(c.get(t, 0)) for t in TERMINATIONS) + " |")
-        recs.append({"agent": g.label, "setting": g.key, "episodes": len(g.episodes), **{t: c.get(t, 0) for t in TERMINATIONS}})
+        lines.append(f"| {g.label} | {g.key} | {g.seed_set} | {len(g.episodes)} | "
+                     + " | ".join(str(c.get(t, 0)) for t in TERMINATIONS) + " |")
+        recs.append({"agent": g.label, "setting": g.key, "seed_set": g.seed_set, "episodes": len(g.episodes),
+                     **{t: c.get(t, 0) for t in TERMINATIONS}})
     return "\n".join(lines) + "\n", recs
 
 
@@ -608,7 +689,8 @@ def summary_doc(groups: Sequence[Group]) -> dict[str, Any]:
     Shaped like ``lerobot-eval``'s ``eval_info.json``: ``per_task`` (one entry per agent and
     setting, ``task_group`` = the setting key, ``metrics`` with ``pc_success``,
     ``n_episodes``, ``eval_s``, ``eval_ep_s``, ``video_paths`` and hanoi-bench's own
-    figures), ``per_group`` (setting key -> agent label -> the same metrics), ``per_agent``
+    figures; ``seed_set``, ``run_label``), ``per_group`` (task group -> agent label -> the
+    same metrics; the task group is the setting key, ``<key>@test`` on the test seeds), ``per_agent``
     (label -> every setting together) and ``overall`` (the single agent's, null with several).
     """
     from hanoi_env import __version__
@@ -630,10 +712,11 @@ def summary_doc(groups: Sequence[Group]) -> dict[str, Any]:
             "total_power_w": _measured(st.total_w, st.n),
             "terminations": {t: st.terminations.get(t, 0) for t in TERMINATIONS},
         }
-        per_task.append({"task_group": g.key, "agent": g.label, "agent_name": g.agent, "privileged": g.privileged,
-                         "setting": g.setting, "results_files": [str(f.path) for f in g.files],
-                         "metrics": metrics})
-        per_group.setdefault(g.key, {})[g.label] = metrics
+        per_task.append({"task_group": g.task_group, "agent": g.label, "agent_name": g.agent,
+                         "run_label": g.run_label, "privileged": g.privileged, "setting": g.setting,
+                         "seed_set": g.seed_set, "results_files": [str(f.path) for f in g.files],
+                         "provenance_note": g.provenance_note(), "metrics": metrics})
+        per_group.setdefault(g.task_group, {})[g.label] = metrics
     agents = _columns(groups)
     per_agent = {a: _aggregate([g for g in groups if g.label == a]) for a in agents}
     protocols = _protocols(groups)

@@ -20,12 +20,16 @@ saying to re-run its episodes; it is never mixed with newer rows.
 | ``type``, ``format``, ``version`` | ``"header"``, ``"hanoi-bench-results"``, ``2`` |
 | ``hanoi_env_version`` | version of hanoi-env that wrote the file |
 | ``created_at`` | UTC, ISO 8601 |
-| ``agent`` | ``name``, ``target`` (``module:attr``), ``options`` (keyword arguments), ``distribution`` (``"pkg version"`` or null), ``label`` (report name, "(privileged)" included), ``privileged``, ``cameras``, ``planner_guided`` |
+| ``agent`` | ``name``, ``target`` (``module:attr``), ``options`` (keyword arguments, dotted keys as given), ``distribution`` (``"pkg version"`` or null), ``label`` (report name, "(privileged)" included), ``privileged``, ``cameras``, ``planner_guided`` |
+| ``run_label`` | ``--label`` (a configuration of the agent, e.g. an ablation) or null; in the file name and the report column (``nsm [full]``) |
+| ``agent_code`` | the agent's package: ``package``, ``path``, ``commit`` (HEAD), ``tree`` (git tree of the package folder), ``dirty``, ``diff_sha256``; git fields null outside a checkout (:mod:`hanoi_env.benchmark.provenance`) |
+| ``agent_config``, ``model_digest`` | the built agent's attributes of those names (its effective configuration, a digest of its model files), or null |
 | ``setting`` | ``name`` (``move``/``hanoi3``/``hanoi4``/``hanoi5``), ``n_blocks``, ``task``, ``title``, ``start`` (``tower``/``random``) |
 | ``key`` | ``name`` for tower starts, ``name-random`` otherwise |
 | ``protocol`` | the evaluation protocol (:mod:`hanoi_env.benchmark.protocols`): ``name`` (``paper``/``strict``), ``illegal_move`` (``allow``/``fail``), ``max_episode_steps`` (7050 or null), ``no_progress_limit`` (750), ``block_pool`` (``[1, 2, 3, 4]``: 3-block settings draw 3 per episode seed; null: blocks 1..n) |
 | ``env`` | the env's arguments: ``n_blocks``, ``task``, ``obs_mode``, ``cameras``, ``camera_size``, ``no_progress_limit``, ``illegal_move``, and the harness's ``max_episode_steps`` cap (from the protocol) |
 | ``limits`` | ``max_steps``, ``max_seconds`` (null: none) |
+| ``seed_set`` | ``dev`` (the development seeds) or ``test`` (the reserved block: seeds 1,000,000 + base + i); absent in older files: ``dev`` |
 | ``base_seed``, ``episodes``, ``seeds`` | N and the reset seed of each episode index |
 | ``specs_sha256`` | digest of every episode's seed, initial and goal configuration |
 | ``episode_range`` | only in a shard (``--episode-range A:B``): ``[A, B]``, the file holds episodes A..B-1 of the N |
@@ -35,6 +39,11 @@ saying to re-run its episodes; it is never mixed with newer rows.
 ``agent.distribution`` and ``agent.label`` to match (a mismatch names the differing
 keys, nested ones dotted: ``env.no_progress_limit``); a file of another protocol is
 refused with :class:`~hanoi_env.benchmark.errors.ProtocolMismatchError` naming both.
+The provenance keys (``agent_code``, ``agent_config``, ``model_digest``) are compared by
+identity (the package's committed git tree, not HEAD itself nor uncommitted changes,
+which are recorded only) and a difference
+raises :class:`~hanoi_env.benchmark.errors.ProvenanceMismatchError` unless
+``--allow-mixed``; a file that records no provenance (written before it) is resumed.
 One exception: a larger ``--episodes`` with the same seed and options extends the run
 (the first N episodes are the same): the header is rewritten with the new ``episodes``,
 ``seeds`` and ``specs_sha256`` and the next segment records ``extended_from``. Shards of
@@ -62,6 +71,7 @@ one run (same header but ``episode_range``) are merged by reports.
 | ``energy`` | see :mod:`hanoi_env.benchmark.energy`; ``{"available": false, "reason"}`` when not measured per episode (energy-meter missing, or episodes ran concurrently) |
 | ``video`` | path of the MP4, or null |
 | ``worker`` | ``host:pid`` that ran it; ``finished_at``: UTC time |
+| ``provenance_sha256`` | digest of the agent build that ran it (:func:`~hanoi_env.benchmark.provenance.provenance_digest` of its ``agent_code``, ``agent_config``, ``model_digest``); absent in older rows |
 | ``concurrency`` | how it ran: ``mode`` (``serial``, ``processes``, ``ray``), ``workers`` (episodes at once), ``cpus`` (CPUs of the machine, null on Ray). Durations of episodes with ``workers`` > 1 include waiting for shared cores; reports flag them. Optional: rows written before it are read through their segment's ``mode``/``workers`` |
 
 ## segment
@@ -72,7 +82,12 @@ this invocation), ``wall_time_s``, ``idle`` (energy-meter idle baseline or null)
 ``energy`` (the energy object of the whole segment, all concurrent episodes together;
 reports share it over the segment's episodes when per-episode energy is unavailable),
 ``power_trace`` (device -> ``{"t", "power_w"}``, seconds from the segment start) and,
-after ``--resume`` with a larger ``--episodes``, ``extended_from`` (the episode count before).
+after ``--resume`` with a larger ``--episodes``, ``extended_from`` (the episode count before),
+and ``provenance`` (the invocation's ``agent_code``, ``agent_config``, ``model_digest`` and
+their ``sha256``; absent in older segments).
+
+Every key added since version 2 first appeared is optional, so every version-2 file still
+reads (``seed_set``, ``run_label`` and the provenance keys among them).
 
 The same schema, with examples: ``docs/formats/results.md``.
 """
@@ -93,12 +108,14 @@ from typing import Any, TextIO
 
 from hanoi_env.benchmark.errors import (
     ProtocolMismatchError,
+    ProvenanceMismatchError,
     ResultsExistError,
     ResultsFormatError,
     ResultsVersionError,
     ResumeMismatchError,
 )
-from hanoi_env.benchmark.settings import EpisodeSpec
+from hanoi_env.benchmark.provenance import PROVENANCE_KEYS, provenance_differences
+from hanoi_env.benchmark.settings import DEFAULT_SEED_SET, EpisodeSpec
 
 __all__ = [
     "FORMAT",
@@ -111,6 +128,8 @@ __all__ = [
     "make_header",
     "protocol_name",
     "read_results",
+    "run_label_of",
+    "seed_set_of",
     "specs_digest",
 ]
 
@@ -133,19 +152,38 @@ def specs_digest(specs: Sequence[EpisodeSpec]) -> str:
 
 def make_header(*, agent: Mapping[str, Any], setting: Mapping[str, Any], key: str, env: Mapping[str, Any],
                 limits: Mapping[str, Any], base_seed: int, specs: Sequence[EpisodeSpec],
-                protocol: Mapping[str, Any], episode_range: tuple[int, int] | None = None) -> dict[str, Any]:
-    """The header line of a new results file (see the module docstring)."""
+                protocol: Mapping[str, Any], episode_range: tuple[int, int] | None = None,
+                seed_set: str = DEFAULT_SEED_SET, run_label: str | None = None,
+                provenance: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The header line of a new results file (see the module docstring).
+
+    ``provenance``: ``agent_code``, ``agent_config``, ``model_digest``
+    (:func:`hanoi_env.benchmark.provenance.run_provenance`); None leaves them out.
+    """
     from hanoi_env import __version__
 
     shard = {} if episode_range is None else {"episode_range": [int(episode_range[0]), int(episode_range[1])]}
+    prov = {k: provenance.get(k) for k in PROVENANCE_KEYS} if provenance is not None else {}
     return {**shard,
         "type": "header", "format": FORMAT, "version": VERSION, "hanoi_env_version": __version__,
-        "created_at": now(), "agent": dict(agent), "setting": dict(setting), "key": key,
+        "created_at": now(), "agent": dict(agent), "run_label": run_label, **prov,
+        "setting": dict(setting), "key": key,
         "protocol": dict(protocol), "env": dict(env),
-        "limits": dict(limits), "base_seed": base_seed, "episodes": len(specs),
+        "limits": dict(limits), "seed_set": seed_set, "base_seed": base_seed, "episodes": len(specs),
         "seeds": [s.seed for s in specs], "specs_sha256": specs_digest(specs),
         "host": socket.gethostname(), "python": platform.python_version(),
     }
+
+
+def seed_set_of(header: Mapping[str, Any]) -> str:
+    """The seed set of a results header (files written before seed sets: ``dev``)."""
+    return str(header.get("seed_set") or DEFAULT_SEED_SET)
+
+
+def run_label_of(header: Mapping[str, Any]) -> str | None:
+    """The ``--label`` of a results header (None: unlabelled)."""
+    label = header.get("run_label")
+    return str(label) if label else None
 
 
 def _dumps(record: Mapping[str, Any]) -> str:
@@ -350,9 +388,12 @@ def header_differences(old: Mapping[str, Any], new: Mapping[str, Any], ignore: I
 
     Nested objects (``env``, ``agent``, ``protocol``, ...) name only their differing keys
     (``env.no_progress_limit: file 30 vs this run 750``); ``ignore`` skips more top-level keys.
+    The provenance keys are compared by :func:`~hanoi_env.benchmark.provenance.provenance_differences`.
     """
     diffs: list[str] = []
-    for key in sorted((set(old) | set(new)) - _IGNORED_ON_RESUME - set(ignore)):
+    defaults = {"seed_set": DEFAULT_SEED_SET, "run_label": None}  # absent from files written before them
+    old, new = {**defaults, **old}, {**defaults, **new}
+    for key in sorted((set(old) | set(new)) - _IGNORED_ON_RESUME - set(PROVENANCE_KEYS) - set(ignore)):
         a, b = old.get(key, _ABSENT), new.get(key, _ABSENT)
         if key == "agent" and isinstance(a, dict) and isinstance(b, dict):
             a = {k: v for k, v in a.items() if k not in _AGENT_IGNORED}
@@ -394,7 +435,8 @@ def _check_same_protocol(path: Path, old: Mapping[str, Any], new: Mapping[str, A
 
 
 def check_results_file(path: Path | str, header: Mapping[str, Any], *, resume: bool = False,
-                       overwrite: bool = False, specs: Sequence[EpisodeSpec] | None = None) -> ResultsFile | None:
+                       overwrite: bool = False, specs: Sequence[EpisodeSpec] | None = None,
+                       allow_mixed: bool = False) -> ResultsFile | None:
     """What :class:`ResultsWriter` would find at ``path``, checked without writing anything.
 
     Returns the existing file to resume (None: a new file will be written); raises
@@ -402,7 +444,9 @@ def check_results_file(path: Path | str, header: Mapping[str, Any], *, resume: b
     :class:`ResultsVersionError`, :class:`ProtocolMismatchError` or
     :class:`ResumeMismatchError` (the differing header keys). Given ``specs`` (the run's
     episode list), a file of the same run with fewer episodes is resumable: the run is
-    extended to ``len(specs)`` episodes.
+    extended to ``len(specs)`` episodes. A file whose agent provenance (code commit,
+    ``model_digest``, ``agent_config``) differs raises :class:`ProvenanceMismatchError`
+    unless ``allow_mixed``; a file that records none is resumed.
     """
     path = Path(path)
     if not (path.exists() and path.stat().st_size > 0) or overwrite:
@@ -417,7 +461,18 @@ def check_results_file(path: Path | str, header: Mapping[str, Any], *, resume: b
         raise ResultsVersionError(f"cannot resume: {err}") from err
     _check_same_protocol(path, existing.header, header)
     diffs = header_differences(existing.header, header)
-    if diffs and set(d.split(":", 1)[0] for d in diffs) <= _EXTENSION_KEYS and _extends(existing.header, header, specs):
+    mixed = provenance_differences(existing.header, header)
+    extension = bool(diffs) and set(d.split(":", 1)[0] for d in diffs) <= _EXTENSION_KEYS and _extends(
+        existing.header, header, specs)
+    if mixed and not allow_mixed and (extension or not diffs):
+        raise ProvenanceMismatchError(
+            f"cannot resume {path}: its episodes were run by another build of the agent:\n  - "
+            + "\n  - ".join(mixed)
+            + "\nRun the same code, model and configuration, another --out or --label, --overwrite, or pass "
+            "--allow-mixed to append anyway (each segment records its provenance; reports say which rows "
+            "came from what)."
+        )
+    if extension:
         return existing
     if diffs:
         hint = ""
@@ -445,14 +500,16 @@ class ResultsWriter:
     """
 
     def __init__(self, path: Path | str, header: Mapping[str, Any], *, resume: bool = False,
-                 overwrite: bool = False, specs: Sequence[EpisodeSpec] | None = None) -> None:
+                 overwrite: bool = False, specs: Sequence[EpisodeSpec] | None = None,
+                 allow_mixed: bool = False) -> None:
         self.path = Path(path)
         self.header = dict(header)
         self.existing: ResultsFile | None = None
         self.created = False  # True when this writer created the file
         self.extended_from: int | None = None
         self._f: TextIO | None = None
-        existing = check_results_file(self.path, self.header, resume=resume, overwrite=overwrite, specs=specs)
+        existing = check_results_file(self.path, self.header, resume=resume, overwrite=overwrite, specs=specs,
+                                      allow_mixed=allow_mixed)
         if existing is not None:
             self.existing = existing
             if existing.header["episodes"] != self.header["episodes"]:

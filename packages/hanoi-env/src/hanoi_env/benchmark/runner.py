@@ -10,6 +10,10 @@ exception raised by the agent or an invalid action (``agent_error``, with the me
 :meth:`EnvConfig.for_agent` turns a protocol (:mod:`hanoi_env.benchmark.protocols`)
 into the env's ``illegal_move`` and the cap.
 
+The agent's ``reset`` gets the task statement only (:func:`~hanoi_env.benchmark.agents.agent_reset_info`:
+``task``, ``prompt``, ``blocks``, ``goal``, ``episode_seed``); privileged agents get the
+whole reset info (``initial`` included).
+
 The row's fields are documented in :mod:`hanoi_env.benchmark.results`.
 """
 
@@ -31,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from hanoi_env.benchmark.agents import AgentRef, AgentRequirements
+from hanoi_env.benchmark.agents import AgentRef, AgentRequirements, agent_reset_info
 from hanoi_env.benchmark.errors import UsageError
 from hanoi_env.benchmark.interrupts import raise_if_interrupted
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
@@ -178,7 +182,7 @@ def run_episode(env, agent, req: AgentRequirements, spec: EpisodeSpec, *, limits
     obs, info = env.reset(seed=spec.seed, options=spec.reset_options())
     start = physics_fingerprint(env, Configuration.from_mapping(spec.initial).blocks)
     keys = req.observation_keys()
-    agent_info = {**info, "episode_seed": spec.seed}
+    agent_info = agent_reset_info(info, spec.seed, req.privileged)
     guided = req.planner_guided
     command = spec.first_command() if guided else None
     commands = [command] if guided else None
@@ -291,13 +295,19 @@ class EpisodeRunner:
     """Holds one agent and its env(s) in one process; :meth:`run` plays a spec.
 
     Episodes picked for video get a second env that renders both cameras (the agent
-    still sees only the keys it declared).
+    still sees only the keys it declared). Every row carries ``provenance_sha256``, the
+    digest of the agent it built and its record (:mod:`hanoi_env.benchmark.provenance`),
+    so the harness can check every worker built the agent the header records.
     """
 
     def __init__(self, config: WorkerConfig) -> None:
+        from hanoi_env.benchmark.provenance import provenance_digest, provenance_of
+
         self.config = config
         self.requirements = config.agent.requirements()
         self.agent = config.agent.build()
+        self.provenance = provenance_of(config.agent, self.agent)
+        self.provenance_sha256 = provenance_digest(self.provenance)
         self._envs: dict[bool, Any] = {}
 
     def _env(self, video: bool):
@@ -315,8 +325,11 @@ class EpisodeRunner:
         path = self.video_path(spec)
         video = EpisodeVideo(path) if path is not None else None
         limits = self.config.limits.capped(self.config.env.max_episode_steps)
-        return run_episode(self._env(video is not None), self.agent, self.requirements, spec,
-                           limits=limits, energy=energy, video=video)
+        row = run_episode(self._env(video is not None), self.agent, self.requirements, spec,
+                          limits=limits, energy=energy, video=video)
+        row["provenance_sha256"] = self.provenance_sha256
+        row["provenance"] = self.provenance  # for the harness's check; not written
+        return row
 
     def close(self) -> None:
         for env in self._envs.values():

@@ -10,6 +10,15 @@ or extends the run when ``--episodes`` grew. :func:`prepare_run` does every chec
 without running it, so that a multi-setting run (or ``reproduce``) checks all its runs
 before the first episode. ``RunOptions.episode_range`` runs a shard of the episode list.
 Each row records how it ran (``concurrency``: mode, workers, CPUs).
+
+``RunOptions.seed_set`` picks the development or the reserved test seeds
+(:data:`~hanoi_env.benchmark.settings.SEED_SETS`); ``label`` names a configuration of the
+agent. Both go in the header and the file name. :func:`prepare_run` builds the agent once
+to record its provenance (:func:`~hanoi_env.benchmark.provenance.run_provenance`: code
+commit, ``agent_config``, ``model_digest``) in the header before any episode; ``--resume``
+refuses another provenance unless ``allow_mixed``. Every segment records the provenance of
+the invocation that ran it and every episode row its digest (``provenance_sha256``),
+which must be the run's: a worker that built another agent stops the run.
 """
 
 from __future__ import annotations
@@ -25,10 +34,11 @@ from typing import Any
 
 from hanoi_env.benchmark.agents import AgentRef, resolve_agent
 from hanoi_env.benchmark.energy import EnergySession, energy_unavailable, summarise_window
-from hanoi_env.benchmark.errors import AgentUnavailableError, UsageError
+from hanoi_env.benchmark.errors import AgentUnavailableError, ProvenanceMismatchError, UsageError
 from hanoi_env.benchmark.interrupts import deferred_sigint, raise_if_interrupted
 from hanoi_env.benchmark.parallel import DEFAULT_RAY_TIMEOUT_S, make_executor
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
+from hanoi_env.benchmark.provenance import describe_provenance, provenance_digest, run_provenance
 from hanoi_env.benchmark.results import (
     ResultsFile,
     ResultsWriter,
@@ -38,7 +48,9 @@ from hanoi_env.benchmark.results import (
 )
 from hanoi_env.benchmark.runner import EnvConfig, EpisodeLimits, WorkerConfig
 from hanoi_env.benchmark.settings import (
+    DEFAULT_SEED_SET,
     EpisodeSpec,
+    check_seed_set,
     check_start,
     episode_specs,
     get_setting,
@@ -50,6 +62,7 @@ __all__ = [
     "RunOptions",
     "RunSummary",
     "check_episode_range",
+    "check_label",
     "check_out_dir",
     "parse_episode_range",
     "prepare_run",
@@ -82,9 +95,17 @@ class RunOptions:
     progress: bool = True
     protocol: str | Protocol = DEFAULT_PROTOCOL
     episode_range: tuple[int, int] | None = None  # a shard: episodes A..B-1 of the list (``--episode-range``)
+    seed_set: str = DEFAULT_SEED_SET  # ``dev`` or the reserved ``test`` seeds (``--seed-set``)
+    label: str | None = None  # a configuration of the agent (``--label``): header, file name, report rows
+    allow_mixed: bool = False  # ``--resume`` onto a file of another agent provenance (``--allow-mixed``)
 
     def __post_init__(self) -> None:
         get_protocol(self.protocol)  # an unknown name fails here, before any work
+        check_seed_set(self.seed_set)
+        self.label = check_label(self.label)
+        if self.allow_mixed and not self.resume:
+            raise UsageError("--allow-mixed only goes with --resume (it lets a run append to a results file "
+                             "of another agent commit, model or configuration)")
         if self.resume and self.overwrite:
             raise UsageError("--resume and --overwrite exclude each other")
         if isinstance(self.video, bool) or not isinstance(self.video, int) or self.video < 0:
@@ -144,10 +165,29 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-") or "agent"
 
 
-def results_path(out: Path | str, agent: str, key: str, episode_range: tuple[int, int] | None = None) -> Path:
-    """``OUT/<agent>_<setting key>.jsonl``; a shard: ``OUT/<agent>_<setting key>_ep<A>-<B>.jsonl``."""
+def check_label(label: str | None) -> str | None:
+    """``--label`` stripped; :class:`UsageError` unless it has a letter or digit and no line break."""
+    if label is None:
+        return None
+    if not isinstance(label, str) or "\n" in label or "\r" in label or not re.search(r"[A-Za-z0-9]", label):
+        raise UsageError(f"--label must be one line of text with at least one letter or digit (e.g. full, "
+                         f"no-recovery), got {label!r}")
+    return label.strip()
+
+
+def _stem(agent: str, key: str, label: str | None, seed_set: str) -> str:
+    named = _safe(agent) + (f"-{_safe(label)}" if label else "")
+    return f"{named}_{key}" + ("" if seed_set == DEFAULT_SEED_SET else f"_{seed_set}")
+
+
+def results_path(out: Path | str, agent: str, key: str, episode_range: tuple[int, int] | None = None, *,
+                 label: str | None = None, seed_set: str = DEFAULT_SEED_SET) -> Path:
+    """``OUT/<agent>[-<label>]_<setting key>[_test].jsonl``; a shard adds ``_ep<A>-<B>``.
+
+    ``_test``: the reserved test seeds (``--seed-set test``), so they never share a file with dev seeds.
+    """
     shard = "" if episode_range is None else f"_ep{episode_range[0]}-{episode_range[1]}"
-    return Path(out) / f"{_safe(agent)}_{key}{shard}.jsonl"
+    return Path(out) / f"{_stem(agent, key, label, seed_set)}{shard}.jsonl"
 
 
 def parse_episode_range(text: str) -> tuple[int, int]:
@@ -201,6 +241,11 @@ class PreparedRun:
     path: Path
     worker_cfg: WorkerConfig
     existing: ResultsFile | None  # the file to resume, None: a new one
+    provenance: dict[str, Any] = field(default_factory=dict)  # this invocation's agent_code/agent_config/model_digest
+
+    @property
+    def provenance_sha256(self) -> str:
+        return provenance_digest(self.provenance)
 
 
 def prepare_run(opts: RunOptions) -> PreparedRun:
@@ -220,24 +265,38 @@ def prepare_run(opts: RunOptions) -> PreparedRun:
     start = check_start(opts.start)
     key = setting_key(setting.name, start)
     protocol = get_protocol(opts.protocol)
-    specs = episode_specs(setting, start, opts.episodes, opts.seed, protocol)
+    specs = episode_specs(setting, start, opts.episodes, opts.seed, protocol, opts.seed_set)
     shard = check_episode_range(opts.episode_range, opts.episodes)
     env_cfg = EnvConfig.for_agent(setting, req, opts.camera_size, opts.no_progress_limit, protocol)
     limits = EpisodeLimits(opts.max_steps, opts.max_seconds)
     label = ref.label()
+    provenance = run_provenance(ref)  # builds the agent once here: see hanoi_env.benchmark.provenance
     header = make_header(
         agent={**ref.to_dict(), "label": label, **req.to_dict()},
         setting={**setting.to_dict(), "start": start}, key=key, env=env_cfg.to_dict(),
         limits=limits.to_dict(), base_seed=opts.seed, specs=specs, protocol=protocol.to_dict(),
-        episode_range=shard,
+        episode_range=shard, seed_set=opts.seed_set, run_label=opts.label, provenance=provenance,
     )
-    path = results_path(opts.out, ref.name, key, shard)
-    existing = check_results_file(path, header, resume=opts.resume, overwrite=opts.overwrite, specs=specs)
+    path = results_path(opts.out, ref.name, key, shard, label=opts.label, seed_set=opts.seed_set)
+    existing = check_results_file(path, header, resume=opts.resume, overwrite=opts.overwrite, specs=specs,
+                                  allow_mixed=opts.allow_mixed)
     worker_cfg = WorkerConfig(
         ref, env_cfg, limits, video_dir=str(Path(opts.out) / "videos"),
-        video_episodes=frozenset(range(min(opts.video, len(specs)))), video_prefix=f"{_safe(ref.name)}_{key}_ep",
+        video_episodes=frozenset(range(min(opts.video, len(specs)))),
+        video_prefix=f"{_stem(ref.name, key, opts.label, opts.seed_set)}_ep",
     )
-    return PreparedRun(opts, ref, label, key, specs, shard or (0, len(specs)), header, path, worker_cfg, existing)
+    return PreparedRun(opts, ref, label, key, specs, shard or (0, len(specs)), header, path, worker_cfg, existing,
+                       provenance)
+
+
+def _check_row_provenance(row: dict[str, Any], prep: PreparedRun) -> None:
+    """Raise :class:`ProvenanceMismatchError` unless the row's agent build is the run's."""
+    doc = row.pop("provenance", None)
+    if row.get("provenance_sha256") != prep.provenance_sha256:
+        raise ProvenanceMismatchError(
+            f"{row.get('worker')} built agent {prep.ref.name!r} as {describe_provenance(doc)}, not as this run's "
+            f"{describe_provenance(prep.provenance)}: every worker needs the same agent code, model and "
+            "configuration (its episode was not written)")
 
 
 def run_benchmark(opts: RunOptions | PreparedRun, energy: EnergySession) -> RunSummary:
@@ -249,7 +308,8 @@ def run_benchmark(opts: RunOptions | PreparedRun, energy: EnergySession) -> RunS
     prep = opts if isinstance(opts, PreparedRun) else prepare_run(opts)
     opts = prep.opts
     ref, label, key, path = prep.ref, prep.label, prep.key, prep.path
-    writer = ResultsWriter(path, prep.header, resume=opts.resume, overwrite=opts.overwrite, specs=prep.specs)
+    writer = ResultsWriter(path, prep.header, resume=opts.resume, overwrite=opts.overwrite, specs=prep.specs,
+                           allow_mixed=opts.allow_mixed)
     done = writer.done
     a, b = prep.episode_range
     todo = [s for s in prep.specs[a:b] if s.index not in done]
@@ -283,6 +343,7 @@ def run_benchmark(opts: RunOptions | PreparedRun, energy: EnergySession) -> RunS
             concurrency = {"mode": executor.mode, "workers": executor.workers,
                            "cpus": os.cpu_count() if executor.mode != "ray" else None}
             for row in executor.run(todo):
+                _check_row_provenance(row, prep)
                 if "energy" not in row:
                     row["energy"] = energy_unavailable(per_episode_reason)
                 row["concurrency"] = concurrency
@@ -308,6 +369,7 @@ def run_benchmark(opts: RunOptions | PreparedRun, energy: EnergySession) -> RunS
             "wall_time_s": round(time.perf_counter() - t0, 3), "idle": energy.idle,
             "energy": summarise_window(result) if result is not None else energy_unavailable(energy.reason or "not measured"),
             "power_trace": energy.power_trace(result.start_s, result.start_s + result.duration_s) if result is not None else {},
+            "provenance": {**prep.provenance, "sha256": prep.provenance_sha256},
         }
         if writer.extended_from is not None:
             segment["extended_from"] = writer.extended_from  # --resume with a larger --episodes

@@ -19,8 +19,14 @@ Blocks: under the ``paper`` protocol (the default) the 3-block settings use a ra
 of blocks 1-4, drawn from the episode seed; under ``strict`` blocks 1-3. ``hanoi4`` uses
 blocks 1-4, ``hanoi5`` blocks 1-5 under both.
 
-Seeds: episode ``i`` uses ``base_seed + i``. Random starts draw the configuration from
-``random.Random(f"{setting}:{seed}")``, never the goal itself.
+Seeds: episode ``i`` uses ``offset + base_seed + i``, the offset being its *seed set*'s
+(:data:`SEED_SETS`): ``dev`` (the default, offset 0) holds the seeds everything is
+developed and tuned on; ``test`` (offset 1,000,000) is a reserved block nobody tunes on,
+for figures that must hold on unseen episodes. ``dev`` seeds stay below 1,000,000
+(:func:`episode_specs` refuses a ``dev`` list that would reach into the test block).
+Everything else an episode draws (the block subset, a random start) comes from its seed,
+so a ``test`` episode differs from every ``dev`` one. Random starts draw the configuration
+from ``random.Random(f"{setting}:{seed}")``, never the goal itself.
 """
 
 from __future__ import annotations
@@ -34,9 +40,12 @@ from hanoi_env.benchmark.errors import UnknownSettingError, UsageError
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
 from hanoi_env.task import Configuration, optimal_distance, sample_configuration, solve, solve_tower
 
-__all__ = ["SETTINGS", "STARTS", "EpisodeSpec", "Setting", "episode_specs", "get_setting", "setting_key"]
+__all__ = ["DEFAULT_SEED_SET", "SEED_SETS", "SETTINGS", "STARTS", "EpisodeSpec", "Setting", "check_seed_set",
+           "episode_specs", "get_setting", "setting_key"]
 
 STARTS = ("tower", "random")
+SEED_SETS: dict[str, int] = {"dev": 0, "test": 1_000_000}  # seed set -> offset of its episode seeds
+DEFAULT_SEED_SET = "dev"
 
 
 @dataclass(frozen=True)
@@ -82,6 +91,14 @@ def check_start(start: str) -> str:
     if start not in STARTS:
         raise UnknownSettingError(f"unknown start {start!r}; choose 'tower' or 'random'")
     return start
+
+
+def check_seed_set(seed_set: str) -> str:
+    """``seed_set`` if it is one of :data:`SEED_SETS`, else :class:`UsageError` naming them."""
+    if not isinstance(seed_set, str) or seed_set not in SEED_SETS:
+        raise UsageError(f"unknown seed set {seed_set!r}; choose from {', '.join(SEED_SETS)} (dev: the "
+                         f"development seeds, test: the reserved block from {SEED_SETS['test']:,})")
+    return seed_set
 
 
 def setting_key(name: str, start: str) -> str:
@@ -148,8 +165,8 @@ def _spec(setting: Setting, start: str, index: int, seed: int, protocol: Protoco
 
 
 def episode_specs(setting: str | Setting, start: str = "tower", episodes: int = 50, base_seed: int = 0,
-                  protocol: str | Protocol = DEFAULT_PROTOCOL) -> list[EpisodeSpec]:
-    """The fixed episode list of a setting under ``protocol`` (see the module docstring)."""
+                  protocol: str | Protocol = DEFAULT_PROTOCOL, seed_set: str = DEFAULT_SEED_SET) -> list[EpisodeSpec]:
+    """The fixed episode list of a setting under ``protocol`` from ``seed_set`` (see the module docstring)."""
     s = setting if isinstance(setting, Setting) else get_setting(setting)
     p = get_protocol(protocol)
     check_start(start)
@@ -157,4 +174,10 @@ def episode_specs(setting: str | Setting, start: str = "tower", episodes: int = 
         raise UsageError(f"episodes must be a positive integer, got {episodes!r}")
     if isinstance(base_seed, bool) or not isinstance(base_seed, int) or base_seed < 0:
         raise UsageError(f"seed must be an integer >= 0, got {base_seed!r}")
-    return [_spec(s, start, i, base_seed + i, p) for i in range(episodes)]
+    offset = SEED_SETS[check_seed_set(seed_set)]
+    reserved = SEED_SETS["test"]
+    if seed_set == "dev" and base_seed + episodes > reserved:
+        raise UsageError(f"dev seeds must stay below {reserved:,} (the reserved test seeds): --seed {base_seed} "
+                         f"with {episodes} episodes reaches {base_seed + episodes - 1:,}; use --seed-set test "
+                         "for the test block")
+    return [_spec(s, start, i, offset + base_seed + i, p) for i in range(episodes)]
