@@ -7,12 +7,16 @@ Layout of an output directory::
                                id, name, colour, half size); checked on --resume
     DIR/hanoi_episodes.jsonl   one line per saved episode: its spec, result and move records
     DIR/node_transitions.json  (nsm presets) the node-transition file, rewritten after each episode
+    DIR/.staging/              (--workers > 1, while collecting) simulated episodes waiting for
+                               their turn to be written (``hanoi_env.collect.parallel``)
 
 nsm presets also write per-frame training labels (``label.block_pos`` etc., see
 ``hanoi_env.collect.writer``) for perception.
 
 Each episode's spec is fixed by the preset and seed, so ``--resume`` continues with the
 next spec not yet saved. A failed demonstration is discarded (never written) and counted.
+With ``workers`` > 1 the episodes are simulated in parallel processes and written here in
+spec order: the same files, byte for byte, as one worker writes to the same path.
 
 Collection format versions (``hanoi_collection.json``'s ``"version"``; what the dataset's
 columns mean, see ``hanoi_env.collect.writer``):
