@@ -3,19 +3,22 @@
 Each of N ``spawn``-ed worker processes (not ``fork``: an EGL context and a forked MuJoCo
 do not mix) keeps one environment and runs whole specs (every attempt, as
 :func:`~hanoi_env.collect.runner.run_attempts` does in a serial collection). A worker
-records the rows it would have handed to the dataset writer (:func:`build_frame`'s dicts)
-and stages them, with the outcome, as one file ``OUT/.staging/episode-NNNNNN.npz``
-(written to a temporary name, then renamed: a staged file is always whole).
+records the rows it would have handed to the dataset writer (:func:`build_frame`'s dicts),
+its two camera frames already encoded as the PNG files LeRobot would write of them (the
+same PIL call and compress level: half the serial writer's time is this encoding), and
+stages them, with the outcome, as one file ``OUT/.staging/episode-NNNNNN.npz`` (written to
+a temporary name, then renamed: a staged file is always whole).
 
 This process adds the staged episodes to the LeRobot dataset strictly in spec order,
 through the same :class:`~hanoi_env.collect.writer.DatasetWriter` calls as a serial
-collection, so the dataset (frames, labels, stats, node transitions, every file) is the
-same, byte for byte. A staged file is deleted only after its episode is saved and
+collection (the PNG bytes stored where LeRobot would encode: :class:`EncodedImage`), so
+the dataset (frames, labels, stats, node transitions, every file) is the same, byte for
+byte. A staged file is deleted only after its episode is saved and
 recorded. Episodes that finished out of order wait on disk, so a kill loses only the
 episodes being simulated; ``--resume`` re-uses every staged file whose header matches
 its spec and the collection (preset, seed, blocks, prompt, format version) and simulates
 the rest. At most ``2 * N`` specs are handed out ahead of the next one to write, which
-bounds the staging area (an nsm episode stages about 90 MB).
+bounds the staging area (an nsm episode stages about 25 MB).
 """
 
 from __future__ import annotations
@@ -39,7 +42,13 @@ from hanoi_env.collect.runner import (
     make_collection_env,
     run_attempts,
 )
-from hanoi_env.collect.writer import build_frame
+from hanoi_env.collect.writer import (
+    IMAGE_KEYS,
+    EncodedImage,
+    build_frame,
+    encode_png,
+    png_compress_level,
+)
 
 __all__ = ["STAGING", "WorkerConfig", "parallel_outcomes", "staged_path"]
 
@@ -56,6 +65,7 @@ class WorkerConfig:
     prompt: str | None
     max_attempts: int
     seed: int
+    video: bool  # the PNG level LeRobot writes frames at (png_compress_level)
 
     def header(self, spec: EpisodeSpec) -> dict[str, Any]:
         """What a staged file of ``spec`` must say to be re-used."""
@@ -63,16 +73,22 @@ class WorkerConfig:
 
 
 class EpisodeRecorder:
-    """The writer a worker hands to ``run_attempts``: keeps each row in memory."""
+    """The writer a worker hands to ``run_attempts``: keeps each row in memory, its camera
+    frames encoded as the PNGs LeRobot would write (the writer's largest cost, done here)."""
 
-    def __init__(self, labels: bool) -> None:
+    def __init__(self, labels: bool, compress_level: int) -> None:
         self.labels = labels
+        self.compress_level = compress_level
         self.frames: list[dict] = []
+        self.image_shapes: dict[str, list[int]] = {}
 
     def add_frame(self, obs, action, task: str, subtask_index: int, move_index: int,
                   symbolic_state: list[int], grasped: frozenset[int] | set[int] = frozenset()) -> None:
-        self.frames.append(build_frame(obs, action, task, subtask_index, move_index, symbolic_state, grasped,
-                                       self.labels))
+        frame = build_frame(obs, action, task, subtask_index, move_index, symbolic_state, grasped, self.labels)
+        for key in IMAGE_KEYS:
+            self.image_shapes[key] = list(frame[key].shape)
+            frame[key] = encode_png(frame[key], self.compress_level)
+        self.frames.append(frame)
 
     def discard_episode(self) -> None:
         self.frames = []
@@ -87,11 +103,20 @@ def _staged_name(index: int) -> str:
     return f"episode-{index:06d}.npz"
 
 
-def _write_staged(path: Path, header: dict, outcome: EpisodeOutcome, frames: list[dict]) -> None:
-    """One staged episode, atomically: header + outcome as JSON, the rows as stacked columns."""
+def _write_staged(path: Path, header: dict, outcome: EpisodeOutcome, frames: list[dict],
+                  image_shapes: dict[str, list[int]] | None = None) -> None:
+    """One staged episode, atomically: header + outcome as JSON, the rows as stacked columns
+    (PNG frames as one byte column ``png:KEY`` cut at ``png-offsets:KEY``)."""
     meta = {**header, "ok": outcome.ok, "attempt_spec": outcome.spec.to_dict(), "record": outcome.record,
-            "failures": outcome.failures, "tasks": [f["task"] for f in frames]}
-    columns = {k: np.stack([f[k] for f in frames]) for k in (frames[0] if frames else {}) if k != "task"}
+            "failures": outcome.failures, "tasks": [f["task"] for f in frames], "image_shapes": image_shapes or {}}
+    columns = {}
+    for key in frames[0] if frames else {}:
+        if key in meta["image_shapes"]:
+            pngs = [f[key] for f in frames]
+            columns[f"png:{key}"] = np.frombuffer(b"".join(pngs), dtype=np.uint8)
+            columns[f"png-offsets:{key}"] = np.cumsum([0] + [len(b) for b in pngs], dtype=np.int64)
+        elif key != "task":
+            columns[key] = np.stack([f[key] for f in frames])
     tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
     with open(tmp, "wb") as f:
         np.savez(f, meta=np.array(json.dumps(meta)), **columns)
@@ -155,7 +180,7 @@ def _simulate(spec: EpisodeSpec) -> int:
     first = _ENV is None
     if first:
         _ENV = make_collection_env(config.n_blocks)
-    recorder = EpisodeRecorder(PRESETS[config.preset]["labels"])
+    recorder = EpisodeRecorder(PRESETS[config.preset]["labels"], png_compress_level(config.video))
     outcome = run_attempts(_ENV, spec, recorder, config.preset, config.prompt, config.max_attempts)
     if first:
         # After the first render, so it runs before MuJoCo's own EGL teardown (atexit is
@@ -164,7 +189,8 @@ def _simulate(spec: EpisodeSpec) -> int:
 
         atexit.register(_close_env)
     frames = recorder.frames if outcome.ok else []
-    _write_staged(_STATE["staging"] / _staged_name(spec.index), config.header(spec), outcome, frames)
+    _write_staged(_STATE["staging"] / _staged_name(spec.index), config.header(spec), outcome, frames,
+                  recorder.image_shapes)
     return spec.index
 
 
@@ -193,10 +219,16 @@ def _index_of(path: Path) -> int | None:
     return int(name[8:14])
 
 
-def _feed(writer, columns: dict[str, np.ndarray], tasks: list[str]) -> None:
-    """Hand a staged episode's rows to the writer, as the serial collection does."""
-    for i, task in enumerate(tasks):
+def _feed(writer, columns: dict[str, np.ndarray], meta: dict) -> None:
+    """Hand a staged episode's rows to the writer, as the serial collection does (its
+    frames already PNG-encoded: :class:`EncodedImage`)."""
+    level = png_compress_level(meta["config"]["video"])
+    shapes = {key: tuple(shape) for key, shape in meta["image_shapes"].items()}
+    pngs = {key: (columns.pop(f"png:{key}"), columns.pop(f"png-offsets:{key}")) for key in shapes}
+    for i, task in enumerate(meta["tasks"]):
         frame = {k: v[i] for k, v in columns.items()}
+        for key, (data, offsets) in pngs.items():
+            frame[key] = EncodedImage.of(data[offsets[i]:offsets[i + 1]].tobytes(), level, shapes[key])
         frame["task"] = task
         writer.add_built_frame(frame)
 
@@ -243,5 +275,5 @@ def _load(writer, path: Path) -> EpisodeOutcome:
     meta, columns = staged
     outcome = _outcome(meta)
     if outcome.ok:
-        _feed(writer, columns, meta["tasks"])
+        _feed(writer, columns, meta)
     return outcome

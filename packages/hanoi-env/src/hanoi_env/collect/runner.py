@@ -413,7 +413,7 @@ def collect(
     else:
         from hanoi_env.collect.parallel import WorkerConfig, parallel_outcomes
 
-        config = WorkerConfig(preset, n_blocks, prompt, max_attempts, seed)
+        config = WorkerConfig(preset, n_blocks, prompt, max_attempts, seed, video)
         outcomes = parallel_outcomes(out, todo, writer, config, workers)
     try:
         for outcome in outcomes:

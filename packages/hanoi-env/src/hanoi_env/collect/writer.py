@@ -49,6 +49,7 @@ temporary cache and keeps only the latest copy.
 
 from __future__ import annotations
 
+import io
 import shutil
 import tempfile
 from collections.abc import Mapping
@@ -58,10 +59,12 @@ import numpy as np
 
 from hanoi_env.scene import CONTROL_FREQ
 
-__all__ = ["DatasetWriter", "build_frame", "dataset_features"]
+__all__ = ["IMAGE_KEYS", "DatasetWriter", "EncodedImage", "build_frame", "dataset_features", "encode_png",
+           "png_compress_level"]
 
 MAX_BLOCKS = 5
 ROBOT_TYPE = "panda"
+IMAGE_KEYS = ("observation.images.image", "observation.images.wrist_image")
 
 
 LABEL_FEATURES = {
@@ -117,6 +120,39 @@ def build_frame(obs: Mapping[str, np.ndarray], action: np.ndarray, task: str, su
     return frame
 
 
+def png_compress_level(video: bool) -> int:
+    """The PNG compress level of LeRobot 0.4.4's ``add_frame``: 6 for image features, 1 for
+    the temporary frames of video features."""
+    return 1 if video else 6
+
+
+def encode_png(image: np.ndarray, compress_level: int) -> bytes:
+    """``image`` (HxWx3 uint8) as the PNG bytes LeRobot's ``write_image`` makes of it (PIL)."""
+    import PIL.Image
+
+    buf = io.BytesIO()
+    PIL.Image.fromarray(image).save(buf, format="PNG", compress_level=compress_level)
+    return buf.getvalue()
+
+
+class EncodedImage(np.ndarray):
+    """A frame already encoded (``png``, at ``compress_level``), for ``add_built_frame``.
+
+    It has the frame's shape (so it passes LeRobot's checks) but no pixels (a broadcast
+    zero); the writer stores its bytes where LeRobot would encode the pixels, so a frame
+    encoded in a worker process costs the writer nothing but the file write.
+    """
+
+    png: bytes
+    compress_level: int
+
+    @classmethod
+    def of(cls, png: bytes, compress_level: int, shape: tuple[int, ...]) -> EncodedImage:
+        image = np.broadcast_to(np.zeros((), np.uint8), shape).view(cls)
+        image.png, image.compress_level = png, compress_level
+        return image
+
+
 class DatasetWriter:
     """Creates or reopens a LeRobot dataset and appends whole episodes."""
 
@@ -149,6 +185,7 @@ class DatasetWriter:
                 use_videos=video,
                 image_writer_threads=0,
             )
+        self._accept_encoded_images()
 
     @property
     def num_episodes(self) -> int:
@@ -182,7 +219,23 @@ class DatasetWriter:
         self._generation += 1
         self._use_cache(self._generation)
         self.dataset = self._cls(self.repo_id, root=self.root)
+        self._accept_encoded_images()
         shutil.rmtree(self._hf_cache / str(old), ignore_errors=True)
+
+    def _accept_encoded_images(self) -> None:
+        """Let this dataset's image writing store :class:`EncodedImage` bytes as they are."""
+        save = self.dataset._save_image
+
+        def save_image(image, fpath, compress_level: int = 1) -> None:
+            if not isinstance(image, EncodedImage):
+                save(image, fpath, compress_level)
+            elif image.compress_level != compress_level:
+                raise ValueError(f"{fpath}: a frame encoded at PNG level {image.compress_level}, "
+                                 f"but LeRobot writes level {compress_level}")
+            else:
+                Path(fpath).write_bytes(image.png)
+
+        self.dataset._save_image = save_image
 
     def _reproducible_save(self) -> None:
         """``save_episode`` without what would differ from process to process.
