@@ -224,3 +224,22 @@ def test_write_report_files(tmp_path):
             "power_traces.png"} <= names
     report = (tmp_path / "rep" / "report.md").read_text()
     assert "Table II" in report and "Table I: training energy" in report and "![power_traces](power_traces.png)" in report
+
+
+def test_the_events_an_agent_records_make_a_table_per_configuration(tmp_path):
+    """Rows whose agent_record lists events get a supervision table: mean events per episode, one
+    row per agent run; an agent that records no events adds no such table."""
+    def with_events(i, success, kinds):
+        return {**row(i, success, 14 if success else 7), "agent_record": {"events": [{"event": k} for k in kinds]}}
+
+    write(tmp_path / "res" / "nsm_hanoi3.jsonl", "nsm", "hanoi3",
+          [with_events(0, True, ["stall", "stall"]), with_events(1, False, ["recover", "stall"])], episodes=4)
+    write(tmp_path / "res" / "random_hanoi3.jsonl", "random", "hanoi3", [row(0, False, 0)])
+    out = write_report([tmp_path / "res"], tmp_path / "rep", plots=False)
+    table = (tmp_path / "rep" / "supervision.md").read_text()
+    assert "| nsm | hanoi3 | dev | 2 of 4 | 50.0 | 75.0 | 0.50 | 1.50 |" in table, table
+    assert "| recover | stall |" in table and "random" not in table
+    assert any(p.name == "supervision.csv" for p in out.files)
+    write(tmp_path / "plain" / "random_hanoi3.jsonl", "random", "hanoi3", [row(0, False, 0)])
+    plain = write_report([tmp_path / "plain"], tmp_path / "rep2", plots=False)
+    assert not any(p.name == "supervision.md" for p in plain.files)

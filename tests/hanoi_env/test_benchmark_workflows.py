@@ -40,8 +40,13 @@ def test_demo_under_ten_minutes(tmp_path):
     elapsed = time.monotonic() - t0
     assert out.returncode == 0, out.stderr[-3000:]
     assert elapsed < 600
-    assert "| 3-Block Hanoi | Episodes | 3 |" in out.stdout and "scripted (privileged)" in out.stdout
-    rf = read_results(tmp_path / "demo" / "results" / "scripted_hanoi3.jsonl")
+    # the best installed agent that can run: the NSM agent with its shipped model, else the scripted reference
+    (results,) = (tmp_path / "demo" / "results").glob("*_hanoi3.jsonl")
+    agent = results.name.split("_", 1)[0]
+    assert agent in ("nsm", "scripted"), results
+    assert "| 3-Block Hanoi | Episodes | 3 |" in out.stdout
+    assert ("scripted (privileged)" if agent == "scripted" else "| nsm |") in out.stdout, out.stdout[-2000:]
+    rf = read_results(results)
     assert len(rf.episodes) == 3 and all(r["success"] for r in rf.episodes)
     (video,) = (tmp_path / "demo" / "results" / "videos").glob("*.mp4")
     cap = cv2.VideoCapture(str(video))

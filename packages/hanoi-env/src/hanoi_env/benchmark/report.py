@@ -53,6 +53,7 @@ from hanoi_env.benchmark.results import (
 from hanoi_env.benchmark.runner import TERMINATIONS
 from hanoi_env.benchmark.settings import DEFAULT_SEED_SET, SEED_SETS, SETTINGS
 from hanoi_env.benchmark.stats import Estimate, mean_ci, rate_ci
+from hanoi_env.benchmark.supervision import supervision_markdown
 from hanoi_env.benchmark.tables import Table, to_latex, to_markdown, write_csv
 
 __all__ = [
@@ -888,6 +889,11 @@ def write_report(results: Sequence[Path | str], out: Path | str, *, training: Se
     put("terminations.csv", write_csv(term_records))
     files.append(write_summary(groups, out / "summary.json"))
     sections = [t2_md, term_md]
+    sup_md, sup_records = supervision_markdown(groups)
+    if sup_md:
+        put("supervision.md", sup_md)
+        put("supervision.csv", write_csv(sup_records))
+        sections.append(sup_md)
     if training:
         t1, t1_records = training_table(training, paper)
         t1_md = to_markdown(t1)

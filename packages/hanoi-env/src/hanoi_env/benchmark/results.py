@@ -67,7 +67,7 @@ one run (same header but ``episode_range``) are merged by reports.
 | ``agent_time_s`` | time spent inside the agent's ``act`` |
 | ``final_state`` | the detector's last settled configuration |
 | ``commands`` | planner-guided agents only: the commands given, in order |
-| ``agent_record`` | agents with ``episode_record()`` only: what the agent reports about its episode (the NSM agent: its plans, with the step and reason of each replan, and recovery events) |
+| ``agent_record`` | agents with ``episode_record()`` only: what the agent reports about its episode (the NSM agent: its plans, with the step and reason of each replan, and recovery events); an ``events`` list of ``{"event": KIND, ...}`` feeds ``report``'s supervision table |
 | ``energy`` | see :mod:`hanoi_env.benchmark.energy`; ``{"available": false, "reason"}`` when not measured per episode (energy-meter missing, or episodes ran concurrently) |
 | ``video`` | path of the MP4, or null |
 | ``worker`` | ``host:pid`` that ran it; ``finished_at``: UTC time |
