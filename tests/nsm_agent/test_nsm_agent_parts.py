@@ -280,6 +280,28 @@ def test_a_re_perception_holds_its_steps_then_plans_again():
     assert recovery.mode is Mode.ACT and recovery.tries == 1
 
 
+# -- grasp search ----------------------------------------------------------------------------------
+
+def test_each_missed_grasp_of_a_block_aims_the_next_offset_until_one_holds():
+    from nsm_agent.agent.grasp_search import GraspSearch
+
+    search = GraspSearch(NSMAgentConfig().grasp_search, np.array([-1.0, 0.0]))
+    tracker = BlockTracker(TrackingConfig(), FakePerception({}), BLOCKS)
+    aims = []
+    for _ in range(3):
+        aims.append(search.aim(1, 0.02))
+        search.failed(1, missed_grasp=True, tracker=tracker)
+    assert aims == [(0, 0.0), (1, 0.02), (2, -0.02)]
+    np.testing.assert_allclose(search.aim(1, 0.02)[1] * search.viewing_direction, [-0.04, 0.0])
+    search.failed(1, missed_grasp=False, tracker=tracker)  # a timeout is no miss: the next aim stays
+    assert search.aim(1, 0.02)[0] == 3
+    search.held(1)
+    assert search.aim(1, 0.02) == (0, 0.0)
+    off = GraspSearch(NSMAgentConfig.from_options({"grasp_search.enabled": False}).grasp_search, np.array([1.0, 0]))
+    off.failed(1, missed_grasp=True, tracker=tracker)
+    assert off.aim(1, 0.02) == (0, 0.0) and not off.shift.any()
+
+
 # -- planning --------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -474,3 +496,21 @@ def test_a_timeout_backs_off_in_full_and_hands_over_in_paper(fake_model):
     assert paper.mode is Mode.ACT and paper.executor.substep == "grasp" and paper.recoveries == 0
     assert [e["event"] for e in paper.episode_record()["events"]] == ["timeout"]
     assert paper.agent_config["preset"] == "paper" and paper.agent_config["recovery"]["back_off"] is False
+
+
+def test_a_scene_without_a_plan_is_planned_from_its_nearest_configuration_unless_switched_off(fake_model, finder):
+    pytest.importorskip("torch")
+    from nsm_agent.agent import AgentFailure, NSMAgent
+
+    left, middle = (np.asarray(finder.areas[a]["position"]) for a in ("left", "middle"))
+    seen = _tower(finder)
+    seen[1] = np.r_[(left[:2] + middle[:2]) / 2, left[2] + HALF[1]]  # on the table between two areas
+    fake_model.perception.positions = seen
+    agent = NSMAgent(model=fake_model)
+    agent.reset(_obs(), _info())
+    plan = agent.episode_record()["plans"][0]
+    assert plan["grounding"] == "nearest configuration", plan
+    assert [e["event"] for e in agent.episode_record()["events"]] == ["nearest-configuration"]
+    strict = NSMAgent(model=fake_model, **{"planning.nearest_configuration": False})
+    with pytest.raises(AgentFailure, match="planning from the perceived state failed"):
+        strict.reset(_obs(), _info())
