@@ -243,8 +243,9 @@ def parallel_outcomes(out: Path, specs: list[EpisodeSpec], writer, config: Worke
     staging.mkdir(parents=True, exist_ok=True)
     staged = _reusable(out, specs, config)
     queue = [spec for spec in specs if spec.index not in staged]
-    pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker,
-                                        initargs=(config, str(staging), os.getpid()))
+    # no more processes than episodes to simulate (none when every one is staged)
+    pool = mp.get_context("spawn").Pool(min(workers, len(queue)), initializer=_init_worker,
+                                        initargs=(config, str(staging), os.getpid())) if queue else None
     position_of = {spec.index: i for i, spec in enumerate(specs)}
     pending: dict[int, Any] = {}
     finished = False
@@ -259,11 +260,12 @@ def parallel_outcomes(out: Path, specs: list[EpisodeSpec], writer, config: Worke
             staged_path(out, spec.index).unlink()
         finished = True
     finally:
-        if finished:
-            pool.close()  # workers leave through their exit handlers (GL teardown)
-        else:
-            pool.terminate()  # an error, Ctrl-C or an early close: in-flight episodes are lost
-        pool.join()
+        if pool is not None:
+            if finished:
+                pool.close()  # workers leave through their exit handlers (GL teardown)
+            else:
+                pool.terminate()  # an error, Ctrl-C or an early close: in-flight episodes are lost
+            pool.join()
         if finished:
             shutil.rmtree(staging, ignore_errors=True)
 
