@@ -1,23 +1,40 @@
-"""Collection speed (frames/s, both 256x256 cameras, video encoding) per preset.
+"""Collection speed: where a frame's time goes, and frames/s with 1 versus N workers.
 
-Collects ``--episodes`` episodes of each preset into a temporary directory through
-``hanoi_env.collect.runner.collect`` (the code behind ``hanoi-env collect``), and
-extrapolates the time of the full preset from the measured seconds per episode (marked
-as an extrapolation). ``--full nsm-50`` also collects that whole preset once into
-``--full-out`` and reports its real time and size.
+Part 1 (profile): collects ``--episodes`` episodes of ``--preset`` (default nsm-100: its
+first episodes, lossless PNG frames, labels) with ``--workers 1`` through
+``hanoi_env.collect.runner.collect`` (the code behind ``hanoi-env collect``), timing
+each phase with ``time.perf_counter`` wrappers: the expert's ``act``, the env step
+(controller + physics) and, within it, the two camera renders; the unrecorded reset and
+seeded arm start (and their renders); LeRobot's ``add_frame`` and, within it, the PNG
+writes; ``save_episode`` (episode stats, data file with the images embedded, metadata),
+``finalize`` and the reopen after every episode; the node-transition file.
 
-    python bench/collect_speed.py --episodes 3 --full nsm-50 --full-out data/nsm-50 --write
+The same profile of the writer process alone in a ``--workers N`` collection (the workers
+simulate, render and PNG-encode in their own processes, unprofiled).
+
+Part 2 (baseline in the same run): the same episodes collected again with ``--workers 1``
+and with ``--workers N`` (default 2), ``--repeats`` times each, alternating; frames/s from
+each collection's own clock, and whether all the datasets are byte-identical (written to
+the same path, one after the other). The load average before and after is printed: on a shared machine the figures
+are measured under contention.
+
+    python bench/collect_speed.py --preset nsm-100 --episodes 4 --workers 2 --repeats 2 --write
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as dt
+import functools
+import hashlib
 import os
 import platform
 import shutil
-import subprocess
+import statistics
 import tempfile
+import time
+from collections import Counter, defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when run as a script
@@ -25,47 +42,233 @@ from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when ru
 from hanoi_env.collect.presets import PRESETS
 from hanoi_env.collect.runner import collect
 
+UNRECORDED = ("reset (unrecorded)", "arm start (unrecorded)")
 
-def _du(path: Path) -> str:
-    out = subprocess.run(["du", "-sh", str(path)], capture_output=True, text=True).stdout.split()
-    return out[0] if out else "?"
+
+class Phases:
+    """Seconds and calls per phase, from wrappers patched onto the collection's code."""
+
+    def __init__(self) -> None:
+        self.seconds: defaultdict[str, float] = defaultdict(float)
+        self.calls: Counter[str] = Counter()
+        self.stack: list[str] = []
+        self._undo: list[tuple[object, str, object]] = []
+
+    def key(self, label: str) -> str:
+        """``label``, marked unrecorded inside a reset or an arm start, and outside when it
+        runs outside the phase it is listed under (``PARENT``)."""
+        outer = next((s for s in self.stack if s in UNRECORDED), None)
+        if outer and label not in UNRECORDED:
+            return f"{label} [{outer.split()[0]}]"
+        parent = PARENT.get(label)
+        return f"{label} [outside]" if parent and parent not in self.stack else label
+
+    def wrap(self, owner: object, name: str, label: str) -> None:
+        original = getattr(owner, name)
+
+        @functools.wraps(original)
+        def timed(*args, **kwargs):
+            key = self.key(label)
+            self.stack.append(label)
+            t0 = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.seconds[key] += time.perf_counter() - t0
+                self.calls[key] += 1
+                self.stack.pop()
+
+        self._undo.append((owner, name, original))
+        setattr(owner, name, timed)
+
+    def restore(self) -> None:
+        for owner, name, original in reversed(self._undo):
+            setattr(owner, name, original)
+        self._undo.clear()
+
+
+def instrument(phases: Phases) -> None:
+    """Patch the timers onto the env, expert, writer and LeRobot."""
+    import lerobot.datasets.lerobot_dataset as lds
+
+    from hanoi_env.collect import runner, writer
+    from hanoi_env.collect.node_transitions import NodeTransitionBuilder
+    from hanoi_env.env import HanoiRobosuiteEnv
+    from hanoi_env.expert import ScriptedExpert
+    from hanoi_env.rendering import CameraRenderer
+
+    for owner, name, label in [
+        (HanoiRobosuiteEnv, "reset", "reset (unrecorded)"),
+        (runner, "_move_arm_to_random_start", "arm start (unrecorded)"),
+        (ScriptedExpert, "act", "expert act"),
+        (HanoiRobosuiteEnv, "step", "env step"),
+        (CameraRenderer, "render", "camera render"),
+        (writer.DatasetWriter, "add_built_frame", "add_frame"),
+        (lds, "write_image", "PNG write"),
+        (writer.DatasetWriter, "save_episode", "save + reopen"),
+        (lds, "compute_episode_stats", "episode stats"),
+        (lds.LeRobotDataset, "_save_episode_data", "data file (embed images, parquet)"),
+        (lds.LeRobotDatasetMetadata, "save_episode", "metadata (stats, info)"),
+        (lds.LeRobotDataset, "finalize", "finalize"),
+        (lds.LeRobotDataset, "__init__", "reopen"),
+        (NodeTransitionBuilder, "write", "node transitions"),
+    ]:
+        phases.wrap(owner, name, label)
+
+
+# (row label, phase key, parent row it is part of)
+ROWS = [
+    ("expert act", "expert act", None),
+    ("env step (controller + physics + renders)", "env step", None),
+    ("  two camera renders", "camera render", "env step"),
+    ("  controller + physics (the rest)", None, "env step"),
+    ("LeRobot add_frame", "add_frame", None),
+    ("  PNG writes (2 per frame)", "PNG write", "add_frame"),
+    ("reset (unrecorded)", "reset (unrecorded)", None),
+    ("  its camera renders", "camera render [reset]", "reset (unrecorded)"),
+    ("arm start (unrecorded steps)", "arm start (unrecorded)", None),
+    ("  their camera renders", "camera render [arm]", "arm start (unrecorded)"),
+    ("save_episode + finalize + reopen", "save + reopen", None),
+    ("  episode stats", "episode stats", "save + reopen"),
+    ("  data file (embed PNGs, parquet)", "data file (embed images, parquet)", "save + reopen"),
+    ("  metadata (stats, info)", "metadata (stats, info)", "save + reopen"),
+    ("  finalize", "finalize", "save + reopen"),
+    ("  reopen the dataset", "reopen", "save + reopen"),
+    ("node-transition file", "node transitions", None),
+]
+TOP = [key for _, key, parent in ROWS if parent is None]
+PARENT = {key: parent for _, key, parent in ROWS if key is not None and parent is not None and "[" not in key}
+
+
+def profile(preset: str, episodes: int, workers: int = 1) -> tuple[list[tuple[str, float, int]], float, int]:
+    """Per-phase seconds in this process for one collection: rows, wall seconds, frames.
+
+    With ``workers`` > 1 only the writer's phases are here (the workers simulate, render
+    and PNG-encode in their own processes)."""
+    phases = Phases()
+    instrument(phases)
+    tmp = Path(tempfile.mkdtemp(prefix="collect-profile-"))
+    try:
+        t0 = time.perf_counter()
+        summary = collect(tmp / "ds", preset, episodes, seed=0, workers=workers, progress=False)
+        wall = time.perf_counter() - t0
+    finally:
+        phases.restore()
+        shutil.rmtree(tmp, ignore_errors=True)
+    rows = []
+    for label, key, parent in ROWS:
+        if key is None:  # the parent's time less its measured parts
+            parts = [k for _, k, p in ROWS if p == parent and k is not None]
+            seconds = phases.seconds[parent] - sum(phases.seconds[k] for k in parts)
+            calls = phases.calls[parent]
+        else:
+            seconds, calls = phases.seconds[key], phases.calls[key]
+        rows.append((label, seconds, calls))
+    other = wall - sum(phases.seconds[k] for k in TOP)
+    rows.append(("other (set-up, env build, records; parallel: waiting for workers)", other, 0))
+    return rows, wall, summary.frames
+
+
+def tree_hash(root: Path) -> str:
+    """One hash over every path and file's bytes under ``root``."""
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        h.update(str(p.relative_to(root)).encode())
+        if p.is_file():
+            h.update(hashlib.sha256(p.read_bytes()).digest())
+    return h.hexdigest()
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process and its waited-for children (the pool's workers), user + system."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def throughput(preset: str, episodes: int, workers: list[int]) -> tuple[list[tuple[int, int, int, float, float]], bool]:
+    """(workers, episodes, frames, seconds, CPU seconds) per collection, in ``workers``' order,
+    and whether all are byte-identical."""
+    rows, hashes = [], set()
+    out = Path(tempfile.mkdtemp(prefix="collect-speed-")) / "ds"
+    try:
+        for n in workers:
+            cpu = cpu_seconds()
+            s = collect(out, preset, episodes, seed=0, workers=n, overwrite=True, progress=False)
+            rows.append((n, s.saved, s.frames, s.seconds, cpu_seconds() - cpu))
+            hashes.add(tree_hash(out))
+    finally:
+        shutil.rmtree(out.parent, ignore_errors=True)
+    return rows, len(hashes) == 1
+
+
+def _timed(label: str, fn: Callable[[], object]) -> object:
+    t0 = time.perf_counter()
+    result = fn()
+    print(f"{label}: {time.perf_counter() - t0:.0f} s", flush=True)
+    return result
+
+
+def report(args: argparse.Namespace, prof, prof_n, speed, loads: tuple[str, str]) -> str:
+    """The Markdown section (both tables)."""
+    rows, wall, frames = prof
+    rows_n, wall_n, _ = prof_n
+    (runs, identical) = speed
+    fps = {n: [f / s for m, _, f, s, _ in runs if m == n] for n, *_ in runs}
+    serial_fps = statistics.median(fps[1])
+    lines = [
+        f"### Collection: where a frame's time goes, and --workers ({dt.date.today().isoformat()})",
+        "",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores (a VM), no GPU, Mesa EGL software rendering. "
+        f"Command: `python bench/collect_speed.py --preset {args.preset} --episodes {args.episodes} "
+        f"--workers {args.workers} --repeats {args.repeats} --write` (the preset's first {args.episodes} episodes, seed 0, "
+        f"{'PNG frames' if not PRESETS[args.preset].get('video', True) else 'AV1 video'}). "
+        f"Load average (1 min) {loads[0]} before and {loads[1]} after: other jobs shared the two cores, "
+        "so every figure was measured under contention.",
+        "",
+        f"Profile ({frames} recorded frames, timers on): the serial collection ({wall:.1f} s, "
+        f"{frames / wall:.1f} frames/s), and the writer process of a --workers {args.workers} collection "
+        f"({wall_n:.1f} s; its workers simulate, render and PNG-encode elsewhere):",
+        "",
+        "| phase | calls | serial: seconds | ms per recorded frame | share of wall time "
+        f"| --workers {args.workers}, writer: seconds | ms per recorded frame |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (label, seconds, calls), (_, seconds_n, _) in zip(rows, rows_n, strict=True):
+        lines.append(f"| {label} | {calls or ''} | {seconds:.1f} | {1000 * seconds / frames:.1f} | "
+                     f"{100 * seconds / wall:.0f} % | {seconds_n:.1f} | {1000 * seconds_n / frames:.1f} |")
+    lines += [
+        "",
+        f"The same episodes collected again {args.repeats} times with each --workers, alternating, in this "
+        f"run (all {len(runs)} datasets {'byte-identical' if identical else 'NOT byte-identical'}); "
+        "speed-up against the median of the --workers 1 runs:",
+        "",
+        "| run | --workers | episodes | frames | seconds | frames/s | speed-up | CPU seconds (all processes) "
+        "| CPU ms per frame | cores busy |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for i, (n, saved, frames_n, seconds, cpu) in enumerate(runs, 1):
+        rate = frames_n / seconds
+        lines.append(f"| {i} | {n} | {saved} | {frames_n} | {seconds:.1f} | {rate:.1f} | {rate / serial_fps:.2f}x "
+                     f"| {cpu:.1f} | {1000 * cpu / frames_n:.0f} | {cpu / seconds:.2f} |")
+    medians = ", ".join(f"--workers {n}: {statistics.median(v):.1f}" for n, v in fps.items())
+    lines += ["", f"Median frames/s: {medians}."]
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=3)
-    p.add_argument("--full", choices=sorted(PRESETS), default=None)
-    p.add_argument("--full-out", type=Path, default=Path("data/nsm-50"))
-    p.add_argument("--write", action="store_true")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="nsm-100")
+    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--workers", type=int, default=2, help="the parallel collection's workers (baseline: 1)")
+    p.add_argument("--repeats", type=int, default=2, help="collections per --workers value, alternating")
+    p.add_argument("--write", action="store_true", help="append the section to docs/BENCHMARKS.md")
     args = p.parse_args()
-    rows = []
-    for preset in ("nsm-50", "vla-300"):
-        tmp = Path(tempfile.mkdtemp(prefix=f"collect-{preset}-"))
-        s = collect(tmp / "ds", preset, episodes=args.episodes, seed=0, progress=True)
-        fps = s.frames / s.seconds
-        full = PRESETS[preset]["episodes"]
-        rows.append((preset, s.saved, s.frames, s.seconds, fps, full * s.seconds / max(1, s.saved)))
-        shutil.rmtree(tmp)
-    full_line = ""
-    if args.full:
-        s = collect(args.full_out, args.full, seed=0, overwrite=True, progress=True)
-        full_line = (f"Full `{args.full}` collected once into `{args.full_out}`: {s.saved} episodes saved, {s.failed} "
-                     f"failed attempts discarded, {s.frames} frames, {s.seconds / 60:.1f} min, {_du(args.full_out)} on disk.")
-    lines = [
-        f"### Collection speed ({dt.date.today().isoformat()})",
-        "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU, Mesa EGL (shared with other work during the run). "
-        f"Command: `python bench/collect_speed.py --episodes {args.episodes}"
-        + (f" --full {args.full} --full-out {args.full_out}" if args.full else "") + " --write`. Both cameras 256x256, "
-        "video encoding (lerobot's default AV1), one episode per crash-safe checkpoint.",
-        "",
-        "| preset | episodes measured | frames | seconds | frames/s | full preset (extrapolated) |",
-        "|---|---|---|---|---|---|",
-    ]
-    for preset, n, frames, sec, fps, full_s in rows:
-        lines.append(f"| {preset} | {n} | {frames} | {sec:.1f} | {fps:.1f} | {full_s / 3600:.2f} h |")
-    lines += ["", full_line, ""] if full_line else [""]
-    text = "\n".join(lines)
+    load_before = f"{os.getloadavg()[0]:.1f}"
+    prof = _timed("profile, serial", lambda: profile(args.preset, args.episodes))
+    prof_n = _timed("profile, parallel", lambda: profile(args.preset, args.episodes, args.workers))
+    order = [1, args.workers] * args.repeats
+    speed = _timed("throughput", lambda: throughput(args.preset, args.episodes, order))
+    text = report(args, prof, prof_n, speed, (load_before, f"{os.getloadavg()[0]:.1f}"))
     print(text)
     if args.write:
         append_to_benchmarks(text)
