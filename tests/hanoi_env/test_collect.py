@@ -190,8 +190,9 @@ def test_cli_bad_input_exits_2(tmp_path):
 
 def test_killed_collection_resumes_without_duplicates(tmp_path):
     out = tmp_path / "killed"
+    # one worker: then 1.5 s after a record the next episode is being simulated, not saved
     cmd = [sys.executable, "-m", "hanoi_env.cli", "collect", "--preset", "nsm-50", "--episodes", "3",
-           "--seed", "5", "--no-video", "--out", str(out)]
+           "--seed", "5", "--no-video", "--workers", "1", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     records = out / "hanoi_episodes.jsonl"
     deadline = time.time() + 240

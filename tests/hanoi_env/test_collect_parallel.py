@@ -79,6 +79,41 @@ def test_killed_parallel_collection_resumes_to_the_same_bytes(serial):
     assert tree(out) == expected
 
 
+KILL_INSIDE_A_SAVE = f"""
+import os, signal, sys
+import lerobot.datasets.lerobot_dataset as lds
+from hanoi_env.collect.runner import collect
+write_info = lds.write_info
+def write_info_then_die(info, root):  # LeRobot writes info.json before it closes the data files
+    write_info(info, root)
+    if info["total_episodes"] == int(sys.argv[2]):
+        os.kill(os.getpid(), signal.SIGKILL)
+lds.write_info = write_info_then_die
+collect(sys.argv[1], {PRESET!r}, {EPISODES}, {SEED}, {N_BLOCKS}, workers=1, progress=False)
+"""
+
+
+@pytest.mark.parametrize("episode", [pytest.param(1, marks=pytest.mark.slow), 2])
+def test_kill_inside_a_save_is_rolled_back_on_resume(serial, episode):
+    """Killed while LeRobot saves the ``episode``-th episode (info.json counts it, its data
+    file is not closed): --resume rolls the save back (the first: starts afresh) and ends
+    with the same bytes."""
+    out, expected = serial
+    shutil.rmtree(out, ignore_errors=True)
+    r = subprocess.run([sys.executable, "-c", KILL_INSIDE_A_SAVE, str(out), str(episode)], capture_output=True,
+                       text=True)
+    assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
+    assert json.loads((out / "meta" / "info.json").read_text())["total_episodes"] == episode
+    assert (out / ".hanoi_checkpoint").is_dir()
+    args = ["--preset", PRESET, "--episodes", str(EPISODES), "--seed", str(SEED), "--n-blocks", str(N_BLOCKS),
+            "--workers", "2", "--out", str(out), "--resume"]
+    r = subprocess.run(cli(*args), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["skipped_existing"] == episode - 1 and summary["saved"] == EPISODES - episode + 1
+    assert tree(out) == expected
+
+
 def test_resume_reuses_only_staged_episodes_of_this_collection(tmp_path):
     specs = episode_specs(PRESET, EPISODES, SEED, N_BLOCKS)
     config = WorkerConfig(PRESET, N_BLOCKS, None, 3, SEED, False)

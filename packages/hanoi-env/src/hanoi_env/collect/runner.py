@@ -361,7 +361,7 @@ def collect(
     """
     from tqdm import tqdm
 
-    from hanoi_env.collect.writer import DatasetWriter
+    from hanoi_env.collect.writer import DatasetWriter, episodes_on_disk
 
     if preset not in PRESETS:
         raise CollectionError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
@@ -375,7 +375,12 @@ def collect(
     manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video)
     records = _prepare_dir(out, manifest, resume, overwrite)
     repo_id = f"hanoi-env/{preset}"
-    writer_exists = (out / "meta" / "info.json").exists()
+    writer_exists = resume and episodes_on_disk(out) > 0
+    if resume and not writer_exists and out.exists():
+        # killed before its first episode was saved: LeRobot cannot reopen a dataset without
+        # episodes, and creates one only in a new directory, so this starts afresh
+        shutil.rmtree(out)
+        records = []
     writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists,
                            labels=PRESETS[preset]["labels"])
     # Records written after the last episode the dataset really holds are dropped (a kill
@@ -401,6 +406,8 @@ def collect(
             source, ({"episode": r["dataset_episode"], **r["spec"], "before": r["spec"]["initial"],
                       "after": r["spec"]["goal"], "poses_before": r["poses_before"], "poses_after": r["poses_after"],
                       "commands": r["moves"][0]["commands"]} for r in records))
+        if records:  # a kill after an episode's record but before this file was rewritten
+            nodes.write(out / NODE_FILE)
 
     summary = CollectionSummary(skipped_existing=len(records))
     done_specs = {r["spec"]["index"] for r in records}
@@ -440,9 +447,12 @@ def _save_outcome(out: Path, writer, outcome: EpisodeOutcome, nodes: NodeTransit
 
     spec = outcome.spec
     rec = {"dataset_episode": writer.num_episodes, "spec": spec.to_dict(), **outcome.record}
-    writer.save_episode()
-    with open(out / EPISODES, "a") as f:
-        f.write(json.dumps(rec) + "\n")
+
+    def record() -> None:  # inside the save's checkpoint: a kill before it is dropped undoes both
+        with open(out / EPISODES, "a") as f:
+            f.write(json.dumps(rec) + "\n")
+
+    writer.save_episode(then=record)
     if nodes is not None:
         nodes.add_demonstration(
             rec["dataset_episode"], Configuration.from_mapping(spec.initial),

@@ -40,8 +40,12 @@ dynamics; they are not to be mixed with version 2 (``--resume`` refuses; see
 
 Crash safety: after every episode the writers are closed (``finalize``) and the dataset
 is reopened for appending, the way ``lerobot-record --resume`` does it. A kill therefore
-loses at most the episode in progress, and what is on disk always loads with
-``LeRobotDataset(repo_id, root=...)``. Each reopen makes Hugging Face ``datasets`` cache an
+loses at most the episode in progress. A kill inside a save (LeRobot writes
+``meta/info.json`` before it closes the episode's data and metadata files) would leave a
+dataset that does not load, so each save first takes a checkpoint (``ROOT/.hanoi_checkpoint``:
+copies of ``meta/info.json``, ``stats.json``, ``tasks.parquet`` and the list of episode
+files), dropped once the save is complete and recorded; reopening for ``--resume`` rolls an interrupted
+save back to it (:func:`roll_back_interrupted_save`). Each reopen makes Hugging Face ``datasets`` cache an
 Arrow copy of every row so far (images included), which would grow the user's cache
 quadratically (38 GB for one PNG nsm-50); the writer points ``datasets`` at a private
 temporary cache and keeps only the latest copy.
@@ -50,9 +54,11 @@ temporary cache and keeps only the latest copy.
 from __future__ import annotations
 
 import io
+import json
+import os
 import shutil
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -153,6 +159,91 @@ class EncodedImage(np.ndarray):
         return image
 
 
+CHECKPOINT = ".hanoi_checkpoint"
+CHECKPOINTED = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")  # what LeRobot rewrites in a save
+EPISODE_DIRS = ("data", "meta/episodes", "videos")  # where a save adds files
+
+
+def _episode_files(root: Path) -> dict[str, list[int]]:
+    """Every file a save may add or change: relative path -> [size, mtime in ns]."""
+    files = {}
+    for folder in EPISODE_DIRS:
+        for path in sorted((root / folder).rglob("*")):
+            if path.is_file():
+                st = path.stat()
+                files[str(path.relative_to(root))] = [st.st_size, st.st_mtime_ns]
+    return files
+
+
+def _remove_dir(path: Path) -> None:
+    """Remove a folder: renamed first, so a kill never leaves it half deleted under its name."""
+    if path.exists():
+        gone = path.with_name(path.name + ".old")
+        shutil.rmtree(gone, ignore_errors=True)
+        os.replace(path, gone)
+        shutil.rmtree(gone, ignore_errors=True)
+
+
+def take_checkpoint(root: Path) -> None:
+    """Before a save: copies of the metadata LeRobot rewrites and the list of episode files."""
+    root = Path(root)
+    tmp = root / (CHECKPOINT + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    for rel in CHECKPOINTED:
+        if (root / rel).exists():
+            shutil.copy2(root / rel, tmp / rel.replace("/", "__"))
+    absent = [rel for rel in CHECKPOINTED if not (root / rel).exists()]
+    (tmp / "files.json").write_text(json.dumps({"files": _episode_files(root), "absent": absent}))
+    _remove_dir(root / CHECKPOINT)
+    os.replace(tmp, root / CHECKPOINT)
+
+
+def drop_checkpoint(root: Path) -> None:
+    """After a complete save."""
+    _remove_dir(Path(root) / CHECKPOINT)
+
+
+def roll_back_interrupted_save(root: Path) -> bool:
+    """Undo a save a kill interrupted (a checkpoint is still there); True if there was one.
+
+    The checkpointed metadata is put back and every episode file the save added is
+    deleted, so the dataset holds the episodes it held before that save. A file the save
+    changed in place cannot be restored: that raises ``ValueError``.
+    """
+    root = Path(root)
+    shutil.rmtree(root / (CHECKPOINT + ".tmp"), ignore_errors=True)
+    shutil.rmtree(root / (CHECKPOINT + ".old"), ignore_errors=True)
+    checkpoint = root / CHECKPOINT
+    if not checkpoint.exists():
+        return False
+    before = json.loads((checkpoint / "files.json").read_text())
+    now = _episode_files(root)
+    changed = [f for f, stat in before["files"].items() if now.get(f) != stat]
+    if changed:
+        raise ValueError(f"{root}: an interrupted save changed {changed[0]} in place; it cannot be rolled back "
+                         "(collect again with --overwrite)")
+    for rel in set(now) - set(before["files"]):
+        (root / rel).unlink()
+    for rel in CHECKPOINTED:
+        copy = checkpoint / rel.replace("/", "__")
+        if copy.exists():
+            shutil.copy2(copy, root / (rel + ".tmp"))
+            os.replace(root / (rel + ".tmp"), root / rel)
+        elif rel in before["absent"]:
+            (root / rel).unlink(missing_ok=True)
+    drop_checkpoint(root)
+    return True
+
+
+def episodes_on_disk(root: Path) -> int:
+    """The episodes the LeRobot dataset at ``root`` holds, after rolling back an interrupted
+    save (0 without a dataset)."""
+    roll_back_interrupted_save(root)
+    info = Path(root) / "meta" / "info.json"
+    return int(json.loads(info.read_text()).get("total_episodes", 0)) if info.exists() else 0
+
+
 class DatasetWriter:
     """Creates or reopens a LeRobot dataset and appends whole episodes."""
 
@@ -174,6 +265,7 @@ class DatasetWriter:
         self._generation = 0
         self._use_cache(0)
         if resume:
+            roll_back_interrupted_save(self.root)
             self.dataset = LeRobotDataset(repo_id, root=self.root)
         else:
             self.dataset = LeRobotDataset.create(
@@ -207,14 +299,20 @@ class DatasetWriter:
         if self.dataset.episode_buffer is not None and self.dataset.episode_buffer["size"] > 0:
             self.dataset.clear_episode_buffer()
 
-    def save_episode(self) -> None:
+    def save_episode(self, then: Callable[[], None] | None = None) -> None:
         """Write the buffered episode, close the files, reopen for the next one.
 
-        The files are the same bytes for the same episodes written to the same path, in any
-        process (:meth:`_reproducible_save`).
+        ``then`` runs once the episode is saved, before its checkpoint is dropped (the
+        collection's own record of the episode): a kill before the checkpoint is gone rolls
+        the save back on ``--resume``. The files are the same bytes for the same episodes
+        written to the same path, in any process (:meth:`_reproducible_save`).
         """
+        take_checkpoint(self.root)
         self._reproducible_save()
         self.dataset.finalize()
+        if then is not None:
+            then()
+        drop_checkpoint(self.root)
         old = self._generation
         self._generation += 1
         self._use_cache(self._generation)
