@@ -9,6 +9,8 @@ Layout of an output directory::
     DIR/node_transitions.json  (nsm presets) the node-transition file, rewritten after each episode
     DIR/.staging/              (--workers > 1, while collecting) simulated episodes waiting for
                                their turn to be written (``hanoi_env.collect.parallel``)
+    DIR/.hanoi_checkpoint/     (during a save) what --resume rolls an interrupted save back to
+                               (``hanoi_env.collect.writer``)
 
 nsm presets also write per-frame training labels (``label.block_pos`` etc., see
 ``hanoi_env.collect.writer``) for perception.
