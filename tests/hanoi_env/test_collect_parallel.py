@@ -114,6 +114,27 @@ def test_kill_inside_a_save_is_rolled_back_on_resume(serial, episode):
     assert tree(out) == expected
 
 
+def test_a_dead_worker_is_a_one_line_error_not_a_hang(tmp_path):
+    out = tmp_path / "ds"
+    args = ["--preset", PRESET, "--episodes", str(EPISODES), "--seed", str(SEED), "--n-blocks", str(N_BLOCKS),
+            "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not list((out / STAGING).glob("claim-000000.*")):
+            time.sleep(0.1)
+        (claim,) = (out / STAGING).glob("claim-000000.*")
+        os.kill(int(claim.name.rpartition(".")[2]), signal.SIGKILL)  # the worker with episode 0
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 1
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("hanoi-env: error: worker process ") and "simulated episode 0" in last
+
+
 def test_resume_reuses_only_staged_episodes_of_this_collection(tmp_path):
     specs = episode_specs(PRESET, EPISODES, SEED, N_BLOCKS)
     config = WorkerConfig(PRESET, N_BLOCKS, None, 3, SEED, False)

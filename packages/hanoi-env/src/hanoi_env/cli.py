@@ -60,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "collect":
+            from hanoi_env.collect.parallel import WorkerError
             from hanoi_env.collect.runner import (
                 CollectionError,
                 as_jsonable,
@@ -76,6 +77,9 @@ def main(argv: list[str] | None = None) -> int:
             except KeyboardInterrupt:
                 print("interrupted: every completed episode is saved; continue with --resume", file=sys.stderr)
                 return 130
+            except WorkerError as e:  # not bad input: a worker process died
+                print(f"hanoi-env: error: {e}", file=sys.stderr)
+                return 1
             print(json.dumps(as_jsonable(summary)))
             return 0
         from hanoi_env.collect import viewer

@@ -50,10 +50,14 @@ from hanoi_env.collect.writer import (
     png_compress_level,
 )
 
-__all__ = ["STAGING", "WorkerConfig", "parallel_outcomes", "staged_path"]
+__all__ = ["STAGING", "WorkerConfig", "WorkerError", "parallel_outcomes", "staged_path"]
 
 STAGED_FORMAT = "hanoi-staged-episode"
 LOOKAHEAD = 2  # specs handed out per worker ahead of the next one to write
+
+
+class WorkerError(RuntimeError):
+    """A worker process died (killed, out of memory) while it simulated an episode."""
 
 
 @dataclass(frozen=True)
@@ -173,10 +177,19 @@ def _close_env() -> None:
         _ENV = None
 
 
+def _claim_name(index: int, pid: int) -> str:
+    return f"claim-{index:06d}.{pid}"
+
+
 def _simulate(spec: EpisodeSpec) -> int:
-    """Run ``spec``'s attempts and stage the outcome; returns the spec's index."""
+    """Run ``spec``'s attempts and stage the outcome; returns the spec's index.
+
+    While it runs, ``claim-NNNNNN.PID`` in the staging folder says which process has it, so
+    the writer notices a worker that died with it (a pool does not)."""
     global _ENV
     config: WorkerConfig = _STATE["config"]
+    claim = _STATE["staging"] / _claim_name(spec.index, os.getpid())
+    claim.touch()
     first = _ENV is None
     if first:
         _ENV = make_collection_env(config.n_blocks)
@@ -191,6 +204,7 @@ def _simulate(spec: EpisodeSpec) -> int:
     frames = recorder.frames if outcome.ok else []
     _write_staged(_STATE["staging"] / _staged_name(spec.index), config.header(spec), outcome, frames,
                   recorder.image_shapes)
+    claim.unlink()
     return spec.index
 
 
@@ -255,7 +269,7 @@ def parallel_outcomes(out: Path, specs: list[EpisodeSpec], writer, config: Worke
                 job = queue.pop(0)
                 pending[job.index] = pool.apply_async(_simulate, (job,))
             if spec.index in pending:
-                pending.pop(spec.index).get()
+                _wait(pending.pop(spec.index), staging, spec.index)
             yield _load(writer, staged_path(out, spec.index))
             staged_path(out, spec.index).unlink()
         finished = True
@@ -268,6 +282,28 @@ def parallel_outcomes(out: Path, specs: list[EpisodeSpec], writer, config: Worke
             pool.join()
         if finished:
             shutil.rmtree(staging, ignore_errors=True)
+
+
+def _wait(result, staging: Path, index: int, poll_s: float = 1.0) -> None:
+    """Wait for spec ``index``'s worker; :class:`WorkerError` if the process that claimed it is gone."""
+    while not result.ready():
+        result.wait(poll_s)
+        for claim in staging.glob(f"claim-{index:06d}.*"):
+            pid = int(claim.name.rpartition(".")[2])
+            if not result.ready() and not _alive(pid):
+                raise WorkerError(f"worker process {pid} died while it simulated episode {index} (killed, or out "
+                                  "of memory?); every episode written is kept: continue with --resume")
+    result.get()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process now has the number
+        return True
+    return True
 
 
 def _load(writer, path: Path) -> EpisodeOutcome:
