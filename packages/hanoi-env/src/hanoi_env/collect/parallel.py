@@ -13,12 +13,14 @@ This process adds the staged episodes to the LeRobot dataset strictly in spec or
 through the same :class:`~hanoi_env.collect.writer.DatasetWriter` calls as a serial
 collection (the PNG bytes stored where LeRobot would encode: :class:`EncodedImage`), so
 the dataset (frames, labels, stats, node transitions, every file) is the same, byte for
-byte. A staged file is deleted only after its episode is saved and
-recorded. Episodes that finished out of order wait on disk, so a kill loses only the
-episodes being simulated; ``--resume`` re-uses every staged file whose header matches
-its spec and the collection (preset, seed, blocks, prompt, format version) and simulates
+byte. A staged file is deleted only after its episode is saved and recorded. Episodes
+that finished out of order wait on disk, so a kill loses only the episodes being
+simulated; ``--resume`` re-uses every staged file whose header matches its spec and the
+collection (preset, seed, blocks, prompt, video, attempts, format version) and simulates
 the rest. At most ``2 * N`` specs are handed out ahead of the next one to write, which
-bounds the staging area (an nsm episode stages about 25 MB).
+bounds the staging area (an nsm episode stages about 25 MB). A worker that dies with a
+spec (killed, out of memory) ends the collection with :class:`WorkerError` instead of a
+wait that never ends.
 """
 
 from __future__ import annotations
