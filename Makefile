@@ -49,8 +49,12 @@ NEEDS_TORCH := hanoi-env nsm-agent
 # The NSM model shipped inside nsm-agent, and the collection it is trained on.
 NSM_DATA := data/nsm-100
 NSM_MODEL := packages/nsm-agent/src/nsm_agent/models/default
+# The paper's data budget: a model trained the same way on nsm-50's 50 demonstrations only
+# (an ablation row of docs/RESULTS.md; kept outside the package, which ships the nsm-100 model).
+NSM50_DATA := data/nsm-50
+NSM50_MODEL := models/nsm-50
 
-.PHONY: help setup test test-slow lint demo bench reproduce train clean $(addprefix test-,$(PACKAGES))
+.PHONY: help setup test test-slow lint demo bench reproduce train train-nsm50 clean $(addprefix test-,$(PACKAGES))
 
 help:
 	@echo "make setup          venv (.venv) with all four packages editable + dev tools"
@@ -61,6 +65,7 @@ help:
 	@echo "make lint           ruff"
 	@echo "make bench          the benchmarks under bench/"
 	@echo "make train          collect nsm-100 (resumable) and train the NSM model shipped in nsm-agent"
+	@echo "make train-nsm50    collect nsm-50 (resumable) and train models/nsm-50 (the paper's 50-demo budget)"
 	@echo "make reproduce      the full protocol (all settings, 50 episodes, all installed agents) -> docs/RESULTS.md"
 
 $(BIN)/python:
@@ -109,6 +114,10 @@ reproduce: setup
 train: setup
 	$(BIN)/hanoi-env collect --preset nsm-100 --out $(NSM_DATA) --resume
 	$(BIN)/nsm-agent train --dataset $(NSM_DATA) --out $(NSM_MODEL) --overwrite
+
+train-nsm50: setup
+	$(BIN)/hanoi-env collect --preset nsm-50 --out $(NSM50_DATA) --resume
+	$(BIN)/nsm-agent train --dataset $(NSM50_DATA) --out $(NSM50_MODEL) --overwrite
 
 bench: setup
 	for b in bench/[!_]*.py; do echo "== $$b"; $(BIN)/python $$b; done
