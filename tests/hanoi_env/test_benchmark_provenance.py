@@ -305,7 +305,9 @@ def test_an_old_file_without_provenance_resumes_and_the_committed_results_still_
                  "--out", str(out), "--resume", "--no-bars", "--no-energy", "--idle-seconds", "0"]) == 0
     assert "50 episodes (0 new)" in capsys.readouterr().err
     groups = load_groups([REPO / "docs/results"])
-    assert groups and all(g.seed_set == "dev" and g.provenance_note() is None for g in groups)
+    dev = [g for g in groups if g.seed_set == "dev"]  # the files written before provenance and seed sets
+    assert dev and all(g.provenance_note() is None for g in groups)
+    assert all(g.seed_set in ("dev", "test") for g in groups)
     assert main(["report", str(REPO / "docs/results"), "--out", str(tmp_path / "rep"), "--no-plots"]) == 0
 
 
