@@ -1,22 +1,24 @@
-"""Collection speed: where a frame's time goes, and frames/s with 1 versus N workers.
+"""Collection speed: where a frame's time goes, and frames/s before and after the speed-ups.
 
 Part 1 (profile): collects ``--episodes`` episodes of ``--preset`` (default nsm-100: its
 first episodes, lossless PNG frames, labels) with ``--workers 1`` through
-``hanoi_env.collect.runner.collect`` (the code behind ``hanoi-env collect``), timing
-each phase with ``time.perf_counter`` wrappers: the expert's ``act``, the env step
-(controller + physics) and, within it, the two camera renders; the unrecorded reset and
-seeded arm start (and their renders); LeRobot's ``add_frame`` and, within it, the PNG
-writes; ``save_episode`` (episode stats, data file with the images embedded, metadata),
-``finalize`` and the reopen after every episode; the node-transition file.
+``hanoi_env.collect.runner.collect`` (the code behind ``hanoi-env collect``) as it is
+configured now, timing each phase with ``time.perf_counter`` wrappers: the expert's
+``act``, the env step (controller + physics) and, within it, the two camera renders; the
+unrecorded reset and seeded arm start (and their renders); LeRobot's ``add_frame`` and,
+within it, the PNG writes; ``save_episode`` (episode stats, data file with the images
+embedded, metadata), ``finalize`` and the reopen after every episode; the node-transition
+file. The same profile of the writer process alone in a ``--workers N`` collection (the
+workers simulate, render and PNG-encode in their own processes, unprofiled).
 
-The same profile of the writer process alone in a ``--workers N`` collection (the workers
-simulate, render and PNG-encode in their own processes, unprofiled).
-
-Part 2 (baseline in the same run): the same episodes collected again with ``--workers 1``
-and with ``--workers N`` (default 2), ``--repeats`` times each, alternating; frames/s from
-each collection's own clock, and whether all the datasets are byte-identical (written to
-the same path, one after the other). The load average before and after is printed: on a shared machine the figures
-are measured under contention.
+Part 2 (baseline in the same run): the same episodes collected ``--repeats`` times each,
+alternating, as ``before`` (the collection's earlier defaults, which are LeRobot's: PNG
+level 6, LeRobot's episode statistics, a full reopen after every episode, every step
+rendered; one process) and ``now`` (``hanoi-env collect``'s defaults: PNG level 1,
+:class:`~hanoi_env.collect.speedups.Speedups` on) with ``--workers 1`` and ``N``;
+frames/s from each collection's own clock, and whether the ``now`` datasets are
+byte-identical (written to the same path, one after the other). The load average before
+and after is printed: on a shared machine the figures are measured under contention.
 
     python bench/collect_speed.py --preset nsm-100 --episodes 4 --workers 2 --repeats 2 --write
 """
@@ -41,6 +43,14 @@ from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when ru
 
 from hanoi_env.collect.presets import PRESETS
 from hanoi_env.collect.runner import collect
+from hanoi_env.collect.speedups import Speedups
+
+# what each compared collection passes to collect(): the earlier defaults and today's
+CONFIGS = {
+    "before": {"png_level": 6, "speedups": Speedups(exact_image_stats=False, light_reopen=False,
+                                                    skip_unrecorded_renders=False)},
+    "now": {},
+}
 
 UNRECORDED = ("reset (unrecorded)", "arm start (unrecorded)")
 
@@ -91,7 +101,7 @@ def instrument(phases: Phases) -> None:
     """Patch the timers onto the env, expert, writer and LeRobot."""
     import lerobot.datasets.lerobot_dataset as lds
 
-    from hanoi_env.collect import runner, writer
+    from hanoi_env.collect import frame_stats, runner, writer
     from hanoi_env.collect.node_transitions import NodeTransitionBuilder
     from hanoi_env.env import HanoiRobosuiteEnv
     from hanoi_env.expert import ScriptedExpert
@@ -107,6 +117,7 @@ def instrument(phases: Phases) -> None:
         (lds, "write_image", "PNG write"),
         (writer.DatasetWriter, "save_episode", "save + reopen"),
         (lds, "compute_episode_stats", "episode stats"),
+        (frame_stats, "compute_episode_stats", "episode stats"),
         (lds.LeRobotDataset, "_save_episode_data", "data file (embed images, parquet)"),
         (lds.LeRobotDatasetMetadata, "save_episode", "metadata (stats, info)"),
         (lds.LeRobotDataset, "finalize", "finalize"),
@@ -185,17 +196,19 @@ def cpu_seconds() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
-def throughput(preset: str, episodes: int, workers: list[int]) -> tuple[list[tuple[int, int, int, float, float]], bool]:
-    """(workers, episodes, frames, seconds, CPU seconds) per collection, in ``workers``' order,
-    and whether all are byte-identical."""
+def throughput(preset: str, episodes: int, runs: list[tuple[str, int]]) -> tuple[list[tuple], bool]:
+    """(config, workers, episodes, frames, seconds, CPU seconds) per collection, in ``runs``'
+    order, and whether all ``now`` collections are byte-identical."""
     rows, hashes = [], set()
     out = Path(tempfile.mkdtemp(prefix="collect-speed-")) / "ds"
     try:
-        for n in workers:
+        for name, n in runs:
             cpu = cpu_seconds()
-            s = collect(out, preset, episodes, seed=0, workers=n, overwrite=True, progress=False)
-            rows.append((n, s.saved, s.frames, s.seconds, cpu_seconds() - cpu))
-            hashes.add(tree_hash(out))
+            s = collect(out, preset, episodes, seed=0, workers=n, overwrite=True, progress=False, **CONFIGS[name])
+            rows.append((name, n, s.saved, s.frames, s.seconds, cpu_seconds() - cpu))
+            if name == "now":
+                hashes.add(tree_hash(out))
+            print(f"  {name} --workers {n}: {s.frames / s.seconds:.1f} frames/s", flush=True)
     finally:
         shutil.rmtree(out.parent, ignore_errors=True)
     return rows, len(hashes) == 1
@@ -213,19 +226,20 @@ def report(args: argparse.Namespace, prof, prof_n, speed, loads: tuple[str, str]
     rows, wall, frames = prof
     rows_n, wall_n, _ = prof_n
     (runs, identical) = speed
-    fps = {n: [f / s for m, _, f, s, _ in runs if m == n] for n, *_ in runs}
-    serial_fps = statistics.median(fps[1])
+    fps: dict[tuple[str, int], list[float]] = {}
+    for name, n, _, f, sec, _ in runs:
+        fps.setdefault((name, n), []).append(f / sec)
+    base_fps = statistics.median(fps[("before", 1)])
     lines = [
-        f"### Collection: where a frame's time goes, and --workers ({dt.date.today().isoformat()})",
+        f"### Collection: where a frame's time goes, before and after ({dt.date.today().isoformat()})",
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores (a VM), no GPU, Mesa EGL software rendering. "
         f"Command: `python bench/collect_speed.py --preset {args.preset} --episodes {args.episodes} "
         f"--workers {args.workers} --repeats {args.repeats} --write` (the preset's first {args.episodes} episodes, seed 0, "
         f"{'PNG frames' if not PRESETS[args.preset].get('video', True) else 'AV1 video'}). "
-        f"Load average (1 min) {loads[0]} before and {loads[1]} after: other jobs shared the two cores, "
-        "so every figure was measured under contention.",
+        f"Load average (1 min) {loads[0]} before and {loads[1]} after.",
         "",
-        f"Profile ({frames} recorded frames, timers on): the serial collection ({wall:.1f} s, "
+        f"Profile of `now` ({frames} recorded frames, timers on): the serial collection ({wall:.1f} s, "
         f"{frames / wall:.1f} frames/s), and the writer process of a --workers {args.workers} collection "
         f"({wall_n:.1f} s; its workers simulate, render and PNG-encode elsewhere):",
         "",
@@ -238,19 +252,21 @@ def report(args: argparse.Namespace, prof, prof_n, speed, loads: tuple[str, str]
                      f"{100 * seconds / wall:.0f} % | {seconds_n:.1f} | {1000 * seconds_n / frames:.1f} |")
     lines += [
         "",
-        f"The same episodes collected again {args.repeats} times with each --workers, alternating, in this "
-        f"run (all {len(runs)} datasets {'byte-identical' if identical else 'NOT byte-identical'}); "
-        "speed-up against the median of the --workers 1 runs:",
+        f"The same episodes collected {args.repeats} times per configuration, alternating, in this run "
+        "(`before`: PNG level 6, LeRobot's statistics, full reopens, every step rendered; `now`: the defaults; "
+        f"the `now` datasets {'byte-identical' if identical else 'NOT byte-identical'}); speed-up against the "
+        "median of the `before` runs:",
         "",
-        "| run | --workers | episodes | frames | seconds | frames/s | speed-up | CPU seconds (all processes) "
-        "| CPU ms per frame | cores busy |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| run | configuration | --workers | episodes | frames | seconds | frames/s | speed-up "
+        "| CPU seconds (all processes) | CPU ms per frame | cores busy |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for i, (n, saved, frames_n, seconds, cpu) in enumerate(runs, 1):
+    for i, (name, n, saved, frames_n, seconds, cpu) in enumerate(runs, 1):
         rate = frames_n / seconds
-        lines.append(f"| {i} | {n} | {saved} | {frames_n} | {seconds:.1f} | {rate:.1f} | {rate / serial_fps:.2f}x "
-                     f"| {cpu:.1f} | {1000 * cpu / frames_n:.0f} | {cpu / seconds:.2f} |")
-    medians = ", ".join(f"--workers {n}: {statistics.median(v):.1f}" for n, v in fps.items())
+        lines.append(f"| {i} | {name} | {n} | {saved} | {frames_n} | {seconds:.1f} | {rate:.1f} | "
+                     f"{rate / base_fps:.2f}x | {cpu:.1f} | {1000 * cpu / frames_n:.0f} | {cpu / seconds:.2f} |")
+    medians = ", ".join(f"{name} --workers {n}: {statistics.median(v):.1f} ({statistics.median(v) / base_fps:.2f}x)"
+                        for (name, n), v in fps.items())
     lines += ["", f"Median frames/s: {medians}."]
     return "\n".join(lines) + "\n"
 
@@ -259,14 +275,14 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=sorted(PRESETS), default="nsm-100")
     p.add_argument("--episodes", type=int, default=4)
-    p.add_argument("--workers", type=int, default=2, help="the parallel collection's workers (baseline: 1)")
-    p.add_argument("--repeats", type=int, default=2, help="collections per --workers value, alternating")
+    p.add_argument("--workers", type=int, default=2, help="the parallel collection's workers")
+    p.add_argument("--repeats", type=int, default=2, help="collections per configuration, alternating")
     p.add_argument("--write", action="store_true", help="append the section to docs/BENCHMARKS.md")
     args = p.parse_args()
     load_before = f"{os.getloadavg()[0]:.1f}"
     prof = _timed("profile, serial", lambda: profile(args.preset, args.episodes))
     prof_n = _timed("profile, parallel", lambda: profile(args.preset, args.episodes, args.workers))
-    order = [1, args.workers] * args.repeats
+    order = [("before", 1), ("now", 1), ("now", args.workers)] * args.repeats
     speed = _timed("throughput", lambda: throughput(args.preset, args.episodes, order))
     text = report(args, prof, prof_n, speed, (load_before, f"{os.getloadavg()[0]:.1f}"))
     print(text)

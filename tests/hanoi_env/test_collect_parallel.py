@@ -137,12 +137,12 @@ def test_a_dead_worker_is_a_one_line_error_not_a_hang(tmp_path):
 
 def test_resume_reuses_only_staged_episodes_of_this_collection(tmp_path):
     specs = episode_specs(PRESET, EPISODES, SEED, N_BLOCKS)
-    config = WorkerConfig(PRESET, N_BLOCKS, None, 3, SEED, False)
+    config = WorkerConfig(PRESET, N_BLOCKS, None, 3, SEED, False, 1)
     staging = tmp_path / STAGING
     staging.mkdir()
     outcome = EpisodeOutcome(specs[1], False, {"termination": "no_progress"}, [])
     _write_staged(staged_path(tmp_path, 1), config.header(specs[1]), outcome, [])
-    other = WorkerConfig(PRESET, N_BLOCKS, "Play Towers of Hanoi", 3, SEED, False)  # another prompt
+    other = WorkerConfig(PRESET, N_BLOCKS, "Play Towers of Hanoi", 3, SEED, False, 1)  # another prompt
     _write_staged(staged_path(tmp_path, 2), other.header(specs[2]), outcome, [])
     (staging / "episode-000000.123.tmp.npz").write_bytes(b"half a file")
     assert _reusable(tmp_path, specs, config) == {1}

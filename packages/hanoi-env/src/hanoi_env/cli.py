@@ -44,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--workers", type=int_at_least(1), default=None,
                    help="processes simulating episodes in parallel (default: this machine's CPUs); the dataset "
                         "is the same, byte for byte, for any number")
+    c.add_argument("--png-level", type=int, choices=range(10), default=None, metavar="0-9",
+                   help="zlib level of the PNG frames (image features; the pixels are the same at every level): "
+                        "default 1, or the level a resumed collection was started at; LeRobot's own is 6")
     g = c.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue an interrupted collection")
     g.add_argument("--overwrite", action="store_true", help="delete an existing output directory first")
@@ -73,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 workers = default_workers() if args.workers is None else args.workers
                 summary = collect(args.out, args.preset, args.episodes, args.seed, args.n_blocks, args.prompt,
-                                  args.video, args.resume, args.overwrite, workers=workers)
+                                  args.video, args.resume, args.overwrite, workers=workers,
+                                  png_level=args.png_level)
             except KeyboardInterrupt:
                 print("interrupted: every completed episode is saved; continue with --resume", file=sys.stderr)
                 return 130

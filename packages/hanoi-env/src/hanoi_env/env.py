@@ -358,6 +358,13 @@ class HanoiRobosuiteEnv(gym.Env):
             obs.update(block_pos=bp, block_quat=bq, blocks_present=present)
         return obs
 
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current state, as ``reset`` and ``step`` return it, without
+        stepping (rendering only reads the simulation)."""
+        if self._tracker is None:
+            raise RuntimeError("call reset() before observe()")
+        return self._observation()
+
     def render(self):
         if self.render_mode != "rgb_array":
             return None

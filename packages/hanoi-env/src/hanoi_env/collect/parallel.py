@@ -49,7 +49,6 @@ from hanoi_env.collect.writer import (
     EncodedImage,
     build_frame,
     encode_png,
-    png_compress_level,
 )
 
 __all__ = ["STAGING", "WorkerConfig", "WorkerError", "parallel_outcomes", "staged_path"]
@@ -71,7 +70,9 @@ class WorkerConfig:
     prompt: str | None
     max_attempts: int
     seed: int
-    video: bool  # the PNG level LeRobot writes frames at (png_compress_level)
+    video: bool
+    png_level: int  # the level the writer stores PNG frames at (png_compress_level)
+    render_unrecorded: bool = True
 
     def header(self, spec: EpisodeSpec) -> dict[str, Any]:
         """What a staged file of ``spec`` must say to be re-used."""
@@ -195,8 +196,9 @@ def _simulate(spec: EpisodeSpec) -> int:
     first = _ENV is None
     if first:
         _ENV = make_collection_env(config.n_blocks)
-    recorder = EpisodeRecorder(PRESETS[config.preset]["labels"], png_compress_level(config.video))
-    outcome = run_attempts(_ENV, spec, recorder, config.preset, config.prompt, config.max_attempts)
+    recorder = EpisodeRecorder(PRESETS[config.preset]["labels"], config.png_level)
+    outcome = run_attempts(_ENV, spec, recorder, config.preset, config.prompt, config.max_attempts,
+                           config.render_unrecorded)
     if first:
         # After the first render, so it runs before MuJoCo's own EGL teardown (atexit is
         # last-in first-out): the GL context is freed while EGL is still up.
@@ -238,7 +240,7 @@ def _index_of(path: Path) -> int | None:
 def _feed(writer, columns: dict[str, np.ndarray], meta: dict) -> None:
     """Hand a staged episode's rows to the writer, as the serial collection does (its
     frames already PNG-encoded: :class:`EncodedImage`)."""
-    level = png_compress_level(meta["config"]["video"])
+    level = meta["config"]["png_level"]
     shapes = {key: tuple(shape) for key, shape in meta["image_shapes"].items()}
     pngs = {key: (columns.pop(f"png:{key}"), columns.pop(f"png-offsets:{key}")) for key in shapes}
     for i, task in enumerate(meta["tasks"]):

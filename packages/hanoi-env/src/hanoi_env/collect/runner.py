@@ -57,14 +57,15 @@ from typing import TYPE_CHECKING
 
 from hanoi_env.collect.node_transitions import NodeTransitionBuilder
 from hanoi_env.collect.presets import PRESETS, EpisodeSpec, episode_specs
+from hanoi_env.collect.speedups import Speedups
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
 
     import numpy as np
 
-__all__ = ["FORMAT", "VERSION", "CollectionError", "CollectionSummary", "EpisodeOutcome", "collect", "read_manifest",
-           "run_attempts"]
+__all__ = ["FORMAT", "VERSION", "CollectionError", "CollectionSummary", "EpisodeOutcome", "Speedups", "collect",
+           "read_manifest", "run_attempts"]
 
 MANIFEST = "hanoi_collection.json"
 EPISODES = "hanoi_episodes.jsonl"
@@ -90,12 +91,15 @@ class CollectionSummary:
     failures: list[dict] = field(default_factory=list)
 
 
-def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str | None, video: bool) -> dict:
+def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str | None, video: bool,
+              png_level: int | None) -> dict:
     from hanoi_env import __version__
     from hanoi_env.task import BLOCKS
 
     return {"format": FORMAT, "version": VERSION, "generator": f"hanoi-env {__version__}", "preset": preset,
             "episodes": episodes, "seed": seed, "n_blocks": n_blocks, "prompt": prompt, "video": video,
+            # the zlib level of the PNG frames of image features (None with video features)
+            "png_level": png_level,
             # the block catalogue (the same entries as an episode's reset info), for readers
             # that must not import hanoi-env (perception training in nsm-agent)
             "blocks": [{"id": b.id, "name": b.name, "colour": b.colour, "half_size": b.half_size}
@@ -132,6 +136,34 @@ def read_manifest(root: Path) -> dict | None:
             f"reads and writes version {VERSION}; {advice}"
         )
     return manifest
+
+
+def _png_level(out: Path, video: bool, png_level: int | None, resume: bool) -> int | None:
+    """The PNG level of the collection's image frames (None with video features).
+
+    A resumed collection keeps the level it was started with (LeRobot's 6 for one whose
+    manifest names none: written before the level was a setting); asking for another is
+    a :class:`CollectionError`."""
+    from hanoi_env.collect.writer import DEFAULT_PNG_LEVEL, LEROBOT_PNG_LEVEL, check_png_level
+
+    if png_level is not None:
+        try:
+            check_png_level(png_level)
+        except ValueError as e:
+            raise CollectionError(str(e)) from None
+    if video:
+        if png_level is not None:
+            raise CollectionError("png_level applies to PNG frames; this collection stores video")
+        return None
+    if resume and (out / MANIFEST).exists():
+        old = json.loads((out / MANIFEST).read_text())
+        started = old.get("png_level", LEROBOT_PNG_LEVEL) if not old.get("video") else None
+        if started is not None and png_level not in (None, started):
+            raise CollectionError(f"--resume with png_level {png_level}, but {out / MANIFEST} was started at "
+                                  f"level {started}; resume without --png-level, or collect again")
+        if started is not None:
+            return int(started)
+    return DEFAULT_PNG_LEVEL if png_level is None else png_level
 
 
 def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> list[dict]:
@@ -186,12 +218,26 @@ def arm_start_target(seed: int, block_tops: np.ndarray) -> np.ndarray:
     return target
 
 
-def _move_arm_to_random_start(env, obs, seed: int, max_steps: int = 120):
+def _move_arm_to_random_start(env, obs, seed: int, max_steps: int = 120, render: bool = True):
     """Drive the grip site to its seeded start (open gripper); not recorded.
 
     It moves over at its own height first (above every 3-block stack from the home pose)
-    and then straight down, so it never sweeps through a stack on the way.
+    and then straight down, so it never sweeps through a stack on the way. Without
+    ``render`` these steps render no camera (they are not stored) and the observation
+    returned is rendered once at the end.
     """
+    if not render:
+        base = env.unwrapped  # past the wrappers: their checks expect the camera frames
+        cameras, base.cameras = base.cameras, ()
+        try:
+            _drive_arm_to_start(base, obs, seed, max_steps)
+        finally:
+            base.cameras = cameras
+        return base.observe()
+    return _drive_arm_to_start(env, obs, seed, max_steps)
+
+
+def _drive_arm_to_start(env, obs, seed: int, max_steps: int):
     import numpy as np
 
     from hanoi_env.scene import BLOCKS
@@ -214,7 +260,7 @@ def _move_arm_to_random_start(env, obs, seed: int, max_steps: int = 120):
 
 
 def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None, complete: bool = False,
-                        random_arm_start: bool = False) -> tuple[bool, dict]:
+                        random_arm_start: bool = False, render_unrecorded: bool = True) -> tuple[bool, dict]:
     """One demonstration, frames streamed into the writer's episode buffer.
 
     With ``complete``, a successful episode goes on after the environment reports success
@@ -228,7 +274,7 @@ def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None, comp
 
     obs, info = env.reset(seed=spec.reset_seed, options={"initial": spec.initial, "goal": spec.goal})
     if random_arm_start:
-        obs = _move_arm_to_random_start(env, obs, spec.reset_seed)
+        obs = _move_arm_to_random_start(env, obs, spec.reset_seed, render=render_unrecorded)
     expert = ScriptedExpert.from_reset_info(info)
     block_order = list(range(1, 6))
     config = Configuration.from_mapping(spec.initial)
@@ -287,19 +333,21 @@ class EpisodeOutcome:
 
 
 def run_attempts(env, spec: EpisodeSpec, writer, preset: str, prompt: str | None,
-                 max_attempts: int) -> EpisodeOutcome:
+                 max_attempts: int, render_unrecorded: bool = True) -> EpisodeOutcome:
     """Up to ``max_attempts`` demonstrations of ``spec``, frames into ``writer``.
 
     ``writer`` has ``add_frame`` and ``discard_episode`` (a :class:`DatasetWriter`, or a
     worker's recorder); a failed attempt's frames are discarded. On success the kept
-    attempt's frames are left in the writer's buffer.
+    attempt's frames are left in the writer's buffer. Without ``render_unrecorded`` the
+    steps that are not stored render no camera (the same stored frames).
     """
     failures: list[dict] = []
     options = PRESETS[preset]
     for attempt in range(max_attempts):
         attempt_spec = retry_spec(spec, attempt)
         ok, rec = _run_expert_episode(env, attempt_spec, writer, prompt, complete=options.get("complete", False),
-                                      random_arm_start=options.get("random_arm_start", False))
+                                      random_arm_start=options.get("random_arm_start", False),
+                                      render_unrecorded=render_unrecorded)
         if ok:
             return EpisodeOutcome(attempt_spec, True, rec, failures)
         writer.discard_episode()
@@ -317,12 +365,12 @@ def make_collection_env(n_blocks: int):
 
 
 def _serial_outcomes(specs: list[EpisodeSpec], writer, preset: str, n_blocks: int, prompt: str | None,
-                     max_attempts: int) -> Iterator[EpisodeOutcome]:
+                     max_attempts: int, render_unrecorded: bool) -> Iterator[EpisodeOutcome]:
     """Each spec's outcome, simulated here, its frames streamed into ``writer``."""
     env = make_collection_env(n_blocks)
     try:
         for spec in specs:
-            yield run_attempts(env, spec, writer, preset, prompt, max_attempts)
+            yield run_attempts(env, spec, writer, preset, prompt, max_attempts, render_unrecorded)
     finally:
         env.close()
 
@@ -355,11 +403,18 @@ def collect(
     max_attempts: int = 3,
     progress: bool = True,
     workers: int = 1,
+    png_level: int | None = None,
+    speedups: Speedups | None = None,
 ) -> CollectionSummary:
     """Collect a preset into ``out`` (see the module docstring).
 
     ``workers`` > 1 simulates episodes in that many spawned processes
     (:mod:`hanoi_env.collect.parallel`); the dataset is the same, byte for byte.
+    ``png_level``: the zlib level of PNG frames (image features; default
+    ``DEFAULT_PNG_LEVEL``, or the level a resumed collection was started with). The pixels
+    are the same at every level; the files' bytes and sizes are not. ``speedups``
+    (:class:`~hanoi_env.collect.writer.Speedups`, all on by default) change how fast the
+    same dataset is written, never what it holds.
     """
     from tqdm import tqdm
 
@@ -373,8 +428,10 @@ def collect(
     specs = episode_specs(preset, episodes, seed, n_blocks)
     if video is None:
         video = bool(PRESETS[preset].get("video", True))
+    speedups = Speedups() if speedups is None else speedups
     out = Path(out)
-    manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video)
+    png_level = _png_level(out, video, png_level, resume)
+    manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video, png_level)
     records = _prepare_dir(out, manifest, resume, overwrite)
     repo_id = f"hanoi-env/{preset}"
     writer_exists = resume and episodes_on_disk(out) > 0
@@ -384,7 +441,7 @@ def collect(
         shutil.rmtree(out)
         records = []
     writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists,
-                           labels=PRESETS[preset]["labels"])
+                           labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups)
     # Records written after the last episode the dataset really holds are dropped (a kill
     # between the record and the dataset's own files).
     records = records[: writer.num_episodes]
@@ -418,11 +475,13 @@ def collect(
     bar = tqdm(total=len(specs), initial=len(done_specs), desc=f"collect {preset}", unit="ep", disable=not progress)
     if workers == 1:
         shutil.rmtree(out / STAGING, ignore_errors=True)  # a parallel run's leftovers: simulated again here
-        outcomes = _serial_outcomes(todo, writer, preset, n_blocks, prompt, max_attempts)
+        outcomes = _serial_outcomes(todo, writer, preset, n_blocks, prompt, max_attempts,
+                                    not speedups.skip_unrecorded_renders)
     else:
         from hanoi_env.collect.parallel import WorkerConfig, parallel_outcomes
 
-        config = WorkerConfig(preset, n_blocks, prompt, max_attempts, seed, video)
+        config = WorkerConfig(preset, n_blocks, prompt, max_attempts, seed, video, writer.png_level,
+                              not speedups.skip_unrecorded_renders)
         outcomes = parallel_outcomes(out, todo, writer, config, workers)
     try:
         for outcome in outcomes:

@@ -38,8 +38,14 @@ orientation with the quaternion flipped to ``w >= 0`` (angle in [0, pi]) and the
 dynamics; they are not to be mixed with version 2 (``--resume`` refuses; see
 ``hanoi_env.collect.runner``).
 
+Image features are PNG files at zlib level ``png_level`` (default ``DEFAULT_PNG_LEVEL``, 1;
+LeRobot's ``add_frame`` writes 6): lossless at every level, so the pixels are the same and
+only the files' bytes and sizes differ. Episode statistics of camera frames come from
+:mod:`hanoi_env.collect.frame_stats` (LeRobot's values, bit for bit, faster).
+
 Crash safety: after every episode the writers are closed (``finalize``) and the dataset
-is reopened for appending, the way ``lerobot-record --resume`` does it. A kill therefore
+is reopened for appending, the way ``lerobot-record --resume`` does it (from the metadata
+only: :meth:`DatasetWriter._open`). A kill therefore
 loses at most the episode in progress. A kill inside a save (LeRobot writes
 ``meta/info.json`` before it closes the episode's data and metadata files) would leave a
 dataset that does not load, so each save first takes a checkpoint (``ROOT/.hanoi_checkpoint``:
@@ -58,15 +64,17 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
+from hanoi_env.collect.speedups import Speedups
 from hanoi_env.scene import CONTROL_FREQ
 
-__all__ = ["IMAGE_KEYS", "DatasetWriter", "EncodedImage", "build_frame", "dataset_features", "encode_png",
-           "png_compress_level"]
+__all__ = ["DEFAULT_PNG_LEVEL", "IMAGE_KEYS", "LEROBOT_PNG_LEVEL", "DatasetWriter", "EncodedImage", "Speedups",
+           "build_frame", "check_png_level", "dataset_features", "encode_png", "png_compress_level"]
 
 MAX_BLOCKS = 5
 ROBOT_TYPE = "panda"
@@ -126,10 +134,25 @@ def build_frame(obs: Mapping[str, np.ndarray], action: np.ndarray, task: str, su
     return frame
 
 
-def png_compress_level(video: bool) -> int:
-    """The PNG compress level of LeRobot 0.4.4's ``add_frame``: 6 for image features, 1 for
-    the temporary frames of video features."""
-    return 1 if video else 6
+LEROBOT_PNG_LEVEL = 6  # LeRobot 0.4.4's add_frame level for image features (1 for video's temporary frames)
+DEFAULT_PNG_LEVEL = 1  # this collection's level for image features (lossless; module docstring)
+
+
+def png_compress_level(video: bool, png_level: int | None = None) -> int:
+    """The PNG compress level frames are written at: 1 for the temporary frames of video
+    features (LeRobot's, whatever ``png_level`` says), else ``png_level``, or LeRobot's 6."""
+    if video:
+        return 1
+    return LEROBOT_PNG_LEVEL if png_level is None else check_png_level(png_level)
+
+
+def check_png_level(png_level: object) -> int:
+    """``png_level`` as an int from 0 to 9 (zlib's levels), else ``ValueError``."""
+    if isinstance(png_level, bool) or not isinstance(png_level, int) or not 0 <= png_level <= 9:
+        raise ValueError(f"png_level must be an integer from 0 to 9 (zlib's levels), got {png_level!r}")
+    return png_level
+
+
 
 
 def encode_png(image: np.ndarray, compress_level: int) -> bytes:
@@ -248,7 +271,7 @@ class DatasetWriter:
     """Creates or reopens a LeRobot dataset and appends whole episodes."""
 
     def __init__(self, root: Path, repo_id: str, image_size: int = 256, video: bool = True, resume: bool = False,
-                 labels: bool = False):
+                 labels: bool = False, png_level: int | None = None, speedups: Speedups | None = None):
         try:
             from lerobot.datasets.lerobot_dataset import LeRobotDataset
         except ImportError as e:
@@ -260,13 +283,16 @@ class DatasetWriter:
         self._cls = LeRobotDataset
         self.root = Path(root)
         self.repo_id = repo_id
+        self.video = video
         self.labels = labels
+        self.png_level = png_compress_level(video, png_level)
+        self.speedups = Speedups() if speedups is None else speedups
         self._hf_cache = Path(tempfile.mkdtemp(prefix="hanoi-collect-hf-cache-"))
         self._generation = 0
         self._use_cache(0)
         if resume:
             roll_back_interrupted_save(self.root)
-            self.dataset = LeRobotDataset(repo_id, root=self.root)
+            self.dataset = self._open()
         else:
             self.dataset = LeRobotDataset.create(
                 repo_id=repo_id,
@@ -316,15 +342,36 @@ class DatasetWriter:
         old = self._generation
         self._generation += 1
         self._use_cache(self._generation)
-        self.dataset = self._cls(self.repo_id, root=self.root)
+        self.dataset = self._open()
         self._accept_encoded_images()
         shutil.rmtree(self._hf_cache / str(old), ignore_errors=True)
 
+    def _open(self):
+        """The dataset on disk, open for appending episodes.
+
+        With ``light_reopen`` LeRobot's own constructor runs without loading the rows
+        (``load_hf_dataset``, which copies every row so far into an Arrow cache); the rows
+        are marked not loaded, so anything that reads them loads them first (LeRobot's
+        lazy loading after a save). Writing needs only the metadata: the next episode goes
+        to a new data file either way, as after a full reopen."""
+        if not self.speedups.light_reopen:
+            return self._cls(self.repo_id, root=self.root)
+        with _replaced(self._cls, load_hf_dataset=lambda _self: None,
+                       _check_cached_episodes_sufficient=lambda _self: True):
+            dataset = self._cls(self.repo_id, root=self.root)
+        dataset._lazy_loading = True
+        return dataset
+
     def _accept_encoded_images(self) -> None:
-        """Let this dataset's image writing store :class:`EncodedImage` bytes as they are."""
+        """Let this dataset's image writing store :class:`EncodedImage` bytes as they are,
+        and write image features at this writer's PNG level."""
         save = self.dataset._save_image
+        level = self.png_level
+        video = self.video
 
         def save_image(image, fpath, compress_level: int = 1) -> None:
+            if not video:
+                compress_level = level
             if not isinstance(image, EncodedImage):
                 save(image, fpath, compress_level)
             elif image.compress_level != compress_level:
@@ -353,7 +400,15 @@ class DatasetWriter:
         known = set() if meta.tasks is None else set(meta.tasks.index)
         if any(t not in known for t in tasks):
             meta.save_episode_tasks([t for t in tasks if t not in known])
-        self.dataset.save_episode()
+        if self.speedups.exact_image_stats:
+            import lerobot.datasets.lerobot_dataset as lds
+
+            from hanoi_env.collect import frame_stats
+
+            with _replaced(lds, compute_episode_stats=frame_stats.compute_episode_stats):
+                self.dataset.save_episode()
+        else:
+            self.dataset.save_episode()
         buffered = getattr(meta, "metadata_buffer", None)
         if buffered and buffered[-1].get("episode_index") == [episode]:  # not yet written (finalize writes it)
             buffered[-1]["tasks"] = [tasks]
@@ -371,3 +426,19 @@ class DatasetWriter:
         self.discard_episode()
         self.dataset.finalize()
         shutil.rmtree(self._hf_cache, ignore_errors=True)
+
+
+@contextmanager
+def _replaced(owner: object, **attributes: object) -> Iterator[None]:
+    """``owner``'s attributes set to ``attributes`` for the block, then put back.
+
+    How this writer changes a step of LeRobot 0.4.4 (pinned) that it has no option for:
+    the statistics function ``save_episode`` calls, the row loading of a reopen."""
+    old = {name: getattr(owner, name) for name in attributes}
+    for name, value in attributes.items():
+        setattr(owner, name, value)
+    try:
+        yield
+    finally:
+        for name, value in old.items():
+            setattr(owner, name, value)
