@@ -489,44 +489,69 @@ def check_results_file(path: Path | str, header: Mapping[str, Any], *, resume: b
 
 
 class ResultsWriter:
-    """Appends records to a results file, one fsync'ed line each.
+    """Appends records to a results file, one fsync'ed line each; its only writer.
 
-    Opening: a missing or empty file gets ``header``. An existing one needs ``resume``
-    (its header must match, see :func:`check_results_file`; a partial last line is
-    removed; :attr:`done` lists the finished episodes) or ``overwrite``. With ``specs``, a
-    resumed file of the same run with fewer episodes is extended: its header is rewritten
-    with ``header``'s ``episodes``, ``seeds`` and ``specs_sha256`` and :attr:`extended_from`
-    is the old episode count.
+    Opening takes the file's lock (:class:`~hanoi_env.benchmark.locking.ResultsLock`):
+    another writer of the same file raises :class:`ResultsLockedError` at once. A missing
+    or empty file gets ``header``. An existing one needs ``resume`` (its header must match,
+    see :func:`check_results_file`; a partial last line is removed; :attr:`done` lists the
+    finished episodes) or ``overwrite``. With ``specs``, a resumed file of the same run with
+    fewer episodes is extended: its header is rewritten with ``header``'s ``episodes``,
+    ``seeds`` and ``specs_sha256`` and :attr:`extended_from` is the old episode count.
+
+    ``overwrite`` keeps the old file until the new run has something better: the new
+    records go to ``PATH.overwrite`` and replace the old file once the first new episode
+    is written, or at :meth:`close` (the run ended); :meth:`abandon` (a run that failed
+    before its first episode) drops them and leaves the old file as it was.
     """
 
     def __init__(self, path: Path | str, header: Mapping[str, Any], *, resume: bool = False,
                  overwrite: bool = False, specs: Sequence[EpisodeSpec] | None = None,
                  allow_mixed: bool = False) -> None:
+        from hanoi_env.benchmark.locking import ResultsLock
+
         self.path = Path(path)
         self.header = dict(header)
         self.existing: ResultsFile | None = None
         self.created = False  # True when this writer created the file
         self.extended_from: int | None = None
         self._f: TextIO | None = None
-        existing = check_results_file(self.path, self.header, resume=resume, overwrite=overwrite, specs=specs,
-                                      allow_mixed=allow_mixed)
-        if existing is not None:
-            self.existing = existing
-            if existing.header["episodes"] != self.header["episodes"]:
-                self.extended_from = existing.header["episodes"]
-                existing.header = {**existing.header, **{k: self.header[k] for k in _EXTENSION_KEYS}}
-                self._rewrite(existing)
-            elif existing.unterminated:
-                self._rewrite(existing)
-            self.header = existing.header
-        else:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._pending: Path | None = None  # an --overwrite not yet promoted over the old file
+        self._lock = ResultsLock(self.path).acquire()
+        try:
+            existing = check_results_file(self.path, self.header, resume=resume, overwrite=overwrite, specs=specs,
+                                          allow_mixed=allow_mixed)
+            if existing is not None:
+                self.existing = existing
+                if existing.header["episodes"] != self.header["episodes"]:
+                    self.extended_from = existing.header["episodes"]
+                    existing.header = {**existing.header, **{k: self.header[k] for k in _EXTENSION_KEYS}}
+                    self._rewrite(existing)
+                elif existing.unterminated:
+                    self._rewrite(existing)
+                self.header = existing.header
+                target = self.path
+            else:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                if self.path.exists() and self.path.stat().st_size > 0:  # --overwrite: keep it until replaced
+                    self._pending = target = self.path.with_name(self.path.name + ".overwrite")
+                else:
+                    self.created, target = True, self.path
+                with open(target, "w") as f:
+                    f.write(_dumps(self.header) + "\n")
+                    f.flush()
+                    os.fsync(f.fileno())
+            self._f = open(target, "a")  # noqa: SIM115  (kept open; closed in close())
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _promote(self) -> None:
+        """The overwriting run replaces the old file (atomically)."""
+        if self._pending is not None:
+            os.replace(self._pending, self.path)
+            self._pending = None
             self.created = True
-            with open(self.path, "w") as f:
-                f.write(_dumps(self.header) + "\n")
-                f.flush()
-                os.fsync(f.fileno())
-        self._f = open(self.path, "a")  # noqa: SIM115  (kept open; closed in close())
 
     def _rewrite(self, existing: ResultsFile) -> None:
         tmp = self.path.with_suffix(self.path.suffix + ".tmp")
@@ -547,11 +572,39 @@ class ResultsWriter:
         self._f.write(_dumps(record) + "\n")
         self._f.flush()
         os.fsync(self._f.fileno())
+        if record.get("type") == "episode":
+            self._promote()  # the open file follows the rename
 
     def close(self) -> None:
-        if self._f is not None:
-            self._f.close()
-            self._f = None
+        """Close the file (an overwrite replaces the old file now, if it has not yet) and
+        release the lock."""
+        self._finish(keep=True)
+
+    def abandon(self) -> None:
+        """Close a run that wrote no episode: an overwrite leaves the old file as it was, and
+        a file this writer created is removed."""
+        self._finish(keep=False)
+
+    @property
+    def pending(self) -> bool:
+        """An ``overwrite`` whose new records have not yet replaced the old file."""
+        return self._pending is not None
+
+    def _finish(self, keep: bool) -> None:
+        try:
+            if self._f is not None:
+                self._f.close()
+                self._f = None
+            if self._pending is not None:
+                if keep:
+                    self._promote()
+                else:
+                    self._pending.unlink(missing_ok=True)
+                    self._pending = None
+            elif not keep and self.created:
+                self.path.unlink(missing_ok=True)
+        finally:
+            self._lock.release()
 
     def __enter__(self) -> ResultsWriter:
         return self

@@ -36,6 +36,7 @@ from hanoi_env.benchmark.agents import AgentRef, resolve_agent
 from hanoi_env.benchmark.energy import EnergySession, energy_unavailable, summarise_window
 from hanoi_env.benchmark.errors import AgentUnavailableError, ProvenanceMismatchError, UsageError
 from hanoi_env.benchmark.interrupts import deferred_sigint, raise_if_interrupted
+from hanoi_env.benchmark.locking import ResultsLockedError, lock_holder
 from hanoi_env.benchmark.parallel import DEFAULT_RAY_TIMEOUT_S, make_executor
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
 from hanoi_env.benchmark.provenance import describe_provenance, provenance_digest, run_provenance
@@ -270,6 +271,9 @@ def prepare_run(opts: RunOptions) -> PreparedRun:
     env_cfg = EnvConfig.for_agent(setting, req, opts.camera_size, opts.no_progress_limit, protocol)
     limits = EpisodeLimits(opts.max_steps, opts.max_seconds)
     label = ref.label()
+    path = results_path(opts.out, ref.name, key, shard, label=opts.label, seed_set=opts.seed_set)
+    if (holder := lock_holder(path)) is not None:  # before the agent is built: a second writer fails at once
+        raise ResultsLockedError.of(path, holder)
     provenance = run_provenance(ref)  # builds the agent once here: see hanoi_env.benchmark.provenance
     header = make_header(
         agent={**ref.to_dict(), "label": label, **req.to_dict()},
@@ -277,7 +281,6 @@ def prepare_run(opts: RunOptions) -> PreparedRun:
         limits=limits.to_dict(), base_seed=opts.seed, specs=specs, protocol=protocol.to_dict(),
         episode_range=shard, seed_set=opts.seed_set, run_label=opts.label, provenance=provenance,
     )
-    path = results_path(opts.out, ref.name, key, shard, label=opts.label, seed_set=opts.seed_set)
     existing = check_results_file(path, header, resume=opts.resume, overwrite=opts.overwrite, specs=specs,
                                   allow_mixed=opts.allow_mixed)
     worker_cfg = WorkerConfig(
@@ -373,10 +376,12 @@ def run_benchmark(opts: RunOptions | PreparedRun, energy: EnergySession) -> RunS
         }
         if writer.extended_from is not None:
             segment["extended_from"] = writer.extended_from  # --resume with a larger --episodes
-        if ran or status != "failed":
+        if not ran and (status == "failed" or writer.pending):
+            # nothing ran (e.g. the agent failed to build): leave no new file, and an
+            # --overwrite leaves the old results as they were
+            writer.abandon()
+        else:
             writer.write(segment)
-        writer.close()
-        if not ran and status == "failed" and writer.created:
-            path.unlink(missing_ok=True)  # nothing ran (e.g. the agent failed to build): leave no file
+            writer.close()
     return RunSummary(path, label, key, len(done) + len(ran), len(ran), successes, status, terminations,
                       len(new_errors), new_errors[0] if new_errors else old_error)
