@@ -7,8 +7,9 @@ import math
 from collections.abc import Callable
 
 
-def int_at_least(minimum: int) -> Callable[[str], int]:
-    """An argparse ``type`` accepting integers >= ``minimum``, with a one-line error."""
+def int_at_least(minimum: int, maximum: int | None = None, why: str = "") -> Callable[[str], int]:
+    """An argparse ``type`` accepting integers >= ``minimum`` (and <= ``maximum``, for the
+    reason ``why``), with a one-line error."""
 
     def parse(text: str) -> int:
         try:
@@ -17,6 +18,9 @@ def int_at_least(minimum: int) -> Callable[[str], int]:
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"expected an integer from {minimum} to {maximum:,}, got {value:,}"
+                                             + (f" ({why})" if why else ""))
         return value
 
     parse.__name__ = f"int >= {minimum}"  # argparse names the type in its messages

@@ -172,6 +172,12 @@ class HanoiRobosuiteEnv(gym.Env):
         self._scene = None  # built lazily: robosuite model compile and GL stay in the worker
         self._renderer: CameraRenderer | None = None
         self._tracker = None
+        self._closed = False
+        self._ended = False  # the episode terminated or was truncated (reset starts a new one)
+        self._warned_after_end = False
+        # True: step() goes on after the episode ended without a warning (the simulation and the
+        # detector carry on), e.g. recording a demonstration to the end of its release
+        self.steps_after_end = False
         self._last_frames: dict[str, np.ndarray] = {}
         self._active: tuple[int, ...] = ()
         self._task_spec: dict[str, Any] = {}
@@ -237,7 +243,9 @@ class HanoiRobosuiteEnv(gym.Env):
         return initial, goal
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._check_open()
         super().reset(seed=seed)
+        self._ended = False
         from hanoi_env.detector import ProgressTracker
 
         py_rng = random.Random(int(self.np_random.integers(2**63)))
@@ -264,9 +272,18 @@ class HanoiRobosuiteEnv(gym.Env):
         return self._observation(), dict(self._task_spec)
 
     # -- stepping ---------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("this environment is closed: make a new one (gym.make) instead of reusing it")
+
     def step(self, action):
+        self._check_open()
         if self._tracker is None:
             raise RuntimeError("call reset() before step()")
+        if self._ended and not self._warned_after_end and not self.steps_after_end:
+            self._warned_after_end = True  # once per environment, as Gymnasium's own checker does
+            gym.logger.warn("step() called after the episode ended (terminated or truncated): the results are "
+                            "undefined; call reset() to start a new episode")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {a.shape}")
@@ -281,6 +298,7 @@ class HanoiRobosuiteEnv(gym.Env):
         info["termination"] = (
             "success" if info["success"] else "illegal_move" if violated else "no_progress" if truncated else None
         )
+        self._ended = self._ended or terminated or truncated
         return self._observation(), float(gained), terminated, truncated, info
 
     def _world_view(self):
@@ -373,6 +391,9 @@ class HanoiRobosuiteEnv(gym.Env):
         return self._last_frames["agentview_image"]
 
     def close(self):
+        """Free the simulation and the GL context; the environment refuses ``reset`` and
+        ``step`` afterwards (make a new one)."""
+        self._closed = True
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

@@ -111,7 +111,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
     _add_protocol_option(p)
     p.add_argument("--start", choices=["tower", "random"], default="tower", help="initial configurations (default tower)")
-    p.add_argument("--episodes", type=int_at_least(1), default=50, help="episodes per setting (default 50)")
+    p.add_argument("--episodes", type=int_at_least(1, MAX_EPISODES, EPISODES_WHY), default=50,
+                   help="episodes per setting (default 50)")
     p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed: episode i uses seed+i (default 0)")
     p.add_argument("--seed-set", choices=list(SEED_SETS), default=DEFAULT_SEED_SET,
                    help="dev (default): the development seeds; test: the reserved block nobody tunes on "
@@ -142,10 +143,16 @@ def _add_bars_option(p: argparse.ArgumentParser) -> None:
                         "no-progress rule is --no-progress-limit)")
 
 
+MAX_EPISODES = 100_000
+EPISODES_WHY = ("every episode's start is drawn before the first one runs and each results header lists "
+                "every seed: a million take minutes before anything happens; split larger runs")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hanoi-bench", description=__doc__.splitlines()[0], epilog=EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.set_defaults(_commands=sub.choices)  # main() reports a stray option with its command's usage
 
     sub.add_parser("agents", help="list installed agents").add_argument("--json", action="store_true")
     _add_protocol_option(sub.add_parser("settings", help="list the settings"))
@@ -443,7 +450,10 @@ def _cmd_reproduce(args, argv: Sequence[str]) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, stray = parser.parse_known_args(argv)
+    if stray:  # argparse would print the top-level usage; the command's own says what it takes
+        args._commands[args.command].error(f"unrecognized arguments: {' '.join(stray)}")
     from hanoi_env.benchmark.runner import quiet_robosuite
 
     quiet_robosuite()
@@ -466,6 +476,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BenchmarkError as err:
         print(f"hanoi-bench: error: {err}", file=sys.stderr)
         return err.exit_code
+    except OSError as err:  # a path the user gave that cannot be written or read (read-only, full, ...)
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"hanoi-bench: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("hanoi-bench: interrupted; finished episodes are saved (continue with --resume)", file=sys.stderr)
         return 130

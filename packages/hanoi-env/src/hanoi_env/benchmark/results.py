@@ -317,6 +317,9 @@ def read_results(path: Path | str) -> ResultsFile:
         text = path.read_text()
     except OSError as err:
         raise ResultsFormatError(f"cannot read results file {path}: {err.strerror or err}") from err
+    except UnicodeDecodeError as err:
+        raise ResultsFormatError(f"{path} is not a {FORMAT} file: not UTF-8 text (byte {err.start} is "
+                                 f"0x{err.object[err.start]:02x}; a binary file?)") from err
     lines = text.split("\n")
     unterminated = bool(lines[-1].strip())  # the last line has no newline: the writer was killed
     partial = False

@@ -138,6 +138,17 @@ def read_manifest(root: Path) -> dict | None:
     return manifest
 
 
+def _check_out_dir(out: Path) -> None:
+    """``out`` must be a folder (or not exist yet) under a folder this process can write."""
+    if out.exists() and not out.is_dir():
+        raise CollectionError(f"--out {out} is a file; give a folder for the dataset")
+    existing = next((p for p in (out, *out.parents) if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        raise CollectionError(f"--out {out}: {existing} is a file, not a folder")
+    if existing is not None and not os.access(existing, os.W_OK | os.X_OK):
+        raise CollectionError(f"--out {out}: {existing} is not writable")
+
+
 def _png_level(out: Path, video: bool, png_level: int | None, resume: bool) -> int | None:
     """The PNG level of the collection's image frames (None with video features).
 
@@ -361,7 +372,9 @@ def make_collection_env(n_blocks: int):
 
     import hanoi_env  # noqa: F401
 
-    return gym.make("HanoiRobosuite-v0", n_blocks=n_blocks, obs_mode="state", no_progress_limit=750)
+    env = gym.make("HanoiRobosuite-v0", n_blocks=n_blocks, obs_mode="state", no_progress_limit=750)
+    env.unwrapped.steps_after_end = True  # complete presets record the release after success
+    return env
 
 
 def _serial_outcomes(specs: list[EpisodeSpec], writer, preset: str, n_blocks: int, prompt: str | None,
@@ -430,6 +443,7 @@ def collect(
         video = bool(PRESETS[preset].get("video", True))
     speedups = Speedups() if speedups is None else speedups
     out = Path(out)
+    _check_out_dir(out)
     png_level = _png_level(out, video, png_level, resume)
     manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video, png_level)
     records = _prepare_dir(out, manifest, resume, overwrite)

@@ -29,7 +29,13 @@ def load(root: Path):
     repo_id = f"hanoi-env/{manifest['preset']}" if manifest else root.name
     # pyav decodes everywhere; torchcodec (not installed by hanoi-env[datasets], LeRobot's
     # default where it is) needs system FFmpeg libraries.
-    return LeRobotDataset(repo_id, root=root, video_backend="pyav")
+    try:
+        return LeRobotDataset(repo_id, root=root, video_backend="pyav")
+    except Exception as e:  # datasets' and pyarrow's errors have no common base: name the dataset
+        detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{root}: LeRobot cannot read this dataset ({type(e).__name__}: {detail}); "
+                         "a file may be truncated (an interrupted copy?): collect it again, or --resume "
+                         "the collection") from e
 
 
 def _to_uint8(img) -> np.ndarray:
@@ -45,13 +51,13 @@ def show(root: Path, episode: int, out: Path | None = None) -> Path:
     """Write ``episode``'s two camera streams side by side with the command text, as MP4."""
     import cv2
 
+    out = video_path(root, episode, out)  # before the dataset loads: a bad --out fails at once
     ds = load(root)
     n = ds.meta.total_episodes
     if not 0 <= episode < n:
         raise ValueError(f"episode {episode} does not exist; the dataset has episodes 0..{n - 1}")
     ep = ds.meta.episodes[episode]
     start, end = int(ep["dataset_from_index"]), int(ep["dataset_to_index"])
-    out = Path(out) if out else Path(root) / f"episode_{episode:04d}.mp4"
     writer = None
     for i in range(start, end):
         item = ds[i]
@@ -61,9 +67,32 @@ def show(root: Path, episode: int, out: Path | None = None) -> Path:
         if writer is None:
             writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), int(ds.fps),
                                      (frame.shape[1], frame.shape[0]))
+            if not writer.isOpened():
+                raise ValueError(f"OpenCV cannot write an MP4 video to {out}")
         writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
     if writer is not None:
         writer.release()
+    if not out.is_file() or out.stat().st_size == 0:
+        raise ValueError(f"no video was written to {out}")
+    return out
+
+
+def video_path(root: Path, episode: int, out: Path | None) -> Path:
+    """Where ``show`` writes: ``out`` (a ``.mp4`` file, or a folder to write
+    ``episode_NNNN.mp4`` into), by default into the dataset folder; ``ValueError`` when
+    it cannot be written there."""
+    import os
+
+    name = f"episode_{episode:04d}.mp4"
+    out = Path(root) / name if out is None else Path(out)
+    if out.is_dir():
+        out = out / name
+    elif out.suffix.lower() != ".mp4":
+        raise ValueError(f"--out {out}: give a .mp4 file or an existing folder")
+    if not out.parent.is_dir():
+        raise ValueError(f"--out {out}: the folder {out.parent} does not exist")
+    if not os.access(out.parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise ValueError(f"--out {out}: not writable")
     return out
 
 
