@@ -119,8 +119,10 @@ def test_module_target_and_protocol_errors():
         resolve_agent(f"{__name__}:GuidedWithoutCommand").build()
     with pytest.raises(AgentLoadError, match="No module named"):
         resolve_agent("no_such_module_xyz:Agent")
-    with pytest.raises(AgentLoadError, match="options"):
+    with pytest.raises(AgentLoadError, match=r"does not take the option.*'temperature'; valid options: seed"):
         AgentRef("random", "hanoi_env.benchmark.agents:RandomAgent", {"temperature": 3}).build()
+    reason = AgentRef("random", "hanoi_env.benchmark.agents:RandomAgent", {"temperature": 3}).availability()
+    assert reason == "unknown option 'temperature'; valid options: seed"
 
 
 def test_unknown_agent_lists_the_installed_ones():

@@ -241,3 +241,56 @@ def test_language_free_baselines_train_load_and_act(tiny_dataset, tmp_path, poli
     chunk = backend.infer(_request())
     assert chunk.shape == (8, 7) and np.all(np.isfinite(chunk))
     assert inspect_checkpoint(out / "policy").conventions.replan_interval == 8
+
+
+def test_agent_checks_replan_interval_against_the_chunk_when_built(tiny_policy):
+    from vla_agent.agent import VLAPlannerGuided
+
+    with pytest.raises(ConventionError, match=r"replan_interval 11 is longer than the policy's action chunk \(10"):
+        VLAPlannerGuided(policy=str(tiny_policy), replan_interval=11, warmup=False)
+
+
+def test_agent_pins_threads_and_warms_up_outside_the_first_episode(tiny_policy):
+    import torch
+
+    from vla_agent.agent import VLAPlannerGuided
+
+    before = torch.get_num_threads()
+    try:
+        agent = VLAPlannerGuided(policy=str(tiny_policy), threads=1)
+        assert torch.get_num_threads() == 1
+        obs = {"agentview_image": np.zeros((256, 256, 3), np.uint8), "wrist_image": np.zeros((256, 256, 3), np.uint8),
+               "state": np.zeros(8)}
+        agent.reset(obs, {"episode_seed": 0})
+        first = agent.episode_record()
+        assert first["warmup_seconds"] > 0 and first["inferences"] == 0  # the warm-up is not an episode request
+        agent.reset(obs, {"episode_seed": 1})
+        assert "warmup_seconds" not in agent.episode_record()
+        with pytest.raises(ValueError, match="threads must be an integer >= 1"):
+            VLAPlannerGuided(policy=str(tiny_policy), threads=0)
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_warm_up_leaves_the_episodes_actions_unchanged(tiny_policy):
+    from vla_agent.agent import VLAPlannerGuided
+
+    rng = np.random.default_rng(3)
+    obs = {"agentview_image": rng.integers(0, 255, (256, 256, 3), dtype=np.uint8),
+           "wrist_image": rng.integers(0, 255, (256, 256, 3), dtype=np.uint8), "state": np.zeros(8)}
+    runs = []
+    for warmup in (False, True):
+        agent = VLAPlannerGuided(policy=str(tiny_policy), replan_interval=4, warmup=warmup)
+        agent.reset(obs, {"episode_seed": 5})
+        runs.append(np.stack([agent.act(obs, "Pick the blue block.") for _ in range(6)]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_harness_names_a_mistyped_option_and_a_checkpoint_of_the_other_mode(tiny_policy):
+    from hanoi_env.benchmark.agents import resolve_agent
+
+    reason = resolve_agent("vla-pg", {"polcy": str(tiny_policy)}).availability()
+    assert reason.startswith("unknown option 'polcy'; valid options: ") and "policy" in reason
+    assert resolve_agent("vla-pg", {"policy": str(tiny_policy)}).availability() is None
+    reason = resolve_agent("vla-e2e", {"policy": str(tiny_policy)}).availability()
+    assert "was trained pg" in reason and "run it as vla-pg" in reason

@@ -114,3 +114,43 @@ def test_agent_over_the_openpi_backend_uses_the_servers_conventions(served):
     assert all(a.shape == (7,) for a in actions)
     assert agent.episode_record()["inferences"] == 2  # chunks of 10
     agent.close()
+
+
+def test_serve_listens_on_this_machine_only_by_default():
+    from vla_agent.cli import _parser
+
+    args = _parser().parse_args(["serve", "--policy", "p"])
+    assert args.host == "127.0.0.1"
+
+
+def test_serve_on_a_port_in_use_fails_before_loading(tiny_policy):
+    import socket
+    import time
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        t0 = time.monotonic()
+        r = subprocess.run([sys.executable, "-m", "vla_agent.cli", "serve", "--policy", str(tiny_policy), "--port",
+                            str(port)], capture_output=True, text=True, timeout=120)
+        elapsed = time.monotonic() - t0
+    assert r.returncode == 2 and f"cannot listen on 127.0.0.1:{port}" in r.stderr and "Traceback" not in r.stderr
+    assert "serving" not in r.stderr and elapsed < 30  # refused before the model was loaded
+
+
+def test_serve_logs_one_line_per_request(tiny_policy, caplog):
+    import logging
+
+    from openpi_client.websocket_client_policy import WebsocketClientPolicy
+
+    from vla_agent.backends.lerobot import LeRobotBackend
+    from vla_agent.server import PolicyServer
+
+    backend = LeRobotBackend(tiny_policy)
+    with caplog.at_level(logging.INFO, logger="vla_agent.server"), PolicyServer(backend, port=0) as server:
+        client = WebsocketClientPolicy("127.0.0.1", server.port)
+        client.infer(_request())
+        client.infer(_request())
+    lines = [r.getMessage() for r in caplog.records if r.name == "vla_agent.server"]
+    assert len(lines) == 2 and lines[0].startswith("request 1 from 127.0.0.1:") and lines[1].startswith("request 2")

@@ -17,7 +17,13 @@ Options (``hanoi-bench run --agent vla-e2e --agent-opt KEY=VALUE``): ``policy`` 
 (``cpu``, ``cuda``), ``image`` / ``command_style`` (the conventions you expect; an error if
 the checkpoint was trained otherwise; for an openpi server that does not declare them,
 default the paper's checkpoint: ``openpi`` images, ``released`` commands),
-``replan_interval``, ``zero_rotation``, ``timeout``, ``retries``, ``seed``.
+``replan_interval`` (at most the policy's action chunk: checked when the agent is built),
+``zero_rotation``, ``timeout``, ``retries``, ``seed``, ``threads`` (torch's CPU threads for
+an in-process policy, default 1: batch-1 inference with torch's default threads was 30x
+slower on a shared 2-core machine), ``warmup`` (default true: one inference on a blank
+observation when the agent is built, so the first episode's duration and energy do not
+include the policy's cold start; its seconds are in the first episode's record as
+``warmup_seconds``). An unknown option is refused with the list of valid ones.
 """
 
 from __future__ import annotations
@@ -53,9 +59,12 @@ class VLAAgent:
 
     def __init__(self, policy: str | None = None, server: str | None = None, device: str = "cpu",
                  image: str | None = None, command_style: str | None = None, replan_interval: int | None = None,
-                 zero_rotation: bool | None = None, timeout: float = 10.0, retries: int = 3, seed: int = 0):
+                 zero_rotation: bool | None = None, timeout: float = 10.0, retries: int = 3, seed: int = 0,
+                 threads: int = 1, warmup: bool = True):
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f"{self.label}: seed must be an integer >= 0, got {seed!r}")
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"{self.label}: threads must be an integer >= 1, got {threads!r}")
         policy, server = _resolve(policy, server)
         if server is not None:
             from vla_agent.backends.openpi import OpenpiBackend
@@ -68,8 +77,12 @@ class VLAAgent:
                 trained = Conventions(mode=self.mode, image=image or PAPER_REMOTE["image"],
                                       command_style=command_style or PAPER_REMOTE["command_style"])
         elif policy is not None:
+            import torch
+
             from vla_agent.backends.lerobot import LeRobotBackend
 
+            if device == "cpu":
+                torch.set_num_threads(threads)
             self.backend = LeRobotBackend(policy, device=device)
             trained = self.backend.conventions
         else:
@@ -77,12 +90,18 @@ class VLAAgent:
         try:
             self.conventions = trained.check_request(mode=self.mode, image=image, command_style=command_style,
                                                      replan_interval=replan_interval, zero_rotation=zero_rotation)
+            chunk = _chunk_size(self.backend)
+            if chunk is not None and self.conventions.replan_interval > chunk:
+                raise ConventionError(
+                    f"{self.label}: replan_interval {self.conventions.replan_interval} is longer than the policy's "
+                    f"action chunk ({chunk} actions); pass --agent-opt replan_interval=N with N <= {chunk}")
         except ConventionError:
             self.backend.close()
             raise
         self.chunker = ActionChunker(self.conventions.replan_interval)
         self.seed = seed
         self._record: dict[str, Any] = {}
+        self._warmup_seconds = self._warm_up() if warmup else None
 
     @classmethod
     def availability(cls, policy: str | None = None, server: str | None = None) -> str | None:
@@ -108,9 +127,13 @@ class VLAAgent:
         from vla_agent.checkpoint import CheckpointError, inspect_checkpoint
 
         try:
-            inspect_checkpoint(policy)
+            info = inspect_checkpoint(policy)
         except CheckpointError as err:
             return str(err)
+        if info.conventions.mode != cls.mode:
+            other = "vla-e2e" if info.conventions.mode == "e2e" else "vla-pg"
+            return (f"{policy} was trained {info.conventions.mode} (vla_conventions.json), not {cls.mode}: "
+                    f"run it as {other}")
         try:
             import lerobot  # noqa: F401
             import torch  # noqa: F401
@@ -118,12 +141,27 @@ class VLAAgent:
             return f"the in-process backend needs LeRobot: pip install 'vla-agent[lerobot]' ({err})"
         return None
 
+    def _warm_up(self) -> float:
+        """One inference on a blank observation (the cold start: lazy init, kernel selection)."""
+        import time
+
+        size = (256, 256, 3)
+        blank = {"agentview_image": np.zeros(size, np.uint8), "wrist_image": np.zeros(size, np.uint8),
+                 "state": np.zeros(self.conventions.state_dim, np.float32)}
+        t0 = time.perf_counter()
+        self.backend.reset(seed=0)
+        self.backend.infer(make_request(blank, self.conventions, "Pick the blue block." if self.mode == "pg" else None))
+        return time.perf_counter() - t0
+
     def reset(self, observation: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> None:
         self.chunker.reset()
         episode_seed = int(info.get("episode_seed", 0))
         self.backend.reset(seed=self.seed * 1_000_003 + episode_seed)
         self._record = {"backend": self.backend.name, "conventions": self.conventions.to_dict(),
                         "inferences": 0, "infer_seconds": 0.0, "prompts": []}
+        if self._warmup_seconds is not None:  # the first episode after the build says what warm-up took
+            self._record["warmup_seconds"] = round(self._warmup_seconds, 4)
+            self._warmup_seconds = None
 
     def episode_record(self) -> dict[str, Any]:
         """Backend, conventions, number and total seconds of policy requests, prompts sent (in order, deduplicated)."""
@@ -145,6 +183,15 @@ class VLAAgent:
 
     def close(self) -> None:
         self.backend.close()
+
+
+def _chunk_size(backend: Any) -> int | None:
+    """Actions per chunk the policy returns, when its backend says."""
+    meta = getattr(backend, "server_metadata", None)
+    if meta is None:
+        meta = backend.metadata
+    value = meta.get("chunk_size")
+    return int(value) if isinstance(value, int) and not isinstance(value, bool) and value > 0 else None
 
 
 class VLAEndToEnd(VLAAgent):

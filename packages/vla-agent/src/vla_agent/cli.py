@@ -91,7 +91,9 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("serve", help="serve a policy directory over openpi's websocket policy protocol")
     s.add_argument("--policy", type=Path, required=True, help="a policy directory (OUT/policy of `finetune`)")
     s.add_argument("--port", type=int, default=8000)
-    s.add_argument("--host", default="0.0.0.0")
+    s.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only; the protocol has no "
+                        "authentication, so 0.0.0.0 serves the policy to anyone who can reach the port)")
     s.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     s.add_argument("--seed", type=int, default=0, help="seeds the policy's sampling noise once at start")
 
@@ -212,11 +214,15 @@ def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from vla_agent.backends.lerobot import LeRobotBackend
-    from vla_agent.server import PolicyServer
+    import logging
 
+    from vla_agent.backends.lerobot import LeRobotBackend
+    from vla_agent.server import PolicyServer, check_port_free
+
+    check_port_free(args.host, args.port)  # before the model loads (tens of seconds)
     backend = LeRobotBackend(args.policy, device=args.device)
     backend.reset(seed=args.seed)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stderr)
     server = PolicyServer(backend, args.host, args.port)
     meta = backend.metadata
     print(f"serving {meta['policy_type']} ({meta['parameters']:,} parameters, {meta['device']}) from {args.policy} "

@@ -13,6 +13,10 @@ So a GPU machine runs the policy while another simulates, as the paper did with 
    closed (code 1011), as openpi's server does.
 
 Requests from all connections go through one lock: one policy, one inference at a time.
+Each request is logged on one line (logger ``vla_agent.server``, level INFO: the client,
+its request number and the inference time; a failed one at ERROR with its traceback).
+The protocol has no authentication: ``vla-agent serve`` listens on 127.0.0.1 unless
+``--host`` says otherwise.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PolicyServer"]
+__all__ = ["PolicyServer", "check_port_free"]
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +37,7 @@ log = logging.getLogger(__name__)
 class PolicyServer:
     """Serve ``backend`` (anything with ``metadata`` and ``infer(request)``) on ``host:port``."""
 
-    def __init__(self, backend: Any, host: str = "0.0.0.0", port: int = 8000):
+    def __init__(self, backend: Any, host: str = "127.0.0.1", port: int = 8000):
         from websockets.sync.server import serve
 
         from vla_agent import protocol
@@ -63,11 +67,12 @@ class PolicyServer:
                     actions = self.backend.infer(request)
                     self.requests += 1
                 infer_ms = 1000 * (time.perf_counter() - t0)
+                log.info("request %d from %s: %.0f ms", self.requests, _peer(conn), infer_ms)
                 conn.send(packer.pack({"actions": np.asarray(actions, np.float32), "server_timing": {"infer_ms": infer_ms}}))
             except ConnectionClosed:
                 return
             except Exception:
-                log.exception("request failed")
+                log.exception("request from %s failed", _peer(conn))
                 conn.send(traceback.format_exc())
                 conn.close(code=1011, reason="Internal server error. Traceback included in previous frame.")
                 return
@@ -92,3 +97,27 @@ class PolicyServer:
 
     def __exit__(self, *exc: object) -> None:
         self.shutdown()
+
+
+def _peer(conn: Any) -> str:
+    address = getattr(conn, "remote_address", None)
+    return f"{address[0]}:{address[1]}" if isinstance(address, tuple) and len(address) >= 2 else "a client"
+
+
+def check_port_free(host: str, port: int) -> None:
+    """``OSError`` naming ``host:port`` if a server cannot listen there (in use, no such address)."""
+    import socket
+
+    if port == 0:
+        return  # any free port
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as e:
+        raise OSError(f"cannot listen on {host}:{port}: {e.strerror}") from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the websockets server binds
+        try:
+            probe.bind(address)
+        except OSError as e:
+            raise OSError(f"cannot listen on {host}:{port}: {e.strerror} (another server there? pick --port)") from None

@@ -187,8 +187,26 @@ class AgentRequirements:
         return {"privileged": self.privileged, "cameras": list(self.cameras), "planner_guided": self.planner_guided}
 
 
+def unknown_options(factory: Any, options: Mapping[str, Any] | None) -> tuple[list[str], list[str]]:
+    """The ``options`` keys ``factory`` does not take, and the ones it does (both empty when it
+    takes ``**kwargs`` or its signature cannot be read: the agent checks them itself)."""
+    try:
+        params = inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        return [], []
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return [], []
+    valid = [n for n, p in params.items() if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    return [k for k in dict(options or {}) if k not in valid], sorted(valid)
+
+
 def _availability(factory: Any, options: Mapping[str, Any] | None = None) -> str | None:
-    """``factory.availability()``; options it names as parameters (e.g. ``model``) are passed on."""
+    """``factory.availability()``; options it names as parameters (e.g. ``model``) are passed on.
+    An option the factory does not take is the reason, with the ones it does take."""
+    unknown, valid = unknown_options(factory, options)
+    if unknown:
+        return (f"unknown option{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+                f"valid options: {', '.join(valid) or 'none'}")
     check = getattr(factory, "availability", None)
     if check is None:
         return None
@@ -245,6 +263,10 @@ class AgentRef:
     def build(self) -> Any:
         """Build the agent and check it follows the protocol."""
         factory = self.load_factory()
+        unknown, valid = unknown_options(factory, self.options)
+        if unknown:
+            raise AgentLoadError(f"agent {self.name!r} ({self.target}) does not take the option(s) "
+                                 f"{', '.join(map(repr, unknown))}; valid options: {', '.join(valid) or 'none'}")
         reason = _availability(factory, self.options)
         if reason is not None:
             raise AgentUnavailableError(f"agent {self.name!r} cannot run here: {reason}")
