@@ -243,3 +243,11 @@ def test_the_events_an_agent_records_make_a_table_per_configuration(tmp_path):
     write(tmp_path / "plain" / "random_hanoi3.jsonl", "random", "hanoi3", [row(0, False, 0)])
     plain = write_report([tmp_path / "plain"], tmp_path / "rep2", plots=False)
     assert not any(p.name == "supervision.md" for p in plain.files)
+
+
+def test_table_one_units_show_small_figures():
+    from hanoi_env.benchmark.report import _fig_cell, _fmt_duration
+
+    assert [_fmt_duration(s) for s in (36, 407, 2040, 7500)] == ["36s", "6m 47s", "34m", "2h 5m"]
+    assert _fig_cell({"value": 279.0}, 1e-6, 3) == "0.00028"  # 279 J in MJ, not 0.000
+    assert _fig_cell({"value": 2.8e6}, 1e-6, 3) == "2.800" and _fig_cell({"value": 0.0}, 1e-6, 3) == "0.000"

@@ -30,6 +30,7 @@ which episodes came from which code commit, model digest and configuration.
 from __future__ import annotations
 
 import json
+import math
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -760,6 +761,12 @@ def _load_energy_doc(path: Path) -> dict[str, Any]:
 
 
 def _fmt_duration(seconds: float) -> str:
+    """``36s``, ``6m 47s`` under ten minutes; whole minutes above (``34m``, ``2h 5m``, the paper's)."""
+    if seconds < 59.5:
+        return f"{seconds:.0f}s"
+    if seconds < 600:
+        m, sec = divmod(round(seconds), 60)
+        return f"{m}m {sec}s" if sec else f"{m}m"
     m = round(seconds / 60)
     d, rem = divmod(m, 1440)
     h, mm = divmod(rem, 60)
@@ -773,7 +780,10 @@ def _fmt_duration(seconds: float) -> str:
 def _fig_cell(fig: Mapping[str, Any] | None, scale: float, digits: int) -> str:
     if not fig or fig.get("value") is None:
         return "n/a"
-    text = f"{fig['value'] * scale:.{digits}f}"
+    value = fig["value"] * scale
+    text = f"{value:.{digits}f}"
+    if value and abs(value) < 10 ** -digits * 10:  # e.g. 279 J in MJ: two significant figures, not 0.000
+        text = f"{value:.{1 - math.floor(math.log10(abs(value)))}f}"
     if fig.get("approximate"):
         text = "~" + text
     return text + _PROVENANCE_TAG.get(fig.get("provenance", ""), "")
