@@ -78,3 +78,9 @@ def tiny_policy(tiny_dataset, tmp_path_factory) -> Path:
     proc = finetune_tiny(tiny_dataset, out, "pg", extra=("--image-convention", "upright", "--command-style", "paper"))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return out / "policy"
+
+
+@pytest.fixture(scope="session")
+def run_finetune():
+    """:func:`finetune_tiny`, for tests that fine-tune into a folder of their own."""
+    return finetune_tiny

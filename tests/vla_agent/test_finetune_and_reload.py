@@ -294,3 +294,16 @@ def test_harness_names_a_mistyped_option_and_a_checkpoint_of_the_other_mode(tiny
     assert resolve_agent("vla-pg", {"policy": str(tiny_policy)}).availability() is None
     reason = resolve_agent("vla-e2e", {"policy": str(tiny_policy)}).availability()
     assert "was trained pg" in reason and "run it as vla-pg" in reason
+
+
+def test_a_failed_start_is_started_again_and_a_short_warm_up_is_named(tiny_dataset, tmp_path, run_finetune):
+    out = tmp_path / "ft"
+    opts = ("--image-convention", "upright", "--command-style", "paper")
+    bad = run_finetune(tiny_dataset, out, "pg", extra=("--policy-opt", "no_such_field=1", *opts))
+    assert bad.returncode == 2 and "no_such_field" in bad.stderr
+    assert (out / "finetune.json").is_file() and not (out / "policy").exists()
+    good = run_finetune(tiny_dataset, out, "pg", extra=opts)  # neither --resume nor a new --out needed
+    assert good.returncode == 0, good.stderr[-3000:]
+    assert "stopped before its first checkpoint; starting it again" in good.stderr
+    assert "--warmup-steps 1000 is not less than --steps 3" in good.stderr
+    assert (out / "policy" / "vla_conventions.json").is_file()

@@ -35,6 +35,7 @@ import os
 import shutil
 import subprocess
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -339,6 +340,28 @@ def _assemble(cfg: FinetuneConfig, train_dir: Path, base: Path, conventions: Con
     return policy_dir
 
 
+_START_FILES = ("dataset_view", "base", "train", MANIFEST)  # what a start writes before lerobot-train checkpoints
+
+
+def _failed_start(out: Path) -> bool:
+    """``out`` holds only what a start writes, and no checkpoint and no policy: it failed."""
+    if not (out / MANIFEST).is_file() or (out / "train" / "checkpoints" / "last").exists() or (out / "policy").exists():
+        return False
+    allowed = {*_START_FILES, "train.log", "train.failed.log"}
+    return all(p.name in allowed or p.name.startswith("training_energy") for p in out.iterdir())
+
+
+def _clear_failed_start(out: Path) -> None:
+    for name in _START_FILES:
+        path = out / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
+    if (out / "train.log").exists():
+        os.replace(out / "train.log", out / "train.failed.log")
+
+
 def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
     """Run the fine-tuning described in the module docstring; returns ``OUT/policy``."""
     dataset = Path(cfg.dataset)
@@ -348,6 +371,17 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
     out = Path(cfg.out)
     train_dir = out / "train"
     manifest_path = out / MANIFEST
+    if _failed_start(out):
+        # a start that failed before its first checkpoint (bad options, a crash in set-up):
+        # nothing to resume and nothing worth keeping; its log is kept beside the new one
+        warnings.warn(f"{out} holds a training that stopped before its first checkpoint; starting it again "
+                      f"(its log: {out / 'train.failed.log'})", stacklevel=2)
+        _clear_failed_start(out)
+        resume = False
+    if cfg.warmup_steps >= cfg.steps:
+        warnings.warn(f"--warmup-steps {cfg.warmup_steps} is not less than --steps {cfg.steps}: the learning rate "
+                      f"never leaves its warm-up and ends at {cfg.lr * cfg.steps / cfg.warmup_steps:.2g} instead of "
+                      f"--lr {cfg.lr:g}; pass a --warmup-steps below --steps", stacklevel=2)
     if resume:
         if not (train_dir / "checkpoints" / "last").exists():
             raise FinetuneError(f"--resume: {train_dir / 'checkpoints' / 'last'} does not exist; start without --resume")
@@ -357,6 +391,9 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
     elif out.exists() and any(out.iterdir()):
         raise FinetuneError(f"{out} is not empty; pass --resume to continue its training or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
+    if not resume:  # marks OUT as this tool's before anything else is written (see _failed_start)
+        manifest_path.write_text(json.dumps({"format": 1, "config": {**asdict(cfg), "dataset": str(dataset),
+                                                                     "out": str(out)}, "sessions": 1}, indent=2) + "\n")
     if cfg.policy in PI0_FAMILY:
         from vla_agent.backends.lerobot import check_pi0_support
 
