@@ -307,3 +307,21 @@ def test_a_failed_start_is_started_again_and_a_short_warm_up_is_named(tiny_datas
     assert "stopped before its first checkpoint; starting it again" in good.stderr
     assert "--warmup-steps 1000 is not less than --steps 3" in good.stderr
     assert (out / "policy" / "vla_conventions.json").is_file()
+
+
+def test_inference_shows_the_policy_the_training_frame(tiny_policy, tiny_dataset):
+    import torch
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from vla_agent.adapter import make_request
+    from vla_agent.backends.lerobot import LeRobotBackend
+
+    backend = LeRobotBackend(tiny_policy)
+    assert backend.conventions.image_size == 64  # the dataset's frames, not openpi's 224
+    item = LeRobotDataset("tiny", root=tiny_dataset, video_backend="pyav")[3]
+    keys = {"agentview_image": "observation.images.image", "wrist_image": "observation.images.wrist_image"}
+    obs = {env_key: (item[key].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8) for env_key, key in keys.items()}
+    obs["state"] = item["observation.state"].numpy()
+    batch = backend._batch(make_request(obs, backend.conventions, "Pick the blue block."))
+    for key in keys.values():
+        assert batch[key].shape == item[key].shape and torch.equal(batch[key], item[key]), key

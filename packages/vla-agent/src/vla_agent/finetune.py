@@ -129,6 +129,12 @@ class FinetuneConfig:
 # -- the dataset -------------------------------------------------------------------------------
 
 
+def _frame_size(info: dict[str, Any]) -> int:
+    """The side of the dataset's (square) camera frames."""
+    shape = info["features"].get("observation.images.image", {}).get("shape") or [224]
+    return int(shape[0])
+
+
 def _read_info(dataset: Path) -> dict[str, Any]:
     info_path = dataset / "meta" / "info.json"
     if not info_path.is_file():
@@ -365,7 +371,7 @@ def _clear_failed_start(out: Path) -> None:
 def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
     """Run the fine-tuning described in the module docstring; returns ``OUT/policy``."""
     dataset = Path(cfg.dataset)
-    _read_info(dataset)
+    info = _read_info(dataset)
     image, data_style = dataset_conventions(dataset, cfg.image_convention, cfg.command_style)
     style = cfg.command_style or data_style
     out = Path(cfg.out)
@@ -408,8 +414,10 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
         view = make_view(dataset, out / "dataset_view", lambda _task: cfg.prompt)
     else:
         view = make_view(dataset, out / "dataset_view", lambda task: restyle_command(task, style))
+    # the frames' own size: at run time the env's frames reach the policy as training showed
+    # them (resized only when the env renders another size), not through openpi's 224
     conventions = Conventions(mode=cfg.mode, image=image, command_style=style, gripper=gripper, prompt=cfg.prompt,
-                              replan_interval=PAPER["action_horizon"])
+                              replan_interval=PAPER["action_horizon"], image_size=_frame_size(info))
     if cfg.base is not None:
         base = Path(cfg.base)
     elif resume:

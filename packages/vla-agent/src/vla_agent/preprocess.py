@@ -31,6 +31,8 @@ def resize_with_pad(image: np.ndarray, height: int = PI0_IMAGE_SIZE, width: int 
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise ValueError(f"expected a uint8 HxWx3 image, got dtype {image.dtype} and shape {image.shape}")
     h, w = image.shape[:2]
+    if (h, w) == (height, width):  # already the policy's input size: the pixels as they are
+        return image
     scale = min(height / h, width / w)
     new_h, new_w = max(1, round(h * scale)), max(1, round(w * scale))
     resized = np.asarray(Image.fromarray(image).resize((new_w, new_h), Image.Resampling.BILINEAR))
