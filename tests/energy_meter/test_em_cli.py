@@ -115,6 +115,11 @@ def test_unwritable_output_fails_before_the_command_runs(tmp_path, capsys):
         (["run", "--idle", "/proc/version", "--", PY, "-c", "0"], "idle baseline /proc/version is not JSON"),
         (["run", "--region", "XYZ", "--", PY, "-c", "0"], "unknown region 'XYZ': use an ISO 3166-1"),
         (["run", "--carbon-intensity", "-1", "--", PY, "-c", "0"], "gCO2e per kWh >= 0"),
+        (["run", "--rate", "1e9", "--", PY, "-c", "0"], "is above 1000 Hz"),
+        (["idle", "--rate", "5000", "--seconds", "1"], "is above 1000 Hz"),
+        (["run", "--checkpoint", "-1", "--", PY, "-c", "0"], "checkpoint interval must be a number of seconds >= 1"),
+        (["run", "--checkpoint", "0", "--", PY, "-c", "0"], "checkpoint interval must be a number of seconds >= 1"),
+        (["run", "--checkpoint", "nan", "--", PY, "-c", "0"], "checkpoint interval must be"),
     ],
 )
 def test_bad_input_is_a_clear_error(argv, message, capsys, tmp_path, monkeypatch):

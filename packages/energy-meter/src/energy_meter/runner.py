@@ -7,6 +7,7 @@ so a crash of the command, or of energy-meter itself, still leaves a partial res
 
 from __future__ import annotations
 
+import math
 import platform
 import signal
 import subprocess
@@ -81,6 +82,10 @@ def run_document(
     }
 
 
+#: The shortest interval between two checkpoints of a run's result (seconds).
+MIN_CHECKPOINT_S = 1.0
+
+
 def run_command(
     command: Sequence[str],
     meter: EnergyMeter,
@@ -103,6 +108,10 @@ def run_command(
     """
     if not command:
         raise ValueError("no command given")
+    if isinstance(checkpoint_s, bool) or not isinstance(checkpoint_s, int | float) or not (
+            math.isfinite(checkpoint_s) and checkpoint_s >= MIN_CHECKPOINT_S):
+        raise ConfigError(f"checkpoint interval must be a number of seconds >= {MIN_CHECKPOINT_S:g} (each "
+                          f"checkpoint rewrites the whole result file), got {checkpoint_s!r}")
     started_at = datetime.now(UTC).isoformat()
     server = None
     if prometheus_port is not None:

@@ -22,6 +22,10 @@ PROBE_CHANGES = 6
 MAX_CONSECUTIVE_ERRORS = 3
 
 
+#: The highest sampling rate accepted (samples per second).
+MAX_RATE_HZ = 1000.0
+
+
 def validate_rate(rate_hz: float) -> float:
     """``rate_hz`` as a float, or :class:`ConfigError` if it is not a positive finite number."""
     if isinstance(rate_hz, bool) or not isinstance(rate_hz, int | float):
@@ -30,6 +34,12 @@ def validate_rate(rate_hz: float) -> float:
         raise ConfigError(
             f"sampling rate must be a positive, finite number of samples per second "
             f"(e.g. 10), got {rate_hz!r}"
+        )
+    if rate_hz > MAX_RATE_HZ:
+        raise ConfigError(
+            f"sampling rate {rate_hz:g} Hz is above {MAX_RATE_HZ:g} Hz: each sample reads every source "
+            f"(NVML, RAPL, /proc), so faster sampling measures the meter itself (1e9 Hz ran at about "
+            f"11,600 samples/s on one core, 62 % busy) and never reaches the rate it records"
         )
     return float(rate_hz)
 
