@@ -122,3 +122,15 @@ def test_error_rows_are_unparseable_with_the_error_as_reason(tmp_path):
                                                  "error": 3}])
     with pytest.raises(PlanFileError, match="'error' must be a string or null"):
         load_plans([bad])
+
+
+def test_a_plans_file_named_twice_counts_once_and_a_repeated_query_is_refused(tmp_path):
+    row = {"planner": "p", "id": "q1", "initial": {"left": [2, 1], "middle": [], "right": []},
+           "goal": {"left": [], "middle": [], "right": [2, 1]}, "plan": ""}
+    path = tmp_path / "plans.jsonl"
+    path.write_text(json.dumps(row) + "\n")
+    assert len(load_plans([path, path])) == 1
+    twice = tmp_path / "twice.jsonl"
+    twice.write_text(json.dumps(row) + "\n" + json.dumps(row) + "\n")
+    with pytest.raises(PlanFileError, match="answers query 'q1' a second time"):
+        load_plans([twice])

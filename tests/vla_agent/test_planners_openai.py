@@ -205,3 +205,13 @@ def test_hanoi_bench_classifies_the_rows(tmp_path):
     verdicts = evaluate(load_plans([tmp_path / "plans.jsonl"]))
     assert [v["verdict"] for v in verdicts] == ["optimal", "unparseable", "optimal"]
     assert verdicts[1]["reason"].startswith("no plan (empty)")
+
+
+def test_retry_errors_replaces_rows_even_when_every_row_is_an_error(tmp_path):
+    queries = write_query_set(tmp_path / "q", n=2)
+    with ChatServer(lambda body, n: (200, {}, completion("   "))) as server:
+        assert plan(server, queries, tmp_path / "plans.jsonl") == 1
+    with ChatServer(ok) as server:
+        assert plan(server, queries, tmp_path / "plans.jsonl", "--retry-errors") == 0
+    r = rows(tmp_path / "plans.jsonl")
+    assert len(r) == 2 and all(x["error"] is None for x in r)  # replaced, not appended after the errors

@@ -232,9 +232,18 @@ def _check_plan_fields(rec: Mapping[str, Any], where: str) -> None:
 
 
 def load_plans(paths: Iterable[Path | str]) -> list[dict[str, Any]]:
-    """Plans-file records (see the module docstring), each with ``source`` ("file:line")."""
+    """Plans-file records (see the module docstring), each with ``source`` ("file:line").
+
+    A file named twice is read once; two rows of one planner with the same ``id`` (in one
+    file or across files) are a :class:`PlanFileError` naming both, as a query counted twice
+    would skew every percentage (``report`` refuses duplicate episodes the same way)."""
     records = []
+    read: set[Path] = set()
+    seen: dict[tuple[str, str], str] = {}
     for path in map(Path, paths):
+        if path.resolve() in read:
+            continue
+        read.add(path.resolve())
         try:
             text = path.read_text()
         except OSError as err:
@@ -262,6 +271,12 @@ def load_plans(paths: Iterable[Path | str]) -> list[dict[str, Any]]:
                 optimal_distance(initial, goal)
             except (InvalidConfigurationError, TypeError, ValueError) as err:
                 raise PlanFileError(f"{path}:{n}: bad initial/goal configuration: {err}") from err
+            if rec.get("id") is not None:
+                key = (str(rec["planner"]), str(rec["id"]))
+                if key in seen:
+                    raise PlanFileError(f"{path}:{n}: planner {key[0]!r} answers query {key[1]!r} a second time "
+                                        f"(first at {seen[key]}); keep one row per query")
+                seen[key] = f"{path}:{n}"
             records.append({**rec, "source": f"{path}:{n}"})
     if not records:
         raise PlanFileError("the plans file(s) hold no plans")

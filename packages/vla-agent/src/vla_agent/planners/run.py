@@ -17,6 +17,7 @@ of the query), and the query's ``group``, ``optimal_moves`` and ``query_set``.
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -79,9 +80,10 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def _existing(out: Path, planner: str, prompt_version: str, retry_errors: bool) -> tuple[set[str], list[dict]]:
+def _existing(out: Path, planner: str, prompt_version: str, retry_errors: bool) -> tuple[set[str], list[dict] | None]:
+    """The ids this planner has answered, and the rows to rewrite ``out`` with (None: keep it as it is)."""
     if not out.exists():
-        return set(), []
+        return set(), None
     if not out.is_file():
         raise PlannerError(f"--out {out} is not a file")
     rows = read_rows(out)
@@ -92,7 +94,7 @@ def _existing(out: Path, planner: str, prompt_version: str, retry_errors: bool) 
                            "give another --planner name or --out")
     keep = [r for r in rows if not (retry_errors and r.get("planner") == planner and r.get("error"))]
     done = {str(r.get("id")) for r in keep if r.get("planner") == planner}
-    return done, (keep if len(keep) != len(rows) else [])
+    return done, (keep if len(keep) != len(rows) else None)
 
 
 def plan_queries(queries: QuerySet, backend: PlanBackend, out: Path | str, *, planner: str,
@@ -103,8 +105,10 @@ def plan_queries(queries: QuerySet, backend: PlanBackend, out: Path | str, *, pl
         raise PlannerError("the planner name must be a non-empty string")
     out = Path(out)
     done, rewrite = _existing(out, planner, prompt_version, retry_errors)
-    if rewrite:  # --retry-errors: drop this planner's error rows, they are asked again
-        out.write_text("".join(json.dumps(r) + "\n" for r in rewrite))
+    if rewrite is not None:  # --retry-errors: drop this planner's error rows (all of them, maybe): asked again
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in rewrite))
+        os.replace(tmp, out)
     todo = [q for q in queries.queries if q.id not in done]
     summary = RunSummary(out, len(queries), skipped=len(queries) - len(todo))
     if limit is not None:
