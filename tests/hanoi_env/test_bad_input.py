@@ -113,3 +113,10 @@ def test_a_closed_env_refuses_further_use():
         e.unwrapped.step(np.zeros(7, np.float32))
     with pytest.raises(RuntimeError, match="closed"):
         e.unwrapped.reset(seed=0)
+
+
+def test_the_env_is_made_without_importing_hanoi_env_first():
+    code = ("import gymnasium as gym; e = gym.make('hanoi_env:HanoiRobosuite-v0', n_blocks=1, obs_mode='state', "
+            "cameras=()); e.reset(seed=0); print(type(e.unwrapped).__name__); e.close()")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip().endswith("HanoiRobosuiteEnv"), r.stderr[-2000:]

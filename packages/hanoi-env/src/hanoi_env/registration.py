@@ -10,8 +10,11 @@ ENV_ID = "HanoiRobosuite-v0"
 def register_envs() -> None:
     """Register ``HanoiRobosuite-v0``; safe to call more than once.
 
-    Called on ``import hanoi_env`` and by Gymnasium's ``gymnasium.envs`` entry-point
-    plugin loading, so ``gym.make("HanoiRobosuite-v0")`` works without importing first.
+    Called on ``import hanoi_env``. Gymnasium 1.x no longer loads ``gymnasium.envs`` entry
+    points (0.x did; the entry point stays for it), so a script that does not import
+    ``hanoi_env`` names the module in the id: ``gym.make("hanoi_env:HanoiRobosuite-v0")``
+    imports it first (Gymnasium's ``module:id`` form). A bare ``gym.make("HanoiRobosuite-v0")``
+    without the import is Gymnasium's ``NameNotFound``.
     """
     if ENV_ID in gym.registry:
         return
