@@ -117,8 +117,8 @@ def test_unwritable_output_fails_before_the_command_runs(tmp_path, capsys):
         (["run", "--carbon-intensity", "-1", "--", PY, "-c", "0"], "gCO2e per kWh >= 0"),
         (["run", "--rate", "1e9", "--", PY, "-c", "0"], "is above 1000 Hz"),
         (["idle", "--rate", "5000", "--seconds", "1"], "is above 1000 Hz"),
-        (["run", "--checkpoint", "-1", "--", PY, "-c", "0"], "checkpoint interval must be a number of seconds >= 1"),
-        (["run", "--checkpoint", "0", "--", PY, "-c", "0"], "checkpoint interval must be a number of seconds >= 1"),
+        (["run", "--checkpoint", "-1", "--", PY, "-c", "0"], "checkpoint interval must be a number of seconds >= 0.1"),
+        (["run", "--checkpoint", "0", "--", PY, "-c", "0"], "checkpoint interval must be a number of seconds >= 0.1"),
         (["run", "--checkpoint", "nan", "--", PY, "-c", "0"], "checkpoint interval must be"),
     ],
 )

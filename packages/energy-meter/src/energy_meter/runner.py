@@ -83,7 +83,7 @@ def run_document(
 
 
 #: The shortest interval between two checkpoints of a run's result (seconds).
-MIN_CHECKPOINT_S = 1.0
+MIN_CHECKPOINT_S = 0.1
 
 
 def run_command(
