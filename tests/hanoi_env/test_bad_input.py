@@ -1,6 +1,7 @@
 """hanoi-env and hanoi-bench on careless input: a one-line error (exit 2) or the right result, never a
 traceback, a silent no-op or a hang; an environment used after its end or its close says so."""
 
+import importlib.util
 import subprocess
 import sys
 import warnings
@@ -60,6 +61,8 @@ CASES = {
 @pytest.mark.parametrize("name", list(CASES))
 def test_bad_input_is_a_one_line_error(files, name):
     module, args, needles = CASES[name]
+    if name.startswith("stats") and importlib.util.find_spec("lerobot") is None:
+        needles = ["needs lerobot"]  # hanoi-env installed without its datasets extra
     r = cli(module, *(a.format(root=files) for a in args))
     one_line_error(r, *needles)
 

@@ -24,7 +24,11 @@ def load(root: Path):
     if not (root / "meta" / "info.json").exists():
         raise ValueError(f"{root} is not a LeRobot dataset (no meta/info.json)")
     manifest = read_manifest(root)
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    try:
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    except ImportError as e:
+        raise ValueError(f"reading a dataset needs lerobot ({e}): pip install 'hanoi-env[datasets]' and then "
+                         "pip install --no-deps lerobot==0.4.4 (docs/DEPENDENCIES.md says why --no-deps)") from e
 
     repo_id = f"hanoi-env/{manifest['preset']}" if manifest else root.name
     # pyav decodes everywhere; torchcodec (not installed by hanoi-env[datasets], LeRobot's
