@@ -111,6 +111,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_non_negative, default=0)
     r.add_argument("--out", type=Path, default=Path("results/nsm-agent-run"))
     r.add_argument("--video", type=_non_negative, default=0, help="record the first K episodes to MP4")
+    existing = r.add_mutually_exclusive_group()
+    existing.add_argument("--resume", action="store_true", help="continue the results already in --out")
+    existing.add_argument("--overwrite", action="store_true",
+                          help="replace the results in --out (kept until the new run's first episode)")
     return parser
 
 
@@ -296,7 +300,9 @@ def _run(args: argparse.Namespace) -> int:
     read_manifest(model)  # a clear error now rather than from inside the harness
     cmd = [bench, "run", "--agent", "nsm", "--agent-opt", f"model={json.dumps(str(model))}",
            "--setting", args.setting, "--episodes", str(args.episodes), "--seed", str(args.seed),
-           "--out", str(args.out), "--overwrite", "--no-energy", "--idle-seconds", "0"]
+           "--out", str(args.out), "--no-energy", "--idle-seconds", "0"]
+    # existing results are replaced or continued only when asked (hanoi-bench refuses otherwise)
+    cmd += ["--resume"] if args.resume else ["--overwrite"] if args.overwrite else []
     if args.video:
         cmd += ["--video", str(args.video)]
     print("+ " + " ".join(cmd), file=sys.stderr)
