@@ -200,13 +200,16 @@ def unknown_options(factory: Any, options: Mapping[str, Any] | None) -> tuple[li
     return [k for k in dict(options or {}) if k not in valid], sorted(valid)
 
 
+def _options_text(unknown: list[str], valid: list[str]) -> str:
+    return f"{', '.join(map(repr, unknown))}; valid options: {', '.join(valid) or 'none'}"
+
+
 def _availability(factory: Any, options: Mapping[str, Any] | None = None) -> str | None:
     """``factory.availability()``; options it names as parameters (e.g. ``model``) are passed on.
     An option the factory does not take is the reason, with the ones it does take."""
     unknown, valid = unknown_options(factory, options)
     if unknown:
-        return (f"unknown option{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
-                f"valid options: {', '.join(valid) or 'none'}")
+        return f"unknown option{'s' if len(unknown) > 1 else ''} {_options_text(unknown, valid)}"
     check = getattr(factory, "availability", None)
     if check is None:
         return None
@@ -266,7 +269,7 @@ class AgentRef:
         unknown, valid = unknown_options(factory, self.options)
         if unknown:
             raise AgentLoadError(f"agent {self.name!r} ({self.target}) does not take the option(s) "
-                                 f"{', '.join(map(repr, unknown))}; valid options: {', '.join(valid) or 'none'}")
+                                 f"{_options_text(unknown, valid)}")
         reason = _availability(factory, self.options)
         if reason is not None:
             raise AgentUnavailableError(f"agent {self.name!r} cannot run here: {reason}")

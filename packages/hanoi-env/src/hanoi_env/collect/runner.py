@@ -166,8 +166,8 @@ def _png_level(out: Path, video: bool, png_level: int | None, resume: bool) -> i
         if png_level is not None:
             raise CollectionError("png_level applies to PNG frames; this collection stores video")
         return None
-    if resume and (out / MANIFEST).exists():
-        old = json.loads((out / MANIFEST).read_text())
+    old = read_manifest(out) if resume else None
+    if old is not None:
         started = old.get("png_level", LEROBOT_PNG_LEVEL) if not old.get("video") else None
         if started is not None and png_level not in (None, started):
             raise CollectionError(f"--resume with png_level {png_level}, but {out / MANIFEST} was started at "

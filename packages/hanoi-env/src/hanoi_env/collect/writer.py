@@ -64,9 +64,9 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
@@ -151,8 +151,6 @@ def check_png_level(png_level: object) -> int:
     if isinstance(png_level, bool) or not isinstance(png_level, int) or not 0 <= png_level <= 9:
         raise ValueError(f"png_level must be an integer from 0 to 9 (zlib's levels), got {png_level!r}")
     return png_level
-
-
 
 
 def encode_png(image: np.ndarray, compress_level: int) -> bytes:
@@ -356,8 +354,9 @@ class DatasetWriter:
         to a new data file either way, as after a full reopen."""
         if not self.speedups.light_reopen:
             return self._cls(self.repo_id, root=self.root)
-        with _replaced(self._cls, load_hf_dataset=lambda _self: None,
-                       _check_cached_episodes_sufficient=lambda _self: True):
+        # LeRobot 0.4.4 (pinned) has no option for either step: they are replaced for the call
+        with mock.patch.multiple(self._cls, load_hf_dataset=lambda _self: None,
+                                 _check_cached_episodes_sufficient=lambda _self: True):
             dataset = self._cls(self.repo_id, root=self.root)
         dataset._lazy_loading = True
         return dataset
@@ -405,7 +404,7 @@ class DatasetWriter:
 
             from hanoi_env.collect import frame_stats
 
-            with _replaced(lds, compute_episode_stats=frame_stats.compute_episode_stats):
+            with mock.patch.object(lds, "compute_episode_stats", frame_stats.compute_episode_stats):
                 self.dataset.save_episode()
         else:
             self.dataset.save_episode()
@@ -426,19 +425,3 @@ class DatasetWriter:
         self.discard_episode()
         self.dataset.finalize()
         shutil.rmtree(self._hf_cache, ignore_errors=True)
-
-
-@contextmanager
-def _replaced(owner: object, **attributes: object) -> Iterator[None]:
-    """``owner``'s attributes set to ``attributes`` for the block, then put back.
-
-    How this writer changes a step of LeRobot 0.4.4 (pinned) that it has no option for:
-    the statistics function ``save_episode`` calls, the row loading of a reopen."""
-    old = {name: getattr(owner, name) for name in attributes}
-    for name, value in attributes.items():
-        setattr(owner, name, value)
-    try:
-        yield
-    finally:
-        for name, value in old.items():
-            setattr(owner, name, value)
