@@ -13,14 +13,15 @@ workers simulate, render and PNG-encode in their own processes, unprofiled).
 
 Part 2 (baseline in the same run): the same episodes collected ``--repeats`` times each,
 alternating, as ``before`` (the collection's earlier defaults, which are LeRobot's: PNG
-level 6, LeRobot's episode statistics, a full reopen after every episode, every step
-rendered; one process) and ``now`` (``hanoi-env collect``'s defaults: PNG level 1,
+level 6, or AV1 video (``libsvtav1``) for a video preset, LeRobot's episode statistics, a full reopen after every episode, every step
+rendered; one process) and ``now`` (``hanoi-env collect``'s defaults: PNG level 1 or h264 video,
 :class:`~hanoi_env.collect.speedups.Speedups` on) with ``--workers 1`` and ``N``;
 frames/s from each collection's own clock, and whether the ``now`` datasets are
 byte-identical (written to the same path, one after the other). The load average before
 and after is printed: on a shared machine the figures are measured under contention.
 
     python bench/collect_speed.py --preset nsm-100 --episodes 4 --workers 2 --repeats 2 --write
+    python bench/collect_speed.py --preset vla-300 --episodes 2 --workers 2 --repeats 2 --write
 """
 
 from __future__ import annotations
@@ -46,11 +47,17 @@ from hanoi_env.collect.runner import collect
 from hanoi_env.collect.speedups import Speedups
 
 # what each compared collection passes to collect(): the earlier defaults and today's
+# (PNG level 6 and AV1 were LeRobot's defaults, and the collection's, before the speed-ups)
+BEFORE = Speedups(exact_image_stats=False, light_reopen=False, skip_unrecorded_renders=False)
 CONFIGS = {
-    "before": {"png_level": 6, "speedups": Speedups(exact_image_stats=False, light_reopen=False,
-                                                    skip_unrecorded_renders=False)},
-    "now": {},
+    "before": {"png": {"png_level": 6, "speedups": BEFORE}, "video": {"vcodec": "libsvtav1", "speedups": BEFORE}},
+    "now": {"png": {}, "video": {}},
 }
+
+
+def config(name: str, preset: str) -> dict:
+    """What the ``name`` collection of ``preset`` passes to collect()."""
+    return CONFIGS[name]["video" if PRESETS[preset].get("video", True) else "png"]
 
 UNRECORDED = ("reset (unrecorded)", "arm start (unrecorded)")
 
@@ -145,6 +152,7 @@ ROWS = [
     ("  metadata (stats, info)", "metadata (stats, info)", "save + reopen"),
     ("  finalize", "finalize", "save + reopen"),
     ("  reopen the dataset", "reopen", "save + reopen"),
+    ("  the rest (video: encoding, in 2 processes waited for)", None, "save + reopen"),
     ("node-transition file", "node transitions", None),
 ]
 TOP = [key for _, key, parent in ROWS if parent is None]
@@ -204,7 +212,8 @@ def throughput(preset: str, episodes: int, runs: list[tuple[str, int]]) -> tuple
     try:
         for name, n in runs:
             cpu = cpu_seconds()
-            s = collect(out, preset, episodes, seed=0, workers=n, overwrite=True, progress=False, **CONFIGS[name])
+            s = collect(out, preset, episodes, seed=0, workers=n, overwrite=True, progress=False,
+                        **config(name, preset))
             rows.append((name, n, s.saved, s.frames, s.seconds, cpu_seconds() - cpu))
             if name == "now":
                 hashes.add(tree_hash(out))
@@ -212,6 +221,15 @@ def throughput(preset: str, episodes: int, runs: list[tuple[str, int]]) -> tuple
     finally:
         shutil.rmtree(out.parent, ignore_errors=True)
     return rows, len(hashes) == 1
+
+
+def video_words(preset: str) -> str:
+    """How ``preset``'s `now` collection stores its camera frames."""
+    from hanoi_env.collect.writer import DEFAULT_PNG_LEVEL, DEFAULT_VCODEC
+
+    if PRESETS[preset].get("video", True):
+        return f"video, {DEFAULT_VCODEC}"
+    return f"PNG frames, level {DEFAULT_PNG_LEVEL}"
 
 
 def _timed(label: str, fn: Callable[[], object]) -> object:
@@ -230,13 +248,14 @@ def report(args: argparse.Namespace, prof, prof_n, speed, loads: tuple[str, str]
     for name, n, _, f, sec, _ in runs:
         fps.setdefault((name, n), []).append(f / sec)
     base_fps = statistics.median(fps[("before", 1)])
+    is_video = PRESETS[args.preset].get("video", True)
     lines = [
         f"### Collection: where a frame's time goes, before and after ({dt.date.today().isoformat()})",
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores (a VM), no GPU, Mesa EGL software rendering. "
         f"Command: `python bench/collect_speed.py --preset {args.preset} --episodes {args.episodes} "
         f"--workers {args.workers} --repeats {args.repeats} --write` (the preset's first {args.episodes} episodes, seed 0, "
-        f"{'PNG frames' if not PRESETS[args.preset].get('video', True) else 'AV1 video'}). "
+        f"{video_words(args.preset)}). "
         f"Load average (1 min) {loads[0]} before and {loads[1]} after.",
         "",
         f"Profile of `now` ({frames} recorded frames, timers on): the serial collection ({wall:.1f} s, "
@@ -253,7 +272,8 @@ def report(args: argparse.Namespace, prof, prof_n, speed, loads: tuple[str, str]
     lines += [
         "",
         f"The same episodes collected {args.repeats} times per configuration, alternating, in this run "
-        "(`before`: PNG level 6, LeRobot's statistics, full reopens, every step rendered; `now`: the defaults; "
+        f"(`before`: {'AV1 video' if is_video else 'PNG level 6'}, LeRobot's statistics, full reopens, every step "
+        "rendered; `now`: the defaults; "
         f"the `now` datasets {'byte-identical' if identical else 'NOT byte-identical'}); speed-up against the "
         "median of the `before` runs:",
         "",

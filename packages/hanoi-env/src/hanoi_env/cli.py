@@ -26,6 +26,18 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"hanoi-env: error: {message}\n")
 
 
+def _vcodec(text: str) -> str:
+    """``--vcodec``: checked while parsing (one line, before the simulator is imported)."""
+    try:
+        from hanoi_env.collect.codecs import check_vcodec
+
+        return check_vcodec(text)
+    except ImportError:  # no lerobot: collect() says how to install it
+        return text
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     from hanoi_env.collect.presets import PRESETS
 
@@ -39,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--n-blocks", type=int_at_least(1), default=3)
     c.add_argument("--prompt", default=None, help='one prompt for every frame, e.g. "Play Towers of Hanoi"')
     c.add_argument("--video", action=argparse.BooleanOptionalAction, default=None,
-                   help="encode camera streams as AV1 video or store lossless PNG frames in parquet "
+                   help="encode camera streams as video (--vcodec) or store lossless PNG frames in parquet "
                         "(default: the preset's, video for vla-300, PNG for nsm-50)")
     c.add_argument("--workers", type=int_at_least(1), default=None,
                    help="processes simulating episodes in parallel (default: this machine's CPUs); the dataset "
@@ -47,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--png-level", type=int, choices=range(10), default=None, metavar="0-9",
                    help="zlib level of the PNG frames (image features; the pixels are the same at every level): "
                         "default 1, or the level a resumed collection was started at; LeRobot's own is 6")
+    c.add_argument("--vcodec", type=_vcodec, default=None, metavar="CODEC",
+                   help="LeRobot's encoder of video features: libsvtav1 (AV1, LeRobot's default and ours), h264 "
+                        "(half the encoding time, 5 dB lower PSNR at the same crf), hevc, or a hardware one "
+                        "LeRobot names; a resumed collection keeps the codec it was started with")
     g = c.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue an interrupted collection")
     g.add_argument("--overwrite", action="store_true", help="delete an existing output directory first")
@@ -77,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                 workers = default_workers() if args.workers is None else args.workers
                 summary = collect(args.out, args.preset, args.episodes, args.seed, args.n_blocks, args.prompt,
                                   args.video, args.resume, args.overwrite, workers=workers,
-                                  png_level=args.png_level)
+                                  png_level=args.png_level, vcodec=args.vcodec)
             except KeyboardInterrupt:
                 print("interrupted: every completed episode is saved; continue with --resume", file=sys.stderr)
                 return 130

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["compute_episode_stats", "image_feature_stats"]
+__all__ = ["compute_episode_stats", "image_feature_stats", "normalised_image_stats"]
 
 
 def image_feature_stats(images: np.ndarray) -> dict[str, np.ndarray]:
@@ -57,21 +57,35 @@ def image_feature_stats(images: np.ndarray) -> dict[str, np.ndarray]:
     return {k: v if k == "count" else v.reshape(1, -1, 1, 1) for k, v in stats.items()}
 
 
+def normalised_image_stats(images: np.ndarray) -> dict[str, np.ndarray]:
+    """An image feature's entry in LeRobot's episode statistics, from its sampled (N, C, H, W) frames."""
+    raw = image_feature_stats(images)
+    return {k: v if k == "count" else np.squeeze(v / 255.0, axis=0) for k, v in raw.items()}
+
+
 def compute_episode_stats(episode_data: Mapping[str, Any], features: Mapping[str, dict],
-                          quantile_list: list[float] | None = None) -> dict:
-    """LeRobot's ``compute_episode_stats`` (same keys, order and values), image features fast."""
+                          quantile_list: list[float] | None = None,
+                          given: Mapping[str, dict[str, np.ndarray]] | None = None) -> dict:
+    """LeRobot's ``compute_episode_stats`` (same keys, order and values), image features fast.
+
+    ``given``: entries already computed for some camera features (a worker's, from the
+    frames it encoded: :func:`hanoi_env.collect.video.video_stats`), used as they are."""
     from lerobot.datasets import compute_stats as cs
 
+    given = given or {}
     if quantile_list is not None and list(quantile_list) != cs.DEFAULT_QUANTILES:
+        if given:
+            raise ValueError("given statistics are for LeRobot's default quantiles")
         return cs.compute_episode_stats(dict(episode_data), dict(features), quantile_list)
     stats = {}
     for key, data in episode_data.items():
         dtype = features[key]["dtype"]
         if dtype == "string":
             continue
-        if dtype in ("image", "video"):
-            raw = image_feature_stats(cs.sample_images(data))
-            stats[key] = {k: v if k == "count" else np.squeeze(v / 255.0, axis=0) for k, v in raw.items()}
+        if key in given:
+            stats[key] = dict(given[key])
+        elif dtype in ("image", "video"):
+            stats[key] = normalised_image_stats(cs.sample_images(data))
         else:
             stats.update(cs.compute_episode_stats({key: data}, {key: features[key]}))
     return stats

@@ -5,9 +5,11 @@ do not mix) keeps one environment and runs whole specs (every attempt, as
 :func:`~hanoi_env.collect.runner.run_attempts` does in a serial collection). A worker
 records the rows it would have handed to the dataset writer (:func:`build_frame`'s dicts),
 its two camera frames already encoded as the PNG files LeRobot would write of them (the
-same PIL call and compress level: half the serial writer's time is this encoding), and
-stages them, with the outcome, as one file ``OUT/.staging/episode-NNNNNN.npz`` (written to
-a temporary name, then renamed: a staged file is always whole).
+same PIL call and compress level: half the serial writer's time is this encoding) or, in a
+video collection, as the episode's two MP4s and their statistics, made as LeRobot makes
+them (:mod:`hanoi_env.collect.video`: no PNG is made at all), and stages them, with the
+outcome, as one file ``OUT/.staging/episode-NNNNNN.npz`` (written to a temporary name, then
+renamed: a staged file is always whole).
 
 This process adds the staged episodes to the LeRobot dataset strictly in spec order,
 through the same :class:`~hanoi_env.collect.writer.DatasetWriter` calls as a serial
@@ -18,7 +20,9 @@ that finished out of order wait on disk, so a kill loses only the episodes being
 simulated; ``--resume`` re-uses every staged file whose header matches its spec and the
 collection (preset, seed, blocks, prompt, video, attempts, format version) and simulates
 the rest. At most ``2 * N`` specs are handed out ahead of the next one to write, which
-bounds the staging area (an nsm episode stages about 25 MB). A worker that dies with a
+bounds the staging area (an nsm episode stages about 25 MB, a 3-block vla-300 game about
+3 MB; a video worker holds its episode's frames in memory until it encodes them, about
+0.5 GB for a 3-block game). A worker that dies with a
 spec (killed, out of memory) ends the collection with :class:`WorkerError` instead of a
 wait that never ends.
 """
@@ -47,6 +51,8 @@ from hanoi_env.collect.runner import (
 from hanoi_env.collect.writer import (
     IMAGE_KEYS,
     EncodedImage,
+    EpisodeVideo,
+    FrameInVideo,
     build_frame,
     encode_png,
 )
@@ -73,6 +79,7 @@ class WorkerConfig:
     video: bool
     png_level: int  # the level the writer stores PNG frames at (png_compress_level)
     render_unrecorded: bool = True
+    vcodec: str | None = None  # a video collection's encoder (the workers encode the episodes' MP4s)
 
     def header(self, spec: EpisodeSpec) -> dict[str, Any]:
         """What a staged file of ``spec`` must say to be re-used."""
@@ -81,11 +88,13 @@ class WorkerConfig:
 
 class EpisodeRecorder:
     """The writer a worker hands to ``run_attempts``: keeps each row in memory, its camera
-    frames encoded as the PNGs LeRobot would write (the writer's largest cost, done here)."""
+    frames encoded as the PNGs LeRobot would write (the writer's largest cost, done here),
+    or, with ``vcodec`` (a video collection), as they are, for :meth:`encode_videos`."""
 
-    def __init__(self, labels: bool, compress_level: int) -> None:
+    def __init__(self, labels: bool, compress_level: int, vcodec: str | None = None) -> None:
         self.labels = labels
         self.compress_level = compress_level
+        self.vcodec = vcodec
         self.frames: list[dict] = []
         self.image_shapes: dict[str, list[int]] = {}
 
@@ -94,11 +103,31 @@ class EpisodeRecorder:
         frame = build_frame(obs, action, task, subtask_index, move_index, symbolic_state, grasped, self.labels)
         for key in IMAGE_KEYS:
             self.image_shapes[key] = list(frame[key].shape)
-            frame[key] = encode_png(frame[key], self.compress_level)
+            if self.vcodec is None:
+                frame[key] = encode_png(frame[key], self.compress_level)
+            else:  # kept until the episode ends: a copy, whatever the renderer does with its buffer
+                frame[key] = np.array(frame[key], dtype=np.uint8, copy=True)
         self.frames.append(frame)
 
     def discard_episode(self) -> None:
         self.frames = []
+
+    def encode_videos(self, work_dir: Path) -> dict[str, EpisodeVideo]:
+        """Each camera's MP4 of the recorded episode and its statistics (the frames are
+        then dropped from the rows)."""
+        from hanoi_env.collect.video import encode_video, video_stats
+        from hanoi_env.scene import CONTROL_FREQ
+
+        videos = {}
+        for key in IMAGE_KEYS:
+            frames = [f.pop(key) for f in self.frames]
+            path = work_dir / f"{key}.{os.getpid()}.mp4"
+            try:
+                encode_video(frames, path, CONTROL_FREQ, self.vcodec)
+                videos[key] = EpisodeVideo(path.read_bytes(), video_stats(frames))
+            finally:
+                path.unlink(missing_ok=True)
+        return videos
 
 
 def staged_path(out: Path, index: int) -> Path:
@@ -111,12 +140,19 @@ def _staged_name(index: int) -> str:
 
 
 def _write_staged(path: Path, header: dict, outcome: EpisodeOutcome, frames: list[dict],
-                  image_shapes: dict[str, list[int]] | None = None) -> None:
+                  image_shapes: dict[str, list[int]] | None = None,
+                  videos: dict[str, EpisodeVideo] | None = None) -> None:
     """One staged episode, atomically: header + outcome as JSON, the rows as stacked columns
-    (PNG frames as one byte column ``png:KEY`` cut at ``png-offsets:KEY``)."""
+    (PNG frames as one byte column ``png:KEY`` cut at ``png-offsets:KEY``; a camera's MP4 as
+    the byte column ``mp4:KEY`` and its statistics as ``stats:KEY:NAME``)."""
+    videos = videos or {}
     meta = {**header, "ok": outcome.ok, "attempt_spec": outcome.spec.to_dict(), "record": outcome.record,
-            "failures": outcome.failures, "tasks": [f["task"] for f in frames], "image_shapes": image_shapes or {}}
+            "failures": outcome.failures, "tasks": [f["task"] for f in frames], "image_shapes": image_shapes or {},
+            "videos": {key: list(video.stats) for key, video in videos.items()}}  # in LeRobot's order
     columns = {}
+    for key, video in videos.items():
+        columns[f"mp4:{key}"] = np.frombuffer(video.mp4, dtype=np.uint8)
+        columns.update({f"stats:{key}:{name}": value for name, value in video.stats.items()})
     for key in frames[0] if frames else {}:
         if key in meta["image_shapes"]:
             pngs = [f[key] for f in frames]
@@ -162,6 +198,10 @@ def _init_worker(config: WorkerConfig, staging: str, parent_pid: int) -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _STATE.update(config=config, staging=Path(staging))
+    if config.video:
+        from hanoi_env.collect.codecs import quiet_encoders
+
+        quiet_encoders()
     threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True).start()
 
 
@@ -196,9 +236,11 @@ def _simulate(spec: EpisodeSpec) -> int:
     first = _ENV is None
     if first:
         _ENV = make_collection_env(config.n_blocks)
-    recorder = EpisodeRecorder(PRESETS[config.preset]["labels"], config.png_level)
+    recorder = EpisodeRecorder(PRESETS[config.preset]["labels"], config.png_level,
+                               config.vcodec if config.video else None)
     outcome = run_attempts(_ENV, spec, recorder, config.preset, config.prompt, config.max_attempts,
                            config.render_unrecorded)
+    videos = recorder.encode_videos(_STATE["staging"]) if outcome.ok and recorder.vcodec else {}
     if first:
         # After the first render, so it runs before MuJoCo's own EGL teardown (atexit is
         # last-in first-out): the GL context is freed while EGL is still up.
@@ -207,7 +249,7 @@ def _simulate(spec: EpisodeSpec) -> int:
         atexit.register(_close_env)
     frames = recorder.frames if outcome.ok else []
     _write_staged(_STATE["staging"] / _staged_name(spec.index), config.header(spec), outcome, frames,
-                  recorder.image_shapes)
+                  recorder.image_shapes, videos)
     claim.unlink()
     return spec.index
 
@@ -237,18 +279,26 @@ def _index_of(path: Path) -> int | None:
     return int(name[8:14])
 
 
-def _feed(writer, columns: dict[str, np.ndarray], meta: dict) -> None:
+def _feed(writer, columns: dict[str, np.ndarray], meta: dict) -> dict[str, EpisodeVideo]:
     """Hand a staged episode's rows to the writer, as the serial collection does (its
-    frames already PNG-encoded: :class:`EncodedImage`)."""
+    frames already PNG-encoded: :class:`EncodedImage`, or in the staged MP4s:
+    :class:`FrameInVideo`); returns the MP4s for the writer's ``save_episode``."""
     level = meta["config"]["png_level"]
     shapes = {key: tuple(shape) for key, shape in meta["image_shapes"].items()}
-    pngs = {key: (columns.pop(f"png:{key}"), columns.pop(f"png-offsets:{key}")) for key in shapes}
+    videos = {key: EpisodeVideo(columns.pop(f"mp4:{key}").tobytes(),
+                                {name: columns.pop(f"stats:{key}:{name}") for name in names})
+              for key, names in meta.get("videos", {}).items()}
+    pngs = {key: (columns.pop(f"png:{key}"), columns.pop(f"png-offsets:{key}")) for key in shapes
+            if key not in videos}
     for i, task in enumerate(meta["tasks"]):
         frame = {k: v[i] for k, v in columns.items()}
         for key, (data, offsets) in pngs.items():
             frame[key] = EncodedImage.of(data[offsets[i]:offsets[i + 1]].tobytes(), level, shapes[key])
+        for key in videos:
+            frame[key] = FrameInVideo.of(shapes[key])
         frame["task"] = task
         writer.add_built_frame(frame)
+    return videos
 
 
 def parallel_outcomes(out: Path, specs: list[EpisodeSpec], writer, config: WorkerConfig,
@@ -317,5 +367,5 @@ def _load(writer, path: Path) -> EpisodeOutcome:
     meta, columns = staged
     outcome = _outcome(meta)
     if outcome.ok:
-        _feed(writer, columns, meta)
+        outcome.videos = _feed(writer, columns, meta)
     return outcome

@@ -92,7 +92,7 @@ class CollectionSummary:
 
 
 def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str | None, video: bool,
-              png_level: int | None) -> dict:
+              png_level: int | None, vcodec: str | None = None) -> dict:
     from hanoi_env import __version__
     from hanoi_env.task import BLOCKS
 
@@ -100,6 +100,8 @@ def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str 
             "episodes": episodes, "seed": seed, "n_blocks": n_blocks, "prompt": prompt, "video": video,
             # the zlib level of the PNG frames of image features (None with video features)
             "png_level": png_level,
+            # LeRobot's encoder of the video features (None with PNG frames)
+            "vcodec": vcodec,
             # the block catalogue (the same entries as an episode's reset info), for readers
             # that must not import hanoi-env (perception training in nsm-agent)
             "blocks": [{"id": b.id, "name": b.name, "colour": b.colour, "half_size": b.half_size}
@@ -175,6 +177,34 @@ def _png_level(out: Path, video: bool, png_level: int | None, resume: bool) -> i
         if started is not None:
             return int(started)
     return DEFAULT_PNG_LEVEL if png_level is None else png_level
+
+
+def _vcodec(out: Path, video: bool, vcodec: str | None, resume: bool) -> str | None:
+    """The encoder of the collection's video features (None with PNG frames).
+
+    A resumed collection keeps the codec it was started with (LeRobot's AV1 for one whose
+    manifest names none: written before the codec was a setting); asking for another is
+    a :class:`CollectionError` (one dataset's episodes are one codec)."""
+    from hanoi_env.collect.writer import DEFAULT_VCODEC, LEROBOT_VCODEC, check_vcodec
+
+    if vcodec is not None:
+        try:
+            check_vcodec(vcodec)
+        except ValueError as e:
+            raise CollectionError(str(e)) from None
+    if not video:
+        if vcodec is not None:
+            raise CollectionError("vcodec applies to video features; this collection stores PNG frames "
+                                  "(pass --video to store video)")
+        return None
+    old = read_manifest(out) if resume else None
+    if old is not None and old.get("video"):
+        started = old.get("vcodec") or LEROBOT_VCODEC
+        if vcodec not in (None, started):
+            raise CollectionError(f"--resume with vcodec {vcodec}, but {out / MANIFEST} was started with "
+                                  f"{started}; resume without --vcodec, or collect again")
+        return str(started)
+    return DEFAULT_VCODEC if vcodec is None else vcodec
 
 
 def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> list[dict]:
@@ -341,6 +371,8 @@ class EpisodeOutcome:
     ok: bool
     record: dict
     failures: list[dict]
+    # a parallel video collection's MP4 per camera (hanoi_env.collect.writer.EpisodeVideo)
+    videos: dict = field(default_factory=dict)
 
 
 def run_attempts(env, spec: EpisodeSpec, writer, preset: str, prompt: str | None,
@@ -418,6 +450,7 @@ def collect(
     workers: int = 1,
     png_level: int | None = None,
     speedups: Speedups | None = None,
+    vcodec: str | None = None,
 ) -> CollectionSummary:
     """Collect a preset into ``out`` (see the module docstring).
 
@@ -427,7 +460,9 @@ def collect(
     ``DEFAULT_PNG_LEVEL``, or the level a resumed collection was started with). The pixels
     are the same at every level; the files' bytes and sizes are not. ``speedups``
     (:class:`~hanoi_env.collect.writer.Speedups`, all on by default) change how fast the
-    same dataset is written, never what it holds.
+    same dataset is written, never what it holds. ``vcodec``: LeRobot's encoder of video
+    features (default ``DEFAULT_VCODEC``, or the codec a resumed collection was started
+    with).
     """
     from tqdm import tqdm
 
@@ -445,7 +480,8 @@ def collect(
     out = Path(out)
     _check_out_dir(out)
     png_level = _png_level(out, video, png_level, resume)
-    manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video, png_level)
+    vcodec = _vcodec(out, video, vcodec, resume)
+    manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video, png_level, vcodec)
     records = _prepare_dir(out, manifest, resume, overwrite)
     repo_id = f"hanoi-env/{preset}"
     writer_exists = resume and episodes_on_disk(out) > 0
@@ -455,7 +491,8 @@ def collect(
         shutil.rmtree(out)
         records = []
     writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists,
-                           labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups)
+                           labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups,
+                           **({"vcodec": vcodec} if vcodec else {}))
     # Records written after the last episode the dataset really holds are dropped (a kill
     # between the record and the dataset's own files).
     records = records[: writer.num_episodes]
@@ -495,7 +532,7 @@ def collect(
         from hanoi_env.collect.parallel import WorkerConfig, parallel_outcomes
 
         config = WorkerConfig(preset, n_blocks, prompt, max_attempts, seed, video, writer.png_level,
-                              not speedups.skip_unrecorded_renders)
+                              not speedups.skip_unrecorded_renders, vcodec)
         outcomes = parallel_outcomes(out, todo, writer, config, workers)
     try:
         for outcome in outcomes:
@@ -527,7 +564,7 @@ def _save_outcome(out: Path, writer, outcome: EpisodeOutcome, nodes: NodeTransit
         with open(out / EPISODES, "a") as f:
             f.write(json.dumps(rec) + "\n")
 
-    writer.save_episode(then=record)
+    writer.save_episode(then=record, videos=outcome.videos)
     if nodes is not None:
         nodes.add_demonstration(
             rec["dataset_episode"], Configuration.from_mapping(spec.initial),

@@ -41,7 +41,9 @@ dynamics; they are not to be mixed with version 2 (``--resume`` refuses; see
 Image features are PNG files at zlib level ``png_level`` (default ``DEFAULT_PNG_LEVEL``, 1;
 LeRobot's ``add_frame`` writes 6): lossless at every level, so the pixels are the same and
 only the files' bytes and sizes differ. Episode statistics of camera frames come from
-:mod:`hanoi_env.collect.frame_stats` (LeRobot's values, bit for bit, faster).
+:mod:`hanoi_env.collect.frame_stats` (LeRobot's values, bit for bit, faster). Video
+features are encoded by LeRobot with ``vcodec`` (default ``DEFAULT_VCODEC``, LeRobot's own
+AV1), or arrive as MP4s a parallel worker encoded the same way (:mod:`hanoi_env.collect.video`).
 
 Crash safety: after every episode the writers are closed (``finalize``) and the dataset
 is reopened for appending, the way ``lerobot-record --resume`` does it (from the metadata
@@ -59,22 +61,26 @@ temporary cache and keeps only the latest copy.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import os
 import shutil
 import tempfile
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from unittest import mock
 
 import numpy as np
 
+from hanoi_env.collect.codecs import DEFAULT_VCODEC, LEROBOT_VCODEC, check_vcodec, quiet_encoders
 from hanoi_env.collect.speedups import Speedups
 from hanoi_env.scene import CONTROL_FREQ
 
-__all__ = ["DEFAULT_PNG_LEVEL", "IMAGE_KEYS", "LEROBOT_PNG_LEVEL", "DatasetWriter", "EncodedImage", "Speedups",
-           "build_frame", "check_png_level", "dataset_features", "encode_png", "png_compress_level"]
+__all__ = ["DEFAULT_PNG_LEVEL", "DEFAULT_VCODEC", "IMAGE_KEYS", "LEROBOT_PNG_LEVEL", "LEROBOT_VCODEC", "DatasetWriter",
+           "EncodedImage", "EpisodeVideo", "FrameInVideo", "Speedups", "build_frame", "check_png_level", "check_vcodec", "dataset_features", "encode_png",
+           "png_compress_level"]
 
 MAX_BLOCKS = 5
 ROBOT_TYPE = "panda"
@@ -180,6 +186,24 @@ class EncodedImage(np.ndarray):
         return image
 
 
+class FrameInVideo(np.ndarray):
+    """A video feature's frame that is already in an MP4 the episode's worker encoded
+    (:mod:`hanoi_env.collect.video`): the frame's shape for LeRobot's checks, no pixels,
+    and no temporary PNG file; the MP4 and its statistics come with ``save_episode``."""
+
+    @classmethod
+    def of(cls, shape: tuple[int, ...]) -> FrameInVideo:
+        return np.broadcast_to(np.zeros((), np.uint8), shape).view(cls)
+
+
+@dataclass(frozen=True)
+class EpisodeVideo:
+    """One camera's MP4 of the episode being saved, and its entry in the episode statistics."""
+
+    mp4: bytes
+    stats: dict[str, np.ndarray]
+
+
 CHECKPOINT = ".hanoi_checkpoint"
 CHECKPOINTED = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")  # what LeRobot rewrites in a save
 EPISODE_DIRS = ("data", "meta/episodes", "videos")  # where a save adds files
@@ -269,7 +293,8 @@ class DatasetWriter:
     """Creates or reopens a LeRobot dataset and appends whole episodes."""
 
     def __init__(self, root: Path, repo_id: str, image_size: int = 256, video: bool = True, resume: bool = False,
-                 labels: bool = False, png_level: int | None = None, speedups: Speedups | None = None):
+                 labels: bool = False, png_level: int | None = None, speedups: Speedups | None = None,
+                 vcodec: str = LEROBOT_VCODEC):
         try:
             from lerobot.datasets.lerobot_dataset import LeRobotDataset
         except ImportError as e:
@@ -284,6 +309,9 @@ class DatasetWriter:
         self.video = video
         self.labels = labels
         self.png_level = png_compress_level(video, png_level)
+        self.vcodec = check_vcodec(vcodec)  # LeRobot's encoder for video features, on every (re)open
+        if video:
+            quiet_encoders()
         self.speedups = Speedups() if speedups is None else speedups
         self._hf_cache = Path(tempfile.mkdtemp(prefix="hanoi-collect-hf-cache-"))
         self._generation = 0
@@ -300,6 +328,7 @@ class DatasetWriter:
                 robot_type=ROBOT_TYPE,
                 use_videos=video,
                 image_writer_threads=0,
+                vcodec=self.vcodec,
             )
         self._accept_encoded_images()
 
@@ -323,16 +352,19 @@ class DatasetWriter:
         if self.dataset.episode_buffer is not None and self.dataset.episode_buffer["size"] > 0:
             self.dataset.clear_episode_buffer()
 
-    def save_episode(self, then: Callable[[], None] | None = None) -> None:
+    def save_episode(self, then: Callable[[], None] | None = None,
+                     videos: Mapping[str, EpisodeVideo] | None = None) -> None:
         """Write the buffered episode, close the files, reopen for the next one.
 
         ``then`` runs once the episode is saved, before its checkpoint is dropped (the
         collection's own record of the episode): a kill before the checkpoint is gone rolls
-        the save back on ``--resume``. The files are the same bytes for the same episodes
-        written to the same path, in any process (:meth:`_reproducible_save`).
+        the save back on ``--resume``. ``videos``: every video feature's MP4, encoded where
+        the frames were made (the buffered frames are then :class:`FrameInVideo`). The files
+        are the same bytes for the same episodes written to the same path, in any process
+        (:meth:`_reproducible_save`).
         """
         take_checkpoint(self.root)
-        self._reproducible_save()
+        self._reproducible_save(videos or {})
         self.dataset.finalize()
         if then is not None:
             then()
@@ -353,11 +385,11 @@ class DatasetWriter:
         lazy loading after a save). Writing needs only the metadata: the next episode goes
         to a new data file either way, as after a full reopen."""
         if not self.speedups.light_reopen:
-            return self._cls(self.repo_id, root=self.root)
+            return self._cls(self.repo_id, root=self.root, vcodec=self.vcodec)
         # LeRobot 0.4.4 (pinned) has no option for either step: they are replaced for the call
         with mock.patch.multiple(self._cls, load_hf_dataset=lambda _self: None,
                                  _check_cached_episodes_sufficient=lambda _self: True):
-            dataset = self._cls(self.repo_id, root=self.root)
+            dataset = self._cls(self.repo_id, root=self.root, vcodec=self.vcodec)
         dataset._lazy_loading = True
         return dataset
 
@@ -371,6 +403,10 @@ class DatasetWriter:
         def save_image(image, fpath, compress_level: int = 1) -> None:
             if not video:
                 compress_level = level
+            if isinstance(image, FrameInVideo):
+                if not video:
+                    raise ValueError(f"{fpath}: a frame of a worker's video, but this collection stores PNG frames")
+                return  # its episode's MP4 comes with save_episode
             if not isinstance(image, EncodedImage):
                 save(image, fpath, compress_level)
             elif image.compress_level != compress_level:
@@ -381,7 +417,7 @@ class DatasetWriter:
 
         self.dataset._save_image = save_image
 
-    def _reproducible_save(self) -> None:
+    def _reproducible_save(self, videos: Mapping[str, EpisodeVideo]) -> None:
         """``save_episode`` without what would differ from process to process.
 
         LeRobot orders new task indices, an episode's ``tasks`` and ``meta/stats.json`` by
@@ -399,7 +435,9 @@ class DatasetWriter:
         known = set() if meta.tasks is None else set(meta.tasks.index)
         if any(t not in known for t in tasks):
             meta.save_episode_tasks([t for t in tasks if t not in known])
-        if self.speedups.exact_image_stats:
+        if videos:
+            self._save_with_videos(videos)
+        elif self.speedups.exact_image_stats:
             import lerobot.datasets.lerobot_dataset as lds
 
             from hanoi_env.collect import frame_stats
@@ -415,6 +453,34 @@ class DatasetWriter:
         order = [k for k in self.dataset.features if k in stats] + sorted(set(stats) - set(self.dataset.features))
         meta.stats = {k: stats[k] for k in order}
         write_stats(meta.stats, self.root)
+
+    def _save_with_videos(self, videos: Mapping[str, EpisodeVideo]) -> None:
+        """LeRobot's ``save_episode`` with each video feature's MP4 and statistics given:
+        its encoding step (``_encode_temporary_episode_video``) places the given file where
+        it would have encoded one, and its statistics take the given entries (LeRobot 0.4.4
+        has no option for either)."""
+        import lerobot.datasets.lerobot_dataset as lds
+        from lerobot.datasets.utils import DEFAULT_IMAGE_PATH
+
+        from hanoi_env.collect import frame_stats
+
+        missing = sorted(set(self.dataset.meta.video_keys) - set(videos))
+        if missing or not self.video:
+            raise ValueError(f"save_episode(videos=...) needs an MP4 of every video feature; missing {missing}")
+        root = self.root
+
+        def place(video_key: str, episode_index: int) -> Path:  # what _encode_video_worker returns
+            path = Path(tempfile.mkdtemp(dir=root)) / f"{video_key}_{episode_index:03d}.mp4"
+            path.write_bytes(videos[video_key].mp4)
+            frames = root / DEFAULT_IMAGE_PATH.format(image_key=video_key, episode_index=episode_index, frame_index=0)
+            shutil.rmtree(frames.parent, ignore_errors=True)  # as LeRobot removes the encoded PNGs' folder
+            return path
+
+        given = {key: video.stats for key, video in videos.items()}
+        with mock.patch.object(lds, "compute_episode_stats",
+                               functools.partial(frame_stats.compute_episode_stats, given=given)), \
+                mock.patch.object(self.dataset, "_encode_temporary_episode_video", place):
+            self.dataset.save_episode(parallel_encoding=False)
 
     def _use_cache(self, generation: int) -> None:
         import datasets
