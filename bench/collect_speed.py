@@ -17,11 +17,15 @@ level 6, or AV1 video (``libsvtav1``) for a video preset, LeRobot's episode stat
 rendered; one process) and ``now`` (``hanoi-env collect``'s defaults: PNG level 1 or h264 video,
 :class:`~hanoi_env.collect.speedups.Speedups` on) with ``--workers 1`` and ``N``;
 frames/s from each collection's own clock, and whether the ``now`` datasets are
-byte-identical (written to the same path, one after the other). The load average before
-and after is printed: on a shared machine the figures are measured under contention.
+byte-identical (written to the same path, one after the other). With ``--baseline-tree
+DIR`` (a checkout of an earlier commit: ``git worktree add DIR REV``) the ``before`` runs
+are that code's own serial collection, in a child process, instead of today's code
+configured as it was. The load average before and after is printed: on a shared machine the
+figures are measured under contention.
 
     python bench/collect_speed.py --preset nsm-100 --episodes 4 --workers 2 --repeats 2 --write
     python bench/collect_speed.py --preset vla-300 --episodes 2 --workers 2 --repeats 2 --write
+    python bench/collect_speed.py --preset vla-300 --episodes 2 --no-profile --baseline-tree /tmp/old
 """
 
 from __future__ import annotations
@@ -30,15 +34,19 @@ import argparse
 import datetime as dt
 import functools
 import hashlib
+import json
 import os
 import platform
 import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections import Counter, defaultdict
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 
 from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when run as a script
 
@@ -204,16 +212,44 @@ def cpu_seconds() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
-def throughput(preset: str, episodes: int, runs: list[tuple[str, int]]) -> tuple[list[tuple], bool]:
+# a serial collection by another checkout's hanoi-env (--baseline-tree), in a child process
+BASELINE_SCRIPT = """
+import json, sys
+from hanoi_env.collect.runner import collect
+s = collect(sys.argv[1], sys.argv[2], int(sys.argv[3]), seed=0, overwrite=True, progress=False)
+print(json.dumps({"saved": s.saved, "frames": s.frames, "seconds": s.seconds, "module": collect.__module__}))
+"""
+
+
+def baseline_collect(tree: Path, out: Path, preset: str, episodes: int) -> SimpleNamespace:
+    """A serial collection by the hanoi-env of the checkout at ``tree`` (its own defaults)."""
+    src = tree / "packages" / "hanoi-env" / "src"
+    if not (src / "hanoi_env").is_dir():
+        raise SystemExit(f"--baseline-tree {tree}: no packages/hanoi-env/src/hanoi_env there")
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    r = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(out), preset, str(episodes)], env=env,
+                       capture_output=True, text=True, check=False)
+    if r.returncode != 0:
+        raise SystemExit(f"the baseline collection failed: {r.stderr[-2000:]}")
+    return SimpleNamespace(**json.loads(r.stdout.strip().splitlines()[-1]))
+
+
+def throughput(preset: str, episodes: int, runs: list[tuple[str, int]],
+               baseline_tree: Path | None = None) -> tuple[list[tuple], bool]:
     """(config, workers, episodes, frames, seconds, CPU seconds) per collection, in ``runs``'
-    order, and whether all ``now`` collections are byte-identical."""
+    order, and whether all ``now`` collections are byte-identical. With ``baseline_tree``,
+    ``before`` runs that checkout's code with its defaults instead of today's code configured
+    as it was."""
     rows, hashes = [], set()
     out = Path(tempfile.mkdtemp(prefix="collect-speed-")) / "ds"
     try:
         for name, n in runs:
             cpu = cpu_seconds()
-            s = collect(out, preset, episodes, seed=0, workers=n, overwrite=True, progress=False,
-                        **config(name, preset))
+            if name == "before" and baseline_tree is not None:
+                s = baseline_collect(baseline_tree, out, preset, episodes)
+            else:
+                s = collect(out, preset, episodes, seed=0, workers=n, overwrite=True, progress=False,
+                            **config(name, preset))
             rows.append((name, n, s.saved, s.frames, s.seconds, cpu_seconds() - cpu))
             if name == "now":
                 hashes.add(tree_hash(out))
@@ -239,28 +275,20 @@ def _timed(label: str, fn: Callable[[], object]) -> object:
     return result
 
 
-def report(args: argparse.Namespace, prof, prof_n, speed, loads: tuple[str, str]) -> str:
-    """The Markdown section (both tables)."""
+def _command(args: argparse.Namespace) -> str:
+    extra = (f" --baseline-tree {args.baseline_tree}" if args.baseline_tree else "") + \
+        (" --no-profile" if args.no_profile else "")
+    return (f"python bench/collect_speed.py --preset {args.preset} --episodes {args.episodes} "
+            f"--workers {args.workers} --repeats {args.repeats}{extra} --write")
+
+
+def _profile_lines(args: argparse.Namespace, prof, prof_n) -> list[str]:
     rows, wall, frames = prof
     rows_n, wall_n, _ = prof_n
-    (runs, identical) = speed
-    fps: dict[tuple[str, int], list[float]] = {}
-    for name, n, _, f, sec, _ in runs:
-        fps.setdefault((name, n), []).append(f / sec)
-    base_fps = statistics.median(fps[("before", 1)])
-    is_video = PRESETS[args.preset].get("video", True)
     lines = [
-        f"### Collection: where a frame's time goes, before and after ({dt.date.today().isoformat()})",
-        "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores (a VM), no GPU, Mesa EGL software rendering. "
-        f"Command: `python bench/collect_speed.py --preset {args.preset} --episodes {args.episodes} "
-        f"--workers {args.workers} --repeats {args.repeats} --write` (the preset's first {args.episodes} episodes, seed 0, "
-        f"{video_words(args.preset)}). "
-        f"Load average (1 min) {loads[0]} before and {loads[1]} after.",
-        "",
         f"Profile of `now` ({frames} recorded frames, timers on): the serial collection ({wall:.1f} s, "
         f"{frames / wall:.1f} frames/s), and the writer process of a --workers {args.workers} collection "
-        f"({wall_n:.1f} s; its workers simulate, render and PNG-encode elsewhere):",
+        f"({wall_n:.1f} s; its workers simulate, render and encode elsewhere):",
         "",
         "| phase | calls | serial: seconds | ms per recorded frame | share of wall time "
         f"| --workers {args.workers}, writer: seconds | ms per recorded frame |",
@@ -269,11 +297,32 @@ def report(args: argparse.Namespace, prof, prof_n, speed, loads: tuple[str, str]
     for (label, seconds, calls), (_, seconds_n, _) in zip(rows, rows_n, strict=True):
         lines.append(f"| {label} | {calls or ''} | {seconds:.1f} | {1000 * seconds / frames:.1f} | "
                      f"{100 * seconds / wall:.0f} % | {seconds_n:.1f} | {1000 * seconds_n / frames:.1f} |")
-    lines += [
+    return [*lines, ""]
+
+
+def report(args: argparse.Namespace, prof, prof_n, speed, loads: tuple[str, str]) -> str:
+    """The Markdown section (the profile, if run, and the before/now table)."""
+    (runs, identical) = speed
+    fps: dict[tuple[str, int], list[float]] = {}
+    for name, n, _, f, sec, _ in runs:
+        fps.setdefault((name, n), []).append(f / sec)
+    base_fps = statistics.median(fps[("before", 1)])
+    is_video = PRESETS[args.preset].get("video", True)
+    if args.baseline_tree is not None:
+        before = f"the hanoi-env of the checkout {args.baseline_tree}, with its own defaults"
+    else:
+        before = (f"{'AV1 video' if is_video else 'PNG level 6'}, LeRobot's statistics, full reopens, every step "
+                  "rendered")
+    lines = [
+        f"### Collection: where a frame's time goes, before and after ({dt.date.today().isoformat()})",
         "",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores (a VM), no GPU, Mesa EGL software rendering. "
+        f"Command: `{_command(args)}` (the preset's first {args.episodes} episodes, seed 0, "
+        f"{video_words(args.preset)}). Load average (1 min) {loads[0]} before and {loads[1]} after.",
+        "",
+        *(_profile_lines(args, prof, prof_n) if prof is not None else []),
         f"The same episodes collected {args.repeats} times per configuration, alternating, in this run "
-        f"(`before`: {'AV1 video' if is_video else 'PNG level 6'}, LeRobot's statistics, full reopens, every step "
-        "rendered; `now`: the defaults; "
+        f"(`before`: {before}; `now`: the defaults; "
         f"the `now` datasets {'byte-identical' if identical else 'NOT byte-identical'}); speed-up against the "
         "median of the `before` runs:",
         "",
@@ -297,13 +346,20 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--workers", type=int, default=2, help="the parallel collection's workers")
     p.add_argument("--repeats", type=int, default=2, help="collections per configuration, alternating")
+    p.add_argument("--baseline-tree", type=Path, default=None,
+                   help="a checkout of an earlier commit (git worktree add DIR REV): `before` runs its "
+                        "hanoi-env, serially, with its defaults")
+    p.add_argument("--no-profile", action="store_true", help="only the before/now collections")
     p.add_argument("--write", action="store_true", help="append the section to docs/BENCHMARKS.md")
     args = p.parse_args()
     load_before = f"{os.getloadavg()[0]:.1f}"
-    prof = _timed("profile, serial", lambda: profile(args.preset, args.episodes))
-    prof_n = _timed("profile, parallel", lambda: profile(args.preset, args.episodes, args.workers))
+    if args.no_profile:
+        prof = prof_n = None
+    else:
+        prof = _timed("profile, serial", lambda: profile(args.preset, args.episodes))
+        prof_n = _timed("profile, parallel", lambda: profile(args.preset, args.episodes, args.workers))
     order = [("before", 1), ("now", 1), ("now", args.workers)] * args.repeats
-    speed = _timed("throughput", lambda: throughput(args.preset, args.episodes, order))
+    speed = _timed("throughput", lambda: throughput(args.preset, args.episodes, order, args.baseline_tree))
     text = report(args, prof, prof_n, speed, (load_before, f"{os.getloadavg()[0]:.1f}"))
     print(text)
     if args.write:
