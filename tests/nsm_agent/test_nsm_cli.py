@@ -49,11 +49,11 @@ def test_planners_lists_what_is_installed(capsys: pytest.CaptureFixture[str]) ->
         (["ground", "--model", "{tmp}", "--state", "{bad}"], "is not a learned-domain directory"),
     ],
 )
-def test_errors_are_one_line_with_exit_code_1(tmp_path: Path, args: list[str], message: str, capsys) -> None:
+def test_bad_input_is_one_line_with_exit_code_2(tmp_path: Path, args: list[str], message: str, capsys) -> None:
     bad = tmp_path / "bad.txt"
     bad.write_text("{{ not json (nor pddl")
     argv = [a.format(bad=bad, tmp=tmp_path) for a in args]
-    assert main(argv) == 1
+    assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("nsm-agent: error:") and message in err
 

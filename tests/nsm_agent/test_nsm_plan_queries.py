@@ -62,8 +62,8 @@ def test_a_pddl_plan_per_query(tmp_path, capsys):
 
 
 def test_not_a_query_folder(tmp_path, capsys):
-    assert main(["plan-queries", "--queries", str(tmp_path), "--out", str(tmp_path / "x.jsonl")]) == 1
+    assert main(["plan-queries", "--queries", str(tmp_path), "--out", str(tmp_path / "x.jsonl")]) == 2
     assert "manifest.json: no such file" in capsys.readouterr().err
     (tmp_path / "manifest.json").write_text('{"format": "other"}')
-    assert main(["plan-queries", "--queries", str(tmp_path), "--out", str(tmp_path / "x.jsonl")]) == 1
+    assert main(["plan-queries", "--queries", str(tmp_path), "--out", str(tmp_path / "x.jsonl")]) == 2
     assert "not a hanoi-plan-queries version 1 manifest" in capsys.readouterr().err

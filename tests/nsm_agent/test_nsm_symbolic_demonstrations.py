@@ -81,10 +81,10 @@ def test_learn_from_demonstrations_records_held_out_verdicts(tmp_path: Path) -> 
 
 def test_command_line_checks_its_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = str(tmp_path / "m")
-    assert main(["learn-domain", "--graph", str(REAL), "--out", out, "--demonstrations", "5"]) == 1
+    assert main(["learn-domain", "--graph", str(REAL), "--out", out, "--demonstrations", "5"]) == 2
     assert "--demonstrations K needs --learn-from demonstrations" in capsys.readouterr().err
     args = ["learn-domain", "--graph", str(REAL), "--out", out, "--learn-from", "demonstrations", "--demonstrations", "99"]
-    assert main(args) == 1
+    assert main(args) == 2
     assert "demonstrations must be 1..50" in capsys.readouterr().err
 
 
@@ -137,5 +137,5 @@ def test_biases_are_checked(demos, tmp_path: Path, capsys: pytest.CaptureFixture
         learn_schema(graph, LearnerConfig(threads=1), geometric=True)
     with pytest.raises(ValueError, match=r"unknown biases \['bogus'\]; choose from \['geometric', 'specific'\]"):
         learn_domain(REAL, None, source="demonstrations", biases=("bogus",))
-    assert main(["learn-domain", "--graph", str(REAL), "--out", str(tmp_path), "--bias", "geometric"]) == 1
+    assert main(["learn-domain", "--graph", str(REAL), "--out", str(tmp_path), "--bias", "geometric"]) == 2
     assert "--bias needs --learn-from demonstrations" in capsys.readouterr().err

@@ -89,7 +89,7 @@ def test_without_hanoi_env_or_a_file_the_error_says_what_to_do(
     with pytest.raises(HeldOutError, match=r"--verify-graphs FILE .* install hanoi-env"):
         held_out.collect(4)
     code = main(["learn-domain", "--graph", str(nsm_file), "--out", str(tmp_path / "m"), "--verify-up-to", "4"])
-    assert code == 1
+    assert code == 2
     err = capsys.readouterr().err
     assert err.startswith("nsm-agent: error: a complete 4-block graph is not in the learning file")
     with pytest.raises(HeldOutError, match="1 to 5 blocks"):

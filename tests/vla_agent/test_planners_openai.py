@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import pytest
 from planner_fixtures import (
@@ -215,3 +216,18 @@ def test_retry_errors_replaces_rows_even_when_every_row_is_an_error(tmp_path):
         assert plan(server, queries, tmp_path / "plans.jsonl", "--retry-errors") == 0
     r = rows(tmp_path / "plans.jsonl")
     assert len(r) == 2 and all(x["error"] is None for x in r)  # replaced, not appended after the errors
+
+
+@pytest.mark.parametrize("out", ["{file}/plans.jsonl", "{dir}"])
+def test_a_bad_out_is_a_one_line_error_before_any_request(tmp_path, capsys, out):
+    queries = write_query_set(tmp_path / "q", n=1)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("keep")
+    (tmp_path / "a_dir").mkdir()
+    path = Path(out.format(file=a_file, dir=tmp_path / "a_dir"))
+    with ChatServer(ok) as server:
+        assert plan(server, queries, path) == 2
+        assert server.requests == []
+    err = capsys.readouterr().err
+    assert ("is a file, not a folder" in err or "is a folder; give a file name" in err) and "Errno" not in err
+    assert a_file.read_text() == "keep"

@@ -10,7 +10,10 @@
     nsm-agent run [--model MODEL_DIR] [--setting hanoi3] [--episodes N]   (needs hanoi-env)
     nsm-agent plan-queries --queries DIR --out plans.jsonl [--model MODEL_DIR]   (Table III's NSM column)
 
-Errors are reported on one line (``nsm-agent: error: ...``) with exit code 1.
+Errors are reported on one line (``nsm-agent: error: ...``): exit code 2 for bad input (an
+option, a file that is not what it claims, an output path that cannot be written: checked
+before any work starts), 1 when the work itself fails (no domain within the search limits,
+no plan, a training or run that fails).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from nsm_agent.outputs import check_output_dir, check_output_file
 from nsm_agent.symbolic import held_out
 from nsm_agent.symbolic.graph import GraphFormatError
 from nsm_agent.symbolic.grounding import GroundingError
@@ -32,17 +36,26 @@ from nsm_agent.symbolic.learner.verify import VerificationError
 from nsm_agent.symbolic.pddl_io import PDDLError
 from nsm_agent.symbolic.planners import PLANNERS, PlannerError, installed_planners, plan
 
-ERRORS = (GraphFormatError, NoModelError, VerificationError, PDDLError, PlannerError, GroundingError, FileNotFoundError,
-          held_out.HeldOutError)
+# bad input: exit code 2 (ValueError covers the model's and the output paths' errors too)
+INPUT_ERRORS = (GraphFormatError, PDDLError, GroundingError, FileNotFoundError, held_out.HeldOutError, ValueError)
+# the work failed: exit code 1
+FAILURES = (NoModelError, VerificationError, PlannerError)
+# the output path each command writes, and whether it is a folder
+OUTPUTS = {"learn-domain": True, "train": True, "run": True, "ground": False, "plan-queries": False}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit code 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="nsm-agent", description="Neuro-symbolic agent: learn a PDDL domain, ground it, plan.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="nsm-agent", description="Neuro-symbolic agent: learn a PDDL domain, ground it, plan.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     learn = sub.add_parser("learn-domain", help="learn a PDDL domain from a node-transition file")
-    learn.add_argument("--graph", required=True, type=Path, help="node_transitions.json")
-    learn.add_argument("--out", required=True, type=Path, help="output directory")
+    learn.add_argument("--graph", required=True, type=_path, help="node_transitions.json")
+    learn.add_argument("--out", required=True, type=_path, help="output directory")
     learn.add_argument("--time-limit", type=float, default=600.0, help="seconds for the whole search (default 600)")
     learn.add_argument("--attempt-time-limit", type=float, default=120.0, help="seconds per hyperparameter setting")
     learn.add_argument("--optimise-time", type=float, default=10.0, help="seconds to improve the first model")
@@ -62,28 +75,28 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--verify-up-to", type=_positive, default=None, metavar="N",
                        help="also verify on a complete graph of every block count up to N "
                             "(from --verify-graphs, else written by `hanoi-env collect`)")
-    learn.add_argument("--verify-graphs", type=Path, nargs="+", default=(), metavar="FILE",
+    learn.add_argument("--verify-graphs", type=_path, nargs="+", default=(), metavar="FILE",
                        help="node-transition files whose feasible graphs to verify on")
 
     p = sub.add_parser("plan", help="plan with a PDDL domain and problem, and validate the plan")
-    p.add_argument("--domain", required=True, type=Path)
-    p.add_argument("--problem", required=True, type=Path)
+    p.add_argument("--domain", required=True, type=_path)
+    p.add_argument("--problem", required=True, type=_path)
     p.add_argument("--planner", default="auto", choices=["auto", *PLANNERS])
     p.add_argument("--search", default=None, help="planner-specific search (see `nsm-agent planners`)")
     p.add_argument("--timeout", type=float, default=60.0)
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
 
     g = sub.add_parser("ground", help="ground object poses into a PDDL problem with a learned domain")
-    g.add_argument("--model", required=True, type=Path, help="directory written by learn-domain")
-    g.add_argument("--state", required=True, type=Path, help='JSON {"objects": {name: {kind, position, half_size}}}')
-    g.add_argument("--goal", type=Path, help="goal configuration, same format")
-    g.add_argument("--out", type=Path, help="write the problem here (default: stdout)")
+    g.add_argument("--model", required=True, type=_path, help="directory written by learn-domain")
+    g.add_argument("--state", required=True, type=_path, help='JSON {"objects": {name: {kind, position, half_size}}}')
+    g.add_argument("--goal", type=_path, help="goal configuration, same format")
+    g.add_argument("--out", type=_path, help="write the problem here (default: stdout)")
 
     sub.add_parser("planners", help="list the planners installed here and their searches")
 
     t = sub.add_parser("train", help="train a complete NSM model (domain, perception, skills) from an NSM collection")
-    t.add_argument("--dataset", required=True, type=Path, help="a hanoi-env NSM collection directory (preset nsm-50 or nsm-100)")
-    t.add_argument("--out", required=True, type=Path, help="model directory to write")
+    t.add_argument("--dataset", required=True, type=_path, help="a hanoi-env NSM collection directory (preset nsm-50 or nsm-100)")
+    t.add_argument("--out", required=True, type=_path, help="model directory to write")
     mode = t.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true", help="continue an interrupted training in --out")
     mode.add_argument("--overwrite", action="store_true", help="delete --out first")
@@ -96,20 +109,20 @@ def _parser() -> argparse.ArgumentParser:
 
     q = sub.add_parser("plan-queries", help="a PDDL plan per query of a `hanoi-bench plan-queries` folder, "
                                             "for `hanoi-bench plans`")
-    q.add_argument("--queries", required=True, type=Path, help="query folder (its manifest.json)")
-    q.add_argument("--out", required=True, type=Path, help="plans JSONL to write (replaced)")
-    q.add_argument("--model", type=Path, default=None, help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
+    q.add_argument("--queries", required=True, type=_path, help="query folder (its manifest.json)")
+    q.add_argument("--out", required=True, type=_path, help="plans JSONL to write (replaced)")
+    q.add_argument("--model", type=_path, default=None, help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
     q.add_argument("--planner", default="auto", choices=["auto", *PLANNERS])
     q.add_argument("--search", default=None, help="planner-specific search (see `nsm-agent planners`)")
     q.add_argument("--timeout", type=float, default=60.0, help="seconds per plan (default 60)")
     q.add_argument("--name", default="nsm", help="the planner's name in the tables (default nsm)")
 
     r = sub.add_parser("run", help="quick check: run the NSM agent through hanoi-bench (needs hanoi-env)")
-    r.add_argument("--model", type=Path, default=None, help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
+    r.add_argument("--model", type=_path, default=None, help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
     r.add_argument("--setting", default="hanoi3", help="move, hanoi3, hanoi4, hanoi5 or a comma list (default hanoi3)")
     r.add_argument("--episodes", type=_positive, default=3)
     r.add_argument("--seed", type=_non_negative, default=0)
-    r.add_argument("--out", type=Path, default=Path("results/nsm-agent-run"))
+    r.add_argument("--out", type=_path, default=Path("results/nsm-agent-run"))
     r.add_argument("--video", type=_non_negative, default=0, help="record the first K episodes to MP4")
     existing = r.add_mutually_exclusive_group()
     existing.add_argument("--resume", action="store_true", help="continue the results already in --out")
@@ -135,6 +148,13 @@ def _int_at_least(minimum: int):
         return value
 
     return parse
+
+
+def _path(text: str) -> Path:
+    """An argparse ``type``: a non-empty path (``Path("")`` would silently be the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty string")
+    return Path(text)
 
 
 _positive = _int_at_least(1)
@@ -214,15 +234,16 @@ def _plan(args: argparse.Namespace) -> int:
 def _ground(args: argparse.Namespace) -> int:
     learned = LearnedDomain.load(args.model)
     state = _objects(args.state)
-    if args.goal is None:
-        for fact in sorted(learned.ground_state(state)):
-            print("(" + " ".join(fact) + ")")
-        return 0
-    problem = learned.problem_from_poses(state, _objects(args.goal), name=args.state.stem)
-    if args.out:
-        args.out.write_text(problem)
+    if args.goal is None:  # the state's facts, one per line
+        text = "".join("(" + " ".join(fact) + ")\n" for fact in sorted(learned.ground_state(state)))
     else:
-        print(problem, end="")
+        text = learned.problem_from_poses(state, _objects(args.goal), name=args.state.stem)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+        print(f"wrote {args.out}", file=sys.stderr)
+    else:
+        print(text, end="")
     return 0
 
 
@@ -331,18 +352,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     handlers = {"learn-domain": _learn, "plan": _plan, "ground": _ground, "planners": _planners,
                 "train": _train, "run": _run, "plan-queries": _plan_queries}
     try:
+        if args.command in OUTPUTS:
+            check = check_output_dir if OUTPUTS[args.command] else check_output_file
+            if args.out is not None:
+                check(args.out)
         if args.command == "train":
             return _train(args, argv)
         return handlers[args.command](args)
-    except (*ERRORS, ModelError, TrainingError, RunError) as exc:
-        message = str(exc).splitlines()
-        print(f"nsm-agent: error: {message[0] if message else type(exc).__name__}", file=sys.stderr)
-        for line in message[1:]:
-            print(f"  {line}", file=sys.stderr)
-        return 1
-    except ValueError as exc:
-        print(f"nsm-agent: error: {exc}", file=sys.stderr)
-        return 1
+    except (*FAILURES, RunError) as exc:
+        return _report(exc, 1)
+    except (*INPUT_ERRORS, ModelError, TrainingError) as exc:  # TrainingError: the dataset or --out
+        return _report(exc, 2)
+    except OSError as exc:  # a path that went bad while the command ran (disk full, removed)
+        return _report(exc, 1)
+
+
+def _report(exc: BaseException, code: int) -> int:
+    """The error on one line (a learner's multi-line report indented below it); returns ``code``."""
+    message = str(exc).splitlines()
+    print(f"nsm-agent: error: {message[0] if message else type(exc).__name__}", file=sys.stderr)
+    for line in message[1:]:
+        print(f"  {line}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

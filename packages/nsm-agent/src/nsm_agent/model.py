@@ -68,6 +68,14 @@ def read_manifest(directory: Path) -> dict[str, Any]:
     if manifest.get("format") != MODEL_FORMAT or manifest.get("version") != MODEL_VERSION:
         raise ModelError(f"{path}: format {manifest.get('format')!r} version {manifest.get('version')!r}; "
                          f"this nsm-agent {__version__} reads {MODEL_FORMAT!r} version {MODEL_VERSION}: retrain")
+    if not isinstance(manifest, dict):
+        raise ModelError(f"{path}: expected a JSON object, got {type(manifest).__name__}")
+    from nsm_agent.model_files import ModelFileReadError, check_versions
+
+    try:
+        check_versions(manifest.get("versions") or {}, path)
+    except ModelFileReadError as err:
+        raise ModelError(str(err)) from err
     unfinished = [s for s in STAGES if manifest.get("stages", {}).get(s, {}).get("status") != "done"]
     if unfinished:
         raise ModelError(f"{directory}: training did not finish stage(s) {unfinished}; "
@@ -96,12 +104,14 @@ class NSMModel:
         from nsm_agent.symbolic.learned_domain import LearnedDomain
 
         d = resolve_model_dir(model)
+        from nsm_agent.model_files import ModelFileReadError, read_json
+
         manifest = read_manifest(d)
         try:
             domain = LearnedDomain.load(d / "domain")
             perception = BlockPerception.load(d / "perception")
             skills = SkillLibrary.load(d / "skills")
-        except (ModelFileError, SkillFileError, FileNotFoundError) as err:
+            areas = read_json(d / "areas.json", "the scene's areas")
+        except (ModelFileError, SkillFileError, ModelFileReadError, FileNotFoundError) as err:
             raise ModelError(str(err)) from err
-        areas = json.loads((d / "areas.json").read_text())
         return cls(d, manifest, domain, perception, skills, areas)

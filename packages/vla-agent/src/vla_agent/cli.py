@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -251,12 +252,25 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_out_file(path: Path) -> None:
+    """``--out`` is (or can be made) a file this process can write: checked before the model
+    loads. (hanoi-env and nsm-agent check theirs alike; the packages do not import each other.)"""
+    if path.is_dir():
+        raise ValueError(f"--out {path} is a folder; give a file name")
+    existing = next((p for p in path.parents if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        raise ValueError(f"--out {path}: {existing} is a file, not a folder")
+    if existing is not None and not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {path}: {existing} is not writable")
+
+
 def _plan(args: argparse.Namespace) -> int:
     from vla_agent.planners.energy import open_meter
     from vla_agent.planners.errors import BackendConfigError
     from vla_agent.planners.queries import load_queries
     from vla_agent.planners.run import plan_queries
 
+    _check_out_file(args.out)
     queries = load_queries(args.queries)  # every image checked before the model loads
     if args.backend == "openai":
         if args.model_dir is not None:

@@ -37,11 +37,12 @@ def quiet_encoders() -> None:
 
     LeRobot's ``encode_video_frames`` hands FFmpeg's logging back to FFmpeg's own printer,
     which prints x264's settings and statistics (about 15 lines per video) at FFmpeg's
-    default level; SVT-AV1 prints its configuration through its own logger. A 300-episode
-    collection would print about 9,000 such lines. Warnings and errors still print: FFmpeg's
-    level is set to warning (process-wide) and ``SVT_LOG`` to 2 (warnings) unless already set.
+    default level; SVT-AV1 prints its configuration through its own logger, and a warning per
+    video that LeRobot's preset 12 is its 10. A 300-episode collection would print about
+    9,000 such lines. FFmpeg's level is set to warning (process-wide) and ``SVT_LOG`` to 1
+    (SVT's errors only) unless already set.
     """
     import av.logging
 
     av.logging.set_libav_level(av.logging.WARNING)
-    os.environ.setdefault("SVT_LOG", "2")
+    os.environ.setdefault("SVT_LOG", "1")

@@ -186,8 +186,10 @@ class BlockPerception:
         missing = [f for f in (MODEL_FILE, META_FILE) if not (d / f).exists()]
         if missing:
             raise ModelFileError(f"{d}: missing perception file(s) {missing}; train it with nsm-agent")
-        meta = json.loads((d / META_FILE).read_text())
-        if meta.get("format") != "nsm-perception" or meta.get("version") != 1:
+        from nsm_agent.model_files import read_json, read_model_file
+
+        meta = read_json(d / META_FILE, "the perception's description")
+        if not isinstance(meta, dict) or meta.get("format") != "nsm-perception" or meta.get("version") != 1:
             raise ModelFileError(f"{d / META_FILE}: not an nsm-perception version 1 file")
         if meta.get("sklearn") != sklearn.__version__:
             raise ModelFileError(
@@ -198,4 +200,8 @@ class BlockPerception:
             raise ModelFileError(f"{d}: trained on other features than this nsm-agent computes; retrain it")
         if not meta.get("prior"):
             raise ModelFileError(f"{d / META_FILE}: no geometric prior; retrain it")
-        return cls(joblib.load(d / MODEL_FILE), meta.get("summary", {}), GeometricPrior.from_json(meta["prior"]))
+        regressors = read_model_file(d / MODEL_FILE, joblib.load, "the perception's regressors (joblib)")
+        if not isinstance(regressors, list) or len(regressors) != 3:
+            raise ModelFileError(f"{d / MODEL_FILE}: expected 3 regressors (x, y, z), got {type(regressors).__name__}")
+        prior = read_model_file(d / META_FILE, lambda _: GeometricPrior.from_json(meta["prior"]), "a geometric prior")
+        return cls(regressors, meta.get("summary", {}), prior)

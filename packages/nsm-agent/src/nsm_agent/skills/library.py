@@ -98,8 +98,10 @@ class SkillLibrary:
         missing = [f for f in needed if not (d / f).is_file()]
         if missing:
             raise SkillFileError(f"{d}: missing skill file(s) {missing}; train them with `nsm-agent train`")
-        meta = json.loads((d / META).read_text())
-        if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+        from nsm_agent.model_files import read_json, read_model_file
+
+        meta = read_json(d / META, "the skills' description")
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != VERSION:
             raise SkillFileError(f"{d / META}: not an {FORMAT} version {VERSION} file "
                                  f"(found {meta.get('format')!r} version {meta.get('version')!r})")
         if meta.get("features") != list(FEATURE_NAMES) or \
@@ -112,11 +114,14 @@ class SkillLibrary:
                                  f"this is {sklearn.__version__}; retrain the skills")
         policies = {}
         for name in SUBSTEPS:
-            policy = DiffusionPolicy(DiffusionConfig(**meta["configs"][name]))
-            policy.load_state_dict(load_file(d / f"{name}.safetensors"))
-            policies[name] = policy.eval()
-        terminations = joblib.load(d / TERMINATIONS)
-        if sorted(terminations) != sorted(SUBSTEPS):
+            def policy_of(path: Path, name: str = name) -> DiffusionPolicy:
+                policy = DiffusionPolicy(DiffusionConfig(**meta["configs"][name]))
+                policy.load_state_dict(load_file(path))
+                return policy.eval()
+
+            policies[name] = read_model_file(d / f"{name}.safetensors", policy_of, f"the {name} policy (safetensors)")
+        terminations = read_model_file(d / TERMINATIONS, joblib.load, "the termination classifiers (joblib)")
+        if not isinstance(terminations, dict) or sorted(terminations) != sorted(SUBSTEPS):
             raise SkillFileError(f"{d / TERMINATIONS}: classifiers for {sorted(terminations)}, expected {list(SUBSTEPS)}")
         return cls(policies, terminations, meta.get("summary", {}))
 

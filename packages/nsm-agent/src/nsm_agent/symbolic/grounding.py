@@ -24,6 +24,7 @@ Trained trees are stored as plain arrays (JSON), not pickles, and evaluated here
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -58,6 +59,9 @@ def as_poses(objects: Mapping[str, ObjectPose | Mapping[str, Any]]) -> dict[str,
             raise GroundingError(f"object {name!r}: needs kind, position (3) and half_size (3): {exc}") from exc
         if kind not in ("block", "area") or len(position) != 3 or len(half) != 3:
             raise GroundingError(f"object {name!r}: kind must be block/area, position and half_size 3 numbers")
+        if not all(math.isfinite(v) for v in (*position, *half)) or min(half) <= 0:
+            raise GroundingError(f"object {name!r}: position must be 3 finite numbers and half_size 3 positive ones, "
+                                 f"got position {list(position)}, half_size {list(half)}")
         out[name] = ObjectPose(kind, position, half)  # type: ignore[arg-type]
     return out
 

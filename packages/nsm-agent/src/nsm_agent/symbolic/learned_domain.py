@@ -235,9 +235,14 @@ class LearnedDomain:
         missing = [f for f in FILES[1:4] if not (d / f).is_file()]
         if missing:
             raise FileNotFoundError(f"{d} is not a learned-domain directory: missing {missing}")
-        domain = Domain.from_json(json.loads((d / "domain.json").read_text()))
-        grounder = Grounder.from_json(domain, json.loads((d / "grounding.json").read_text()))
-        report = LearningReport.from_json(json.loads((d / "learning.json").read_text()))
+        from nsm_agent.model_files import read_model_file
+
+        domain = read_model_file(d / "domain.json", lambda p: Domain.from_json(json.loads(p.read_text())),
+                                 "a learned domain")
+        grounder = read_model_file(d / "grounding.json",
+                                   lambda p: Grounder.from_json(domain, json.loads(p.read_text())), "a grounding")
+        report = read_model_file(d / "learning.json", lambda p: LearningReport.from_json(json.loads(p.read_text())),
+                                 "a learning report")
         return cls(domain, grounder, report)
 
 

@@ -96,9 +96,15 @@ def pddl_text(source: str | Path) -> str:
     """PDDL given as text (it contains ``(``) or as a path to a file."""
     if isinstance(source, str) and "(" in source:
         return source
+    if str(source).strip() == "":
+        raise PDDLError("empty PDDL file path")
     path = Path(source)
+    if path.is_dir():
+        raise PDDLError(f"{path} is a folder, not a PDDL file")
     try:
         return path.read_text()
+    except UnicodeDecodeError as exc:
+        raise PDDLError(f"{path} is not a text file (PDDL is text): {exc.reason} at byte {exc.start}") from exc
     except OSError as exc:
         raise PDDLError(f"cannot read PDDL file {path}: {exc.strerror}") from exc
 

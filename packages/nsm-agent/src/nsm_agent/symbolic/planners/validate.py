@@ -87,6 +87,7 @@ class Simulator:
                 raise PDDLError(f"init: unsupported fact {f}")
             self.init.add((pred, *terms))
         self.goal = tuple(_literal(x, "goal") for x in _conjuncts(problem.goal))
+        _check_names(domain, problem, self)
 
     def run(self, steps: Iterable[PlanStep]) -> set[Fact]:
         """The final state (raises :class:`InvalidPlanError` at the first bad step)."""
@@ -116,6 +117,39 @@ class Simulator:
             raise InvalidPlanError(
                 f"the plan of {len(steps)} steps ends without the goal: {', '.join(_show(x) for x in missing)}"
             )
+
+
+def _check_names(domain, problem, sim: Simulator) -> None:
+    """What planners report unclearly or not at all, as :class:`PDDLError`: a problem for
+    another domain, an undeclared predicate or one used with the wrong number of arguments,
+    an undeclared object (pyperplan takes it for an unsolvable problem; Fast Downward's
+    translator says only that it stopped)."""
+    domain_name, wanted = str(domain.name).lower(), str(problem.domain_name).lower()
+    if wanted != domain_name:
+        raise PDDLError(f"the problem is for domain {wanted!r}, the domain is {domain_name!r}")
+    arity = {str(p.name).lower(): p.arity for p in domain.predicates}
+
+    def check(where: str, lit: Literal, objects: set[str] | None) -> None:
+        _, pred, terms = lit
+        if pred == "=":
+            return
+        if pred not in arity:
+            raise PDDLError(f"{where}: predicate {pred!r} is not declared in the domain (it declares "
+                            f"{', '.join(sorted(arity)) or 'none'})")
+        if len(terms) != arity[pred]:
+            raise PDDLError(f"{where}: ({pred} {' '.join(terms)}) has {len(terms)} arguments; {pred} takes {arity[pred]}")
+        unknown = [t for t in terms if objects is not None and t not in objects]
+        if unknown:
+            raise PDDLError(f"{where}: ({pred} {' '.join(terms)}) uses undeclared object {unknown[0]!r} "
+                            f"(objects: {', '.join(sorted(objects)) or 'none'})")
+
+    for action in sim.actions.values():
+        for lit in (*action.pre, *action.effects):
+            check(f"action {action.name}", lit, None)
+    for fact in sorted(sim.init):
+        check("init", (True, fact[0], tuple(fact[1:])), sim.objects)
+    for lit in sim.goal:
+        check("goal", lit, sim.objects)
 
 
 def _show(lit: Literal) -> str:
