@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from collect_kill import cli, kill_after_first_episode_then_resume
 
 pytest.importorskip("lerobot")
 
@@ -28,8 +29,6 @@ def tree(root: Path) -> dict[str, str]:
             for p in sorted(root.rglob("*"))}
 
 
-def cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "hanoi_env.cli", "collect", *args]
 
 
 @pytest.fixture(scope="module")
@@ -59,23 +58,7 @@ def test_killed_parallel_collection_resumes_to_the_same_bytes(serial):
     shutil.rmtree(out, ignore_errors=True)
     args = ["--preset", PRESET, "--episodes", str(EPISODES), "--seed", str(SEED), "--n-blocks", str(N_BLOCKS),
             "--workers", "2", "--out", str(out)]
-    proc = subprocess.Popen(cli(*args), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    records = out / "hanoi_episodes.jsonl"
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if records.exists() and records.read_text().count("\n") >= 1:
-            break
-        time.sleep(0.1)
-    assert proc.poll() is None, "the collection ended before it could be killed"
-    os.killpg(proc.pid, signal.SIGKILL)  # the writer and both workers, mid-run
-    proc.wait()
-    saved = records.read_text().count("\n")
-    assert 1 <= saved < EPISODES
-    r = subprocess.run(cli(*args, "--resume"), capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr[-2000:]
-    summary = json.loads(r.stdout.strip().splitlines()[-1])
-    assert summary["skipped_existing"] == saved and summary["saved"] == EPISODES - saved
+    kill_after_first_episode_then_resume(out, args, EPISODES)
     assert tree(out) == expected
 
 

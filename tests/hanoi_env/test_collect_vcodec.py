@@ -2,12 +2,9 @@
 
 import hashlib
 import json
-import os
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -15,6 +12,7 @@ import pytest
 pytest.importorskip("lerobot")
 
 import av
+from collect_kill import kill_after_first_episode_then_resume
 
 from hanoi_env.collect.runner import MANIFEST, CollectionError, collect
 from hanoi_env.collect.writer import DEFAULT_VCODEC, check_vcodec
@@ -38,8 +36,6 @@ def tree(root: Path) -> dict[str, str]:
             for p in sorted(root.rglob("*"))}
 
 
-def cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "hanoi_env.cli", "collect", *args]
 
 
 @pytest.fixture(scope="module")
@@ -84,23 +80,7 @@ def test_killed_parallel_video_collection_resumes_to_the_same_bytes(serial):
     args = ["--preset", PRESET, "--episodes", str(EPISODES), "--seed", str(SEED), "--n-blocks", str(N_BLOCKS),
             "--prompt", PROMPT, "--workers", "2", "--out", str(out)]
     try:
-        proc = subprocess.Popen(cli(*args), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                start_new_session=True)
-        records = out / "hanoi_episodes.jsonl"
-        deadline = time.time() + 300
-        while time.time() < deadline and proc.poll() is None:
-            if records.exists() and records.read_text().count("\n") >= 1:
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, "the collection ended before it could be killed"
-        os.killpg(proc.pid, signal.SIGKILL)  # the writer and both workers, mid-run
-        proc.wait()
-        saved = records.read_text().count("\n")
-        assert 1 <= saved < EPISODES
-        r = subprocess.run(cli(*args, "--resume"), capture_output=True, text=True)
-        assert r.returncode == 0, r.stderr[-2000:]
-        summary = json.loads(r.stdout.strip().splitlines()[-1])
-        assert summary["skipped_existing"] == saved and summary["saved"] == EPISODES - saved
+        kill_after_first_episode_then_resume(out, args, EPISODES)
         assert tree(out) == expected
     finally:
         shutil.rmtree(out, ignore_errors=True)
