@@ -65,10 +65,10 @@ def test_training_writes_a_complete_model(tiny_model, tiny_collection):
 
 
 def test_existing_output_needs_resume_or_overwrite(tiny_model, tiny_collection, capsys):
-    assert _train(tiny_collection, tiny_model) == 1
+    assert _train(tiny_collection, tiny_model) == 2  # bad input: exit code 2
     assert "--resume" in capsys.readouterr().err
     # another seed is another training: resume refuses it
-    assert _train(tiny_collection, tiny_model, "--resume", "--seed", "1") == 1
+    assert _train(tiny_collection, tiny_model, "--resume", "--seed", "1") == 2
     assert "config differ" in capsys.readouterr().err
 
 
@@ -120,7 +120,7 @@ def test_training_energy_is_measured_through_energy_meter_run(tiny_model, tiny_c
 def test_a_dataset_without_labels_is_refused(tmp_path, capsys):
     (tmp_path / "ds" / "meta").mkdir(parents=True)
     (tmp_path / "ds" / "meta" / "info.json").write_text(json.dumps({"features": {"observation.state": {}}}))
-    assert _train(tmp_path / "ds", tmp_path / "m") == 1
+    assert _train(tmp_path / "ds", tmp_path / "m") == 2
     assert "no NSM training labels" in capsys.readouterr().err
 
 
