@@ -193,6 +193,14 @@ def test_another_minor_library_version_warns_once_and_loads() -> None:
     assert [w.category for w in caught] == [LibraryVersionWarning]
 
 
+def test_another_major_numpy_or_torch_only_warns() -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        differences = check_versions({"numpy": "0.9.0", "torch": "0.4.0"}, Path("manifest.json"))
+    assert [d.split()[0] for d in differences] == ["torch", "numpy"]
+    assert [w.category for w in caught] == [LibraryVersionWarning]
+
+
 def test_the_shipped_model_passes_the_version_check() -> None:
     from importlib import metadata
 

@@ -18,8 +18,11 @@ __all__ = ["LibraryVersionWarning", "ModelFileReadError", "check_versions", "rea
 
 T = TypeVar("T")
 DAMAGED = "the model is damaged: train it again (nsm-agent train) or reinstall nsm-agent"
-# the libraries whose objects a model stores (pickles, tensors): a different major version is refused
+# the libraries whose objects a model stores (pickles, tensors), compared with the installed ones
 STORED_WITH = ("torch", "scikit-learn", "numpy", "safetensors", "diffusers")
+# those whose stored objects are bound to the major version: scikit-learn's pickled estimators
+# (torch's safetensors and numpy's pickled arrays load across majors: numpy 1.26 -> 2.4 is tested)
+REFUSED_ACROSS_MAJORS = ("scikit-learn",)
 
 
 class ModelFileReadError(ValueError):
@@ -59,10 +62,10 @@ def _major_minor(version: str) -> tuple[int, int] | None:
 def check_versions(recorded: Mapping[str, str | None], source: Path) -> list[str]:
     """Compare a manifest's recorded library versions with the installed ones.
 
-    Another major version of a library the model stores objects of (``STORED_WITH``) is a
-    :class:`ModelFileReadError` (its pickles and tensors are not meant to load there);
-    another minor version gives one :class:`LibraryVersionWarning` listing every such
-    library. Returns the differences that were warned about."""
+    Another major version of a library in ``REFUSED_ACROSS_MAJORS`` is a
+    :class:`ModelFileReadError` (its pickles are not meant to load there); any other major or
+    minor difference in ``STORED_WITH`` gives one :class:`LibraryVersionWarning` listing every
+    such library. Returns the differences that were warned about."""
     refused, warned = [], []
     for name in STORED_WITH:
         wanted = recorded.get(name)
@@ -75,7 +78,8 @@ def check_versions(recorded: Mapping[str, str | None], source: Path) -> list[str
         w, h = _major_minor(str(wanted)), _major_minor(have)
         if w is None or h is None or w == h:
             continue
-        (refused if w[0] != h[0] else warned).append(f"{name} {wanted} (installed: {have})")
+        major = w[0] != h[0] and name in REFUSED_ACROSS_MAJORS
+        (refused if major else warned).append(f"{name} {wanted} (installed: {have})")
     if refused:
         raise ModelFileReadError(f"{source}: written with {', '.join(refused)}: another major version; "
                                  f"install the recorded version or {DAMAGED.split(': ', 1)[1]}")
