@@ -185,7 +185,7 @@ def _vcodec(out: Path, video: bool, vcodec: str | None, resume: bool) -> str | N
     A resumed collection keeps the codec it was started with (LeRobot's AV1 for one whose
     manifest names none: written before the codec was a setting); asking for another is
     a :class:`CollectionError` (one dataset's episodes are one codec)."""
-    from hanoi_env.collect.writer import DEFAULT_VCODEC, LEROBOT_VCODEC, check_vcodec
+    from hanoi_env.collect.codecs import DEFAULT_VCODEC, LEROBOT_VCODEC, check_vcodec
 
     if vcodec is not None:
         try:
@@ -491,8 +491,7 @@ def collect(
         shutil.rmtree(out)
         records = []
     writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists,
-                           labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups,
-                           **({"vcodec": vcodec} if vcodec else {}))
+                           labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups, vcodec=vcodec)
     # Records written after the last episode the dataset really holds are dropped (a kill
     # between the record and the dataset's own files).
     records = records[: writer.num_episodes]

@@ -294,7 +294,7 @@ class DatasetWriter:
 
     def __init__(self, root: Path, repo_id: str, image_size: int = 256, video: bool = True, resume: bool = False,
                  labels: bool = False, png_level: int | None = None, speedups: Speedups | None = None,
-                 vcodec: str = LEROBOT_VCODEC):
+                 vcodec: str | None = None):
         try:
             from lerobot.datasets.lerobot_dataset import LeRobotDataset
         except ImportError as e:
@@ -309,7 +309,8 @@ class DatasetWriter:
         self.video = video
         self.labels = labels
         self.png_level = png_compress_level(video, png_level)
-        self.vcodec = check_vcodec(vcodec)  # LeRobot's encoder for video features, on every (re)open
+        # LeRobot's encoder for video features (None: LeRobot's own), passed on every (re)open
+        self.vcodec = check_vcodec(LEROBOT_VCODEC if vcodec is None else vcodec)
         if video:
             quiet_encoders()
         self.speedups = Speedups() if speedups is None else speedups

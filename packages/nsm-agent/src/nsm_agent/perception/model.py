@@ -203,5 +203,8 @@ class BlockPerception:
         regressors = read_model_file(d / MODEL_FILE, joblib.load, "the perception's regressors (joblib)")
         if not isinstance(regressors, list) or len(regressors) != 3:
             raise ModelFileError(f"{d / MODEL_FILE}: expected 3 regressors (x, y, z), got {type(regressors).__name__}")
-        prior = read_model_file(d / META_FILE, lambda _: GeometricPrior.from_json(meta["prior"]), "a geometric prior")
+        try:
+            prior = GeometricPrior.from_json(meta["prior"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise ModelFileError(f"{d / META_FILE}: its geometric prior cannot be read ({err!r}); retrain it") from err
         return cls(regressors, meta.get("summary", {}), prior)
