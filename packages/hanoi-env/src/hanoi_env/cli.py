@@ -38,6 +38,20 @@ def _vcodec(text: str) -> str:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+def _camera_size(text: str) -> int:
+    """``--camera-size``: an integer in the env's bounds, checked while parsing."""
+    from hanoi_env.collect.runner import CAMERA_SIZE_RANGE  # light: no simulator, no LeRobot
+
+    low, high = CAMERA_SIZE_RANGE
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"must be an integer from {low} to {high} pixels, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     from hanoi_env.collect.presets import PRESETS
 
@@ -63,6 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="LeRobot's encoder of video features: libsvtav1 (AV1, LeRobot's default and ours), h264 "
                         "(half the encoding time, 5 dB lower PSNR at the same crf), hevc, or a hardware one "
                         "LeRobot names; a resumed collection keeps the codec it was started with")
+    c.add_argument("--camera-size", type=_camera_size, default=None, metavar="PIXELS",
+                   help="side of both cameras' square frames (default 256, the benchmark protocol's, or the size a "
+                        "resumed collection was started at); a policy trained on them runs with `hanoi-bench run "
+                        "--camera-size` of the same size")
     g = c.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue an interrupted collection")
     g.add_argument("--overwrite", action="store_true", help="delete an existing output directory first")
@@ -93,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
                 workers = default_workers() if args.workers is None else args.workers
                 summary = collect(args.out, args.preset, args.episodes, args.seed, args.n_blocks, args.prompt,
                                   args.video, args.resume, args.overwrite, workers=workers,
-                                  png_level=args.png_level, vcodec=args.vcodec)
+                                  png_level=args.png_level, vcodec=args.vcodec,
+                                  camera_size=args.camera_size)
             except KeyboardInterrupt:
                 print("interrupted: every completed episode is saved; continue with --resume", file=sys.stderr)
                 return 130

@@ -80,6 +80,7 @@ class WorkerConfig:
     png_level: int  # the level the writer stores PNG frames at (png_compress_level)
     render_unrecorded: bool = True
     vcodec: str | None = None  # a video collection's encoder (the workers encode the episodes' MP4s)
+    camera_size: int = 256  # the side of both cameras' frames
 
     def header(self, spec: EpisodeSpec) -> dict[str, Any]:
         """What a staged file of ``spec`` must say to be re-used."""
@@ -235,7 +236,7 @@ def _simulate(spec: EpisodeSpec) -> int:
     claim.touch()
     first = _ENV is None
     if first:
-        _ENV = make_collection_env(config.n_blocks)
+        _ENV = make_collection_env(config.n_blocks, config.camera_size)
     recorder = EpisodeRecorder(PRESETS[config.preset]["labels"], config.png_level,
                                config.vcodec if config.video else None)
     outcome = run_attempts(_ENV, spec, recorder, config.preset, config.prompt, config.max_attempts,

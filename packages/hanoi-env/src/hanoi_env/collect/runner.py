@@ -72,6 +72,8 @@ EPISODES = "hanoi_episodes.jsonl"
 NODE_FILE = "node_transitions.json"
 STAGING = ".staging"  # parallel collection: simulated episodes waiting to be written
 MAX_ATTEMPT_STEPS_PER_MOVE = 600
+DEFAULT_CAMERA_SIZE = 256  # the benchmark protocol's frames (the env's default)
+CAMERA_SIZE_RANGE = (16, 2048)  # the env's bounds on camera_size
 FORMAT = "hanoi-collection"
 # Bump when a column's meaning or the environment's dynamics change (module docstring).
 VERSION = 4
@@ -92,7 +94,7 @@ class CollectionSummary:
 
 
 def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str | None, video: bool,
-              png_level: int | None, vcodec: str | None = None) -> dict:
+              png_level: int | None, vcodec: str | None = None, camera_size: int = DEFAULT_CAMERA_SIZE) -> dict:
     from hanoi_env import __version__
     from hanoi_env.task import BLOCKS
 
@@ -102,6 +104,8 @@ def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str 
             "png_level": png_level,
             # LeRobot's encoder of the video features (None with PNG frames)
             "vcodec": vcodec,
+            # the side of both cameras' square frames (256 for a manifest that names none)
+            "camera_size": camera_size,
             # the block catalogue (the same entries as an episode's reset info), for readers
             # that must not import hanoi-env (perception training in nsm-agent)
             "blocks": [{"id": b.id, "name": b.name, "colour": b.colour, "half_size": b.half_size}
@@ -207,6 +211,28 @@ def _vcodec(out: Path, video: bool, vcodec: str | None, resume: bool) -> str | N
     return DEFAULT_VCODEC if vcodec is None else vcodec
 
 
+def check_camera_size(camera_size: object) -> int:
+    """``camera_size`` as an int in CAMERA_SIZE_RANGE, else :class:`CollectionError`."""
+    low, high = CAMERA_SIZE_RANGE
+    if isinstance(camera_size, bool) or not isinstance(camera_size, int) or not low <= camera_size <= high:
+        raise CollectionError(f"camera size must be an integer from {low} to {high} pixels, got {camera_size!r}")
+    return camera_size
+
+
+def _camera_size(out: Path, camera_size: int | None, resume: bool) -> int:
+    """The side of the collection's camera frames: a resumed collection keeps its own."""
+    if camera_size is not None:
+        check_camera_size(camera_size)
+    old = read_manifest(out) if resume else None
+    if old is not None:
+        started = int(old.get("camera_size", DEFAULT_CAMERA_SIZE))
+        if camera_size not in (None, started):
+            raise CollectionError(f"--resume with camera size {camera_size}, but {out / MANIFEST} was started "
+                                  f"with {started}; resume without --camera-size, or collect again")
+        return started
+    return DEFAULT_CAMERA_SIZE if camera_size is None else camera_size
+
+
 def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> list[dict]:
     """Check or create the output directory; returns the records already saved."""
     if out.exists() and any(out.iterdir()):
@@ -216,8 +242,10 @@ def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> li
             raise CollectionError(f"output directory {out} exists and is not empty; pass --resume or --overwrite")
     if resume and (out / MANIFEST).exists():
         old = read_manifest(out)  # refuses another format version: never mix versions in one dataset
-        keys = ("preset", "seed", "n_blocks", "prompt", "video")
-        diff = {k: (old.get(k), manifest[k]) for k in keys if old.get(k) != manifest[k]}
+        keys = ("preset", "seed", "n_blocks", "prompt", "video", "camera_size")
+        defaults = {"camera_size": DEFAULT_CAMERA_SIZE}  # manifests written before it was a setting
+        diff = {k: (old.get(k, defaults.get(k)), manifest[k]) for k in keys
+                if old.get(k, defaults.get(k)) != manifest[k]}
         if diff:
             raise CollectionError(f"--resume with different settings than {out / MANIFEST}: {diff}")
         records = []
@@ -398,21 +426,23 @@ def run_attempts(env, spec: EpisodeSpec, writer, preset: str, prompt: str | None
     return EpisodeOutcome(attempt_spec, False, rec, failures)
 
 
-def make_collection_env(n_blocks: int):
+def make_collection_env(n_blocks: int, camera_size: int = DEFAULT_CAMERA_SIZE):
     """The environment every demonstration runs in (state mode: block poses for labels)."""
     import gymnasium as gym
 
     import hanoi_env  # noqa: F401
 
-    env = gym.make("HanoiRobosuite-v0", n_blocks=n_blocks, obs_mode="state", no_progress_limit=750)
+    env = gym.make("HanoiRobosuite-v0", n_blocks=n_blocks, obs_mode="state", no_progress_limit=750,
+                   camera_size=camera_size)
     env.unwrapped.steps_after_end = True  # complete presets record the release after success
     return env
 
 
 def _serial_outcomes(specs: list[EpisodeSpec], writer, preset: str, n_blocks: int, prompt: str | None,
-                     max_attempts: int, render_unrecorded: bool) -> Iterator[EpisodeOutcome]:
+                     max_attempts: int, render_unrecorded: bool,
+                     camera_size: int = DEFAULT_CAMERA_SIZE) -> Iterator[EpisodeOutcome]:
     """Each spec's outcome, simulated here, its frames streamed into ``writer``."""
-    env = make_collection_env(n_blocks)
+    env = make_collection_env(n_blocks, camera_size)
     try:
         for spec in specs:
             yield run_attempts(env, spec, writer, preset, prompt, max_attempts, render_unrecorded)
@@ -451,6 +481,7 @@ def collect(
     png_level: int | None = None,
     speedups: Speedups | None = None,
     vcodec: str | None = None,
+    camera_size: int | None = None,
 ) -> CollectionSummary:
     """Collect a preset into ``out`` (see the module docstring).
 
@@ -462,7 +493,9 @@ def collect(
     (:class:`~hanoi_env.collect.writer.Speedups`, all on by default) change how fast the
     same dataset is written, never what it holds. ``vcodec``: LeRobot's encoder of video
     features (default ``DEFAULT_VCODEC``, or the codec a resumed collection was started
-    with).
+    with). ``camera_size``: the side of both cameras' square frames (default 256, the
+    benchmark protocol's, or the size a resumed collection was started with; LIBERO's
+    datasets use 128).
     """
     from tqdm import tqdm
 
@@ -481,7 +514,8 @@ def collect(
     _check_out_dir(out)
     png_level = _png_level(out, video, png_level, resume)
     vcodec = _vcodec(out, video, vcodec, resume)
-    manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video, png_level, vcodec)
+    camera_size = _camera_size(out, camera_size, resume)
+    manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video, png_level, vcodec, camera_size)
     records = _prepare_dir(out, manifest, resume, overwrite)
     repo_id = f"hanoi-env/{preset}"
     writer_exists = resume and episodes_on_disk(out) > 0
@@ -491,7 +525,8 @@ def collect(
         shutil.rmtree(out)
         records = []
     writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists,
-                           labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups, vcodec=vcodec)
+                           labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups, vcodec=vcodec,
+                           image_size=camera_size)
     # Records written after the last episode the dataset really holds are dropped (a kill
     # between the record and the dataset's own files).
     records = records[: writer.num_episodes]
@@ -526,12 +561,12 @@ def collect(
     if workers == 1:
         shutil.rmtree(out / STAGING, ignore_errors=True)  # a parallel run's leftovers: simulated again here
         outcomes = _serial_outcomes(todo, writer, preset, n_blocks, prompt, max_attempts,
-                                    not speedups.skip_unrecorded_renders)
+                                    not speedups.skip_unrecorded_renders, camera_size)
     else:
         from hanoi_env.collect.parallel import WorkerConfig, parallel_outcomes
 
         config = WorkerConfig(preset, n_blocks, prompt, max_attempts, seed, video, writer.png_level,
-                              not speedups.skip_unrecorded_renders, vcodec)
+                              not speedups.skip_unrecorded_renders, vcodec, camera_size)
         outcomes = parallel_outcomes(out, todo, writer, config, workers)
     try:
         for outcome in outcomes:
