@@ -146,8 +146,6 @@ def test_finetune_rejects_bad_input(tiny_dataset, tmp_path):
 
     with pytest.raises(FinetuneError, match="not a hanoi-env collection"):
         finetune(FinetuneConfig(dataset=tiny_dataset, out=tmp_path / "a", vlm="x"))
-    with pytest.raises(FinetuneError, match="cannot follow sub-task commands"):
-        FinetuneConfig(dataset=tiny_dataset, out=tmp_path / "b", policy="act", mode="pg", lora_r=None)
     with pytest.raises(FinetuneError, match="LoRA applies to"):
         FinetuneConfig(dataset=tiny_dataset, out=tmp_path / "c", policy="act", lora_r=8)
     with pytest.raises(FinetuneError, match="is not a LeRobot dataset"):

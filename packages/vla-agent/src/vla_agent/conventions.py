@@ -15,6 +15,7 @@ project's environment, each a field of :class:`Conventions`:
 | ``gripper`` | ``close_positive``, ``close_negative`` | the sign of the policy's gripper action that closes the gripper; the env closes on +1 |
 | ``prompt`` | str | the end-to-end prompt (the env's reset info ``prompt``) |
 | ``action_dim``, ``state_dim`` | int | 7 and 8: the env's action and ``state`` |
+| ``command_input`` | ``text``, ``vector`` | how a ``pg`` policy reads its command: as text (a VLA), or, for ACT and Diffusion (no language input), as the vector of :mod:`vla_agent.command_input` |
 
 :func:`Conventions.save` writes them as ``vla_conventions.json`` next to the checkpoint's own
 files; ``vla-agent finetune`` records those of its training data, and every backend checks
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "COMMAND_INPUTS",
     "COMMAND_STYLES",
     "CONVENTIONS_FILE",
     "E2E_PROMPT",
@@ -48,6 +50,7 @@ __all__ = [
 IMAGE_CONVENTIONS = ("upright", "openpi")
 COMMAND_STYLES = ("paper", "released")
 MODES = ("e2e", "pg")
+COMMAND_INPUTS = ("text", "vector")
 GRIPPER_CONVENTIONS = ("close_positive", "close_negative")
 E2E_PROMPT = "Play Towers of Hanoi"  # the env's reset info "prompt"
 CONVENTIONS_FILE = "vla_conventions.json"
@@ -82,9 +85,11 @@ class Conventions:
     prompt: str = E2E_PROMPT
     action_dim: int = 7
     state_dim: int = 8
+    command_input: str = "text"
 
     def __post_init__(self) -> None:
         _choice("mode", self.mode, MODES)
+        _choice("command_input", self.command_input, COMMAND_INPUTS)
         _choice("image", self.image, IMAGE_CONVENTIONS)
         _choice("command_style", self.command_style, COMMAND_STYLES)
         _choice("gripper", self.gripper, GRIPPER_CONVENTIONS)

@@ -112,8 +112,6 @@ class FinetuneConfig:
             raise FinetuneError(f"--mode must be one of {list(MODES)}, got {self.mode!r}")
         if self.lora_r is not None and self.policy not in LORA_POLICIES:
             raise FinetuneError(f"--lora-r: LoRA applies to {list(LORA_POLICIES)}; {self.policy} trains fully (pass --full)")
-        if self.policy in LANGUAGE_FREE and self.mode == "pg":
-            raise FinetuneError(f"{self.policy} reads no language, so it cannot follow sub-task commands: use --mode e2e")
         for name in ("steps", "batch_size", "action_horizon", "save_freq", "log_freq"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -172,8 +170,14 @@ def dataset_conventions(dataset: Path, image_convention: str | None, command_sty
     return image_convention, command_style
 
 
-def make_view(dataset: Path, view: Path, tasks: Callable[[str], str]) -> Path:
-    """A view of ``dataset`` whose task strings are ``tasks(original)`` (module docstring, step 1)."""
+def make_view(dataset: Path, view: Path, tasks: Callable[[str], str], command_vectors: bool = False) -> Path:
+    """A view of ``dataset`` whose task strings are ``tasks(original)`` (module docstring, step 1).
+
+    ``command_vectors``: the view's frames also hold their command as a vector,
+    ``observation.environment_state`` (:mod:`vla_agent.command_input`), for a planner-guided
+    policy that reads no language: ``data/`` is then rewritten with that column (small: no
+    images in it) and ``meta/info.json`` and ``meta/stats.json`` describe it.
+    """
     import pandas as pd
 
     dataset, view = Path(dataset).resolve(), Path(view)
@@ -182,7 +186,7 @@ def make_view(dataset: Path, view: Path, tasks: Callable[[str], str]) -> Path:
     (view / "meta").mkdir(parents=True)
     for name in os.listdir(dataset):
         src = dataset / name
-        if name == "meta":
+        if name == "meta" or (command_vectors and name == "data"):
             continue
         os.symlink(src, view / name, target_is_directory=src.is_dir())
     for name in os.listdir(dataset / "meta"):
@@ -199,7 +203,58 @@ def make_view(dataset: Path, view: Path, tasks: Callable[[str], str]) -> Path:
         raise FinetuneError(f"{dataset}: meta/tasks.parquet's task_index is not 0..{len(table) - 1}")
     table.index = pd.Index([tasks(str(t)) for t in table.index], name=table.index.name)
     table.to_parquet(view / "meta" / "tasks.parquet")
+    if command_vectors:
+        _add_command_vectors(dataset, view, [str(t) for t in table.index])
     return view
+
+
+def _add_command_vectors(dataset: Path, view: Path, task_texts: list[str]) -> None:
+    """``view/data``: ``dataset``'s data files with each frame's command vector (task i's is
+    ``command_vector(task_texts[i])``), and the feature in the view's info and stats."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from lerobot.datasets.compute_stats import get_feature_stats
+
+    from vla_agent.command_input import (
+        COMMAND_FEATURE,
+        COMMAND_VECTOR_NAMES,
+        CommandError,
+        command_vector,
+    )
+
+    try:
+        vectors = np.stack([command_vector(t) for t in task_texts])
+    except CommandError as err:
+        raise FinetuneError(f"{dataset}: a task is not a sub-task command, so a policy without language cannot "
+                            f"be trained planner-guided on it ({err})") from err
+    width = vectors.shape[1]
+    every: list[np.ndarray] = []
+    for src in sorted((dataset / "data").rglob("*.parquet")):
+        table = pq.read_table(src)
+        rows = vectors[table.column("task_index").to_numpy()]
+        every.append(rows)
+        column = pa.FixedSizeListArray.from_arrays(pa.array(rows.ravel(), pa.float32()), width)
+        table = table.append_column(COMMAND_FEATURE, column)
+        meta = dict(table.schema.metadata or {})
+        if b"huggingface" in meta:  # the datasets library's own description of the columns
+            hf = json.loads(meta[b"huggingface"])
+            hf.setdefault("info", {}).setdefault("features", {})[COMMAND_FEATURE] = {
+                "feature": {"dtype": "float32", "_type": "Value"}, "length": width, "_type": "List"}
+            meta[b"huggingface"] = json.dumps(hf).encode()
+            table = table.replace_schema_metadata(meta)
+        dst = view / "data" / src.relative_to(dataset / "data")
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(table, dst)
+    info_path = view / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["features"][COMMAND_FEATURE] = {"dtype": "float32", "shape": [width], "names": list(COMMAND_VECTOR_NAMES)}
+    info_path.write_text(json.dumps(info, indent=4))
+    stats_path = view / "meta" / "stats.json"
+    stats = json.loads(stats_path.read_text()) if stats_path.is_file() else {}
+    feature_stats = get_feature_stats(np.concatenate(every), axis=(0,), keepdims=False)
+    stats[COMMAND_FEATURE] = {k: np.asarray(v).tolist() for k, v in feature_stats.items()}
+    stats_path.write_text(json.dumps(stats, indent=4))
 
 
 def _gripper_convention(dataset: Path) -> str:
@@ -223,7 +278,8 @@ def _coerce(value: str) -> Any:
         return value
 
 
-POLICY_INPUTS = ("observation.state", "observation.images.image", "observation.images.wrist_image")
+POLICY_INPUTS = ("observation.state", "observation.images.image", "observation.images.wrist_image",
+                 "observation.environment_state")  # the last: a language-free pg policy's command vector
 
 
 def build_base(policy_type: str, view: Path, out: Path, action_horizon: int, options: dict[str, str],
@@ -412,12 +468,14 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
     gripper = _gripper_convention(dataset)
     if cfg.mode == "e2e":
         view = make_view(dataset, out / "dataset_view", lambda _task: cfg.prompt)
-    else:
-        view = make_view(dataset, out / "dataset_view", lambda task: restyle_command(task, style))
+    else:  # a policy without language reads the command as a vector (vla_agent.command_input)
+        view = make_view(dataset, out / "dataset_view", lambda task: restyle_command(task, style),
+                         command_vectors=cfg.policy in LANGUAGE_FREE)
     # the frames' own size: at run time the env's frames reach the policy as training showed
     # them (resized only when the env renders another size), not through openpi's 224
     conventions = Conventions(mode=cfg.mode, image=image, command_style=style, gripper=gripper, prompt=cfg.prompt,
-                              replan_interval=PAPER["action_horizon"], image_size=_frame_size(info))
+                              replan_interval=PAPER["action_horizon"], image_size=_frame_size(info),
+                              command_input="vector" if cfg.mode == "pg" and cfg.policy in LANGUAGE_FREE else "text")
     if cfg.base is not None:
         base = Path(cfg.base)
     elif resume:

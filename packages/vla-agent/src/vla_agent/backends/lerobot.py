@@ -25,7 +25,8 @@ from vla_agent.checkpoint import (
     CheckpointInfo,
     inspect_checkpoint,
 )
-from vla_agent.conventions import Conventions
+from vla_agent.command_input import COMMAND_FEATURE, command_vector
+from vla_agent.conventions import CONVENTIONS_FILE, Conventions
 from vla_agent.preprocess import resize_with_pad
 
 __all__ = ["DEVICES", "LeRobotBackend", "LoadedPolicy", "UnsupportedPolicyError", "load_policy", "verify_weights"]
@@ -198,6 +199,13 @@ class LeRobotBackend:
             req: tuple(cfg.input_features[feat].shape) for req, feat in IMAGE_FEATURES.items() if feat in cfg.input_features
         }
         self._language = self.loaded.info.policy_type not in ("act", "diffusion")
+        # a planner-guided ACT/Diffusion policy reads its command as a vector (vla_agent.command_input)
+        self._command_vector = COMMAND_FEATURE in cfg.input_features
+        if self._command_vector != (self.conventions.command_input == "vector"):
+            raise CheckpointError(
+                f"{self.loaded.info.directory}: the policy {'reads' if self._command_vector else 'does not read'} "
+                f"{COMMAND_FEATURE!r}, but its {CONVENTIONS_FILE} says command_input="
+                f"{self.conventions.command_input!r}; the files do not belong together")
         self.last_infer_seconds = 0.0
         self._seed, self._calls = 0, 0
 
@@ -242,11 +250,14 @@ class LeRobotBackend:
                 image = resize_with_pad(image, h, w)
             batch[IMAGE_FEATURES[key]] = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float() / 255.0
         batch["observation.state"] = torch.from_numpy(np.array(request[STATE_KEY], dtype=np.float32))
-        if self._language:
+        if self._language or self._command_vector:
             prompt = request.get(PROMPT_KEY)
             if not isinstance(prompt, str) or not prompt:
                 raise ValueError(f"request needs a non-empty {PROMPT_KEY!r} string for a {self.loaded.info.policy_type} policy")
-            batch["task"] = prompt
+            if self._language:
+                batch["task"] = prompt
+            else:
+                batch[COMMAND_FEATURE] = torch.from_numpy(command_vector(prompt))
         return batch
 
     def infer(self, request: dict[str, Any]) -> np.ndarray:
