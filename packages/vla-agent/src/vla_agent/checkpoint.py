@@ -14,13 +14,14 @@ directory plus a ``vla_conventions.json`` is one too):
 
 :func:`inspect_checkpoint` raises :class:`CheckpointError` naming the first problem: a
 missing or unreadable file, an unsupported policy type, an action or state dimension that
-is not the env's (7, 8), camera features other than the env's two.
+is not the env's (7, 8), camera features other than the env's two (under the names of the
+pre-processor's ``rename_map`` for a fine-tuned pretrained base, :mod:`vla_agent.base_policy`).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +63,11 @@ class CheckpointInfo:
     base: Path | None  # the base policy directory (PEFT only)
     vlm: Path | None  # the local VLM backbone shipped with it (SmolVLA only)
     weights: Path  # model.safetensors, or the adapter's
+    camera_map: dict[str, str] = field(default_factory=dict)  # our camera feature -> the policy's (a renamed base)
+
+    def policy_feature(self, feature: str) -> str:
+        """The policy's name for our dataset feature ``feature`` (its pre-processor renames it)."""
+        return self.camera_map.get(feature, feature)
 
     @property
     def chunk_size(self) -> int | None:
@@ -89,8 +95,20 @@ def _shape(features: dict[str, Any], key: str) -> tuple[int, ...] | None:
     return tuple(int(s) for s in feat["shape"])
 
 
-def check_features(config: dict[str, Any], where: Path) -> None:
-    """The policy's features must be the env's: 7-d action, 8-d state, the two cameras (or none)."""
+def camera_map_of(directory: Path) -> dict[str, str]:
+    """The camera renames of the checkpoint's pre-processor (``lerobot-train --rename_map``):
+    our dataset's feature -> the policy's; empty when it uses our names."""
+    steps = _read_json(directory / PROCESSORS[0], "LeRobot's processor pipeline").get("steps", [])
+    for step in steps:
+        if isinstance(step, dict) and step.get("registry_name") == "rename_observations_processor":
+            mapping = (step.get("config") or {}).get("rename_map") or {}
+            return {str(k): str(v) for k, v in mapping.items() if k in IMAGE_FEATURES.values()}
+    return {}
+
+
+def check_features(config: dict[str, Any], where: Path, camera_map: dict[str, str] | None = None) -> None:
+    """The policy's features must be the env's: 7-d action, 8-d state, the two cameras (or none),
+    under the names ``camera_map`` gives them (a pretrained base's)."""
     outputs, inputs = config.get("output_features") or {}, config.get("input_features") or {}
     action = _shape(outputs, ACTION_FEATURE)
     if action is None:
@@ -104,10 +122,12 @@ def check_features(config: dict[str, Any], where: Path) -> None:
     if state is not None and state != (8,):
         raise CheckpointError(f"{where}: the policy's state dimension is {state}, the env's state is (8,)")
     visual = sorted(k for k, v in inputs.items() if isinstance(v, dict) and v.get("type") == "VISUAL")
-    unknown = [k for k in visual if k not in IMAGE_FEATURES.values()]
+    expected = sorted((camera_map or {}).get(k, k) for k in IMAGE_FEATURES.values())
+    unknown = [k for k in visual if k not in expected]
     if unknown:
         raise CheckpointError(
-            f"{where}: camera feature(s) {unknown} are not the env's; expected {sorted(IMAGE_FEATURES.values())}"
+            f"{where}: camera feature(s) {unknown} are not the env's; expected {expected}"
+            + ("" if camera_map else " (or a rename_map in its pre-processor naming them)")
         )
 
 
@@ -120,9 +140,10 @@ def inspect_checkpoint(directory: str | Path) -> CheckpointInfo:
     ptype = config.get("type")
     if ptype not in SUPPORTED_TYPES:
         raise CheckpointError(f"{root}: policy type {ptype!r} is not supported; supported: {list(SUPPORTED_TYPES)}")
-    check_features(config, root)
     for name in PROCESSORS:
         _read_json(root / name, "LeRobot's processor pipeline")
+    camera_map = camera_map_of(root)
+    check_features(config, root, camera_map)
     try:
         conventions = Conventions.load(root)
     except ConventionError as err:
@@ -157,4 +178,4 @@ def inspect_checkpoint(directory: str | Path) -> CheckpointInfo:
             f"{root}: vla_conventions.json's replan_interval {conventions.replan_interval} exceeds the "
             f"policy's {int(chunk)} actions per chunk"
         )
-    return CheckpointInfo(root, ptype, config, conventions, peft, base, vlm, weights)
+    return CheckpointInfo(root, ptype, config, conventions, peft, base, vlm, weights, camera_map)

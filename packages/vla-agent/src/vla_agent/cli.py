@@ -79,6 +79,10 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     f.add_argument("--num-workers", type=int, default=0, help="data loader workers (default 0)")
     f.add_argument("--base", default=None, help="pretrained policy to fine-tune (directory or Hub id, e.g. lerobot/smolvla_base)")
+    f.add_argument("--rename-map", type=_camera_map, default=None, metavar="JSON",
+                   help="--base: our camera features onto the base's, e.g. '{\"observation.images.image\": "
+                        "\"observation.images.camera1\", \"observation.images.wrist_image\": "
+                        "\"observation.images.camera2\"}' (default: ours in order onto the base's cameras)")
     f.add_argument("--vlm", default=None, help="SmolVLA without --base: the VLM backbone (Hub id, or a `vla-agent backbone` directory)")
     f.add_argument("--prompt", default=E2E_PROMPT, help=f"the e2e prompt (default {E2E_PROMPT!r}, the env's)")
     f.add_argument("--command-style", choices=COMMAND_STYLES, default=None, help="pg: restyle the commands (default: the dataset's)")
@@ -193,6 +197,17 @@ def _plan_parser(sub) -> None:
                    help="measure an idle baseline first, for net energy (default 0: none; figures are gross)")
 
 
+def _camera_map(text: str) -> dict[str, str]:
+    """``--rename-map``: a JSON object of strings."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not JSON ({err}): {text!r}") from None
+    if not isinstance(value, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in value.items()):
+        raise argparse.ArgumentTypeError(f"must be a JSON object of feature names, got {text!r}")
+    return value
+
+
 def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from vla_agent.finetune import LORA_POLICIES, FinetuneConfig, energy_wrapped, finetune
 
@@ -208,6 +223,7 @@ def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
         save_freq=args.save_freq, log_freq=args.log_freq, seed=args.seed, device=args.device,
         num_workers=args.num_workers, base=args.base, vlm=args.vlm, prompt=args.prompt,
         command_style=args.command_style, image_convention=args.image_convention, policy_options=dict(args.policy_opt),
+        rename_map=args.rename_map,
     )
     policy = finetune(cfg, resume=args.resume)
     print(f"policy: {policy} (run it: hanoi-bench run --agent vla-{args.mode} --agent-opt policy={policy})")

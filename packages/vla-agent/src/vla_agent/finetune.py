@@ -104,6 +104,7 @@ class FinetuneConfig:
     command_style: str | None = None  # None: the dataset's
     image_convention: str | None = None  # None: the dataset's (this project's: upright)
     policy_options: dict[str, str] = field(default_factory=dict)
+    rename_map: dict[str, str] | None = None  # --base: our camera feature -> the base's (None: inferred)
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
@@ -120,6 +121,8 @@ class FinetuneConfig:
             raise FinetuneError(f"--lora-r must be a positive integer, got {self.lora_r!r}")
         if self.command_style is not None and self.command_style not in COMMAND_STYLES:
             raise FinetuneError(f"--command-style must be one of {list(COMMAND_STYLES)}, got {self.command_style!r}")
+        if self.rename_map is not None and self.base is None:
+            raise FinetuneError("--rename-map maps our cameras onto a pretrained --base's; there is no --base")
         if self.image_convention is not None and self.image_convention not in IMAGE_CONVENTIONS:
             raise FinetuneError(f"--image-convention must be one of {list(IMAGE_CONVENTIONS)}, got {self.image_convention!r}")
 
@@ -338,8 +341,10 @@ def build_base(policy_type: str, view: Path, out: Path, action_horizon: int, opt
 # -- lerobot-train -----------------------------------------------------------------------------
 
 
-def lerobot_train_args(cfg: FinetuneConfig, view: Path, base: Path, train_dir: Path) -> list[str]:
-    """The ``lerobot-train`` arguments for ``cfg`` (module docstring, step 3)."""
+def lerobot_train_args(cfg: FinetuneConfig, view: Path, base: Path, train_dir: Path,
+                       camera_map: dict[str, str] | None = None) -> list[str]:
+    """The ``lerobot-train`` arguments for ``cfg`` (module docstring, step 3); ``camera_map``:
+    our camera features -> a pretrained base's (:mod:`vla_agent.base_policy`)."""
     args = [f"--dataset.repo_id=local/{cfg.dataset.name}", f"--dataset.root={view}",
             f"--output_dir={train_dir}", f"--steps={cfg.steps}", f"--batch_size={cfg.batch_size}",
             f"--save_freq={cfg.save_freq}", f"--log_freq={cfg.log_freq}", f"--seed={cfg.seed}",
@@ -352,6 +357,8 @@ def lerobot_train_args(cfg: FinetuneConfig, view: Path, base: Path, train_dir: P
             f"--scheduler.decay_lr={cfg.lr / 10}", f"--scheduler.num_warmup_steps={cfg.warmup_steps}",
             f"--scheduler.num_decay_steps={cfg.steps}"]
     args.append(f"--policy.path={base}")
+    if camera_map:
+        args.append(f"--rename_map={json.dumps(camera_map)}")
     if cfg.lora_r is not None:
         args += ["--peft.method_type=LORA", f"--peft.r={cfg.lora_r}"]
     return args
@@ -476,21 +483,31 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
     conventions = Conventions(mode=cfg.mode, image=image, command_style=style, gripper=gripper, prompt=cfg.prompt,
                               replan_interval=PAPER["action_horizon"], image_size=_frame_size(info),
                               command_input="vector" if cfg.mode == "pg" and cfg.policy in LANGUAGE_FREE else "text")
-    if cfg.base is not None:
-        base = Path(cfg.base)
-    elif resume:
+    camera_map: dict[str, str] = {}
+    if resume:
         base = out / "base"
+        camera_map = json.loads(manifest_path.read_text()).get("camera_map", {})
+    elif cfg.base is not None:  # a pretrained policy, fitted to our features (vla_agent.base_policy)
+        from vla_agent.base_policy import BaseAdaptError, adapt_base
+
+        size = _frame_size(info)
+        try:
+            base, camera_map = adapt_base(cfg.base, out / "base", (3, size, size), 8, 7, cfg.rename_map)
+        except BaseAdaptError as err:
+            raise FinetuneError(str(err)) from err
+        if camera_map:
+            print(f"cameras renamed for the base: {camera_map}", file=sys.stderr)
     else:
         base = build_base(cfg.policy, view, out / "base", cfg.action_horizon, cfg.policy_options, cfg.vlm)
     manifest = {"format": 1, "config": {**asdict(cfg), "dataset": str(dataset), "out": str(out)},
-                "conventions": conventions.to_dict(), "sessions": 1}
+                "conventions": conventions.to_dict(), "camera_map": camera_map, "sessions": 1}
     if resume:
         previous = json.loads(manifest_path.read_text())
         manifest["sessions"] = int(previous.get("sessions", 1)) + 1
         config_path = train_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
         cmd = [*_lerobot_train_cmd(), f"--config_path={config_path}", "--resume=true", f"--steps={cfg.steps}"]
     else:
-        cmd = [*_lerobot_train_cmd(), *lerobot_train_args(cfg, view, base, train_dir)]
+        cmd = [*_lerobot_train_cmd(), *lerobot_train_args(cfg, view, base, train_dir, camera_map)]
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
     rc = _run_logged(cmd, out / "train.log")
     if rc != 0:

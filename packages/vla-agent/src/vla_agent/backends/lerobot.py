@@ -195,8 +195,10 @@ class LeRobotBackend:
         self.loaded = load_policy(policy, device)
         self.conventions = self.loaded.conventions
         cfg = self.loaded.policy.config
+        info = self.loaded.info  # a renamed base: the batch keeps our names, its pre-processor renames them
         self._image_shapes = {
-            req: tuple(cfg.input_features[feat].shape) for req, feat in IMAGE_FEATURES.items() if feat in cfg.input_features
+            req: tuple(cfg.input_features[info.policy_feature(feat)].shape)
+            for req, feat in IMAGE_FEATURES.items() if info.policy_feature(feat) in cfg.input_features
         }
         self._language = self.loaded.info.policy_type not in ("act", "diffusion")
         # a planner-guided ACT/Diffusion policy reads its command as a vector (vla_agent.command_input)
