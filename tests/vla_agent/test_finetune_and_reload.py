@@ -323,3 +323,29 @@ def test_inference_shows_the_policy_the_training_frame(tiny_policy, tiny_dataset
     batch = backend._batch(make_request(obs, backend.conventions, "Pick the blue block."))
     for key in keys.values():
         assert batch[key].shape == item[key].shape and torch.equal(batch[key], item[key]), key
+
+
+def test_frames_of_another_size_than_trained_are_named_once(tiny_policy):
+    import warnings
+
+    from vla_agent.agent import FrameSizeWarning, VLAPlannerGuided
+
+    agent = VLAPlannerGuided(policy=str(tiny_policy), replan_interval=4, warmup=False)
+    rng = np.random.default_rng(0)
+
+    def obs(size):
+        return {"agentview_image": rng.integers(0, 255, (size, size, 3), dtype=np.uint8),
+                "wrist_image": rng.integers(0, 255, (size, size, 3), dtype=np.uint8), "state": np.zeros(8)}
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FrameSizeWarning)
+        agent.reset(obs(64), {"episode_seed": 0})
+        agent.act(obs(64), "Pick the blue block.")  # the training frames' size: nothing to say
+    with pytest.warns(FrameSizeWarning, match=r"trained on 64x64 frames but the env renders 256x256.*--camera-size 64"):
+        for episode in range(2):
+            agent.reset(obs(256), {"episode_seed": episode})
+            agent.act(obs(256), "Pick the blue block.")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FrameSizeWarning)  # once per agent
+        agent.reset(obs(256), {"episode_seed": 3})
+        agent.act(obs(256), "Pick the blue block.")

@@ -37,7 +37,7 @@ import numpy as np
 from vla_agent.adapter import ActionChunker, make_request, to_env_action
 from vla_agent.conventions import ConventionError, Conventions
 
-__all__ = ["VLAAgent", "VLAEndToEnd", "VLAPlannerGuided"]
+__all__ = ["FrameSizeWarning", "VLAAgent", "VLAEndToEnd", "VLAPlannerGuided"]
 
 POLICY_ENV, SERVER_ENV = "VLA_AGENT_POLICY", "VLA_AGENT_SERVER"
 # What the paper's pi0 checkpoint was trained with (its released dataset, openpi's runner).
@@ -46,6 +46,10 @@ PAPER_REMOTE = {"image": "openpi", "command_style": "released"}
 
 def _resolve(policy: str | None, server: str | None) -> tuple[str | None, str | None]:
     return (policy or os.environ.get(POLICY_ENV) or None, server or os.environ.get(SERVER_ENV) or None)
+
+
+class FrameSizeWarning(UserWarning):
+    """The env's camera frames are not the size the policy was trained on."""
 
 
 class VLAAgent:
@@ -101,6 +105,7 @@ class VLAAgent:
         self.chunker = ActionChunker(self.conventions.replan_interval)
         self.seed = seed
         self._record: dict[str, Any] = {}
+        self._size_warned = False
         self._warmup_seconds = self._warm_up() if warmup else None
 
     @classmethod
@@ -172,6 +177,8 @@ class VLAAgent:
             raise ValueError(f"{self.label} is planner-guided: act(observation, command) needs the sub-task command")
         key = command if self.conventions.mode == "pg" else None
         if self.chunker.needs_chunk(key):
+            if self._record.get("inferences") == 0:
+                self._check_frame_size(observation)
             request = make_request(observation, self.conventions, command)
             self.chunker.push(self.backend.infer(request))
             self._record["inferences"] += 1
@@ -180,6 +187,22 @@ class VLAAgent:
             if not prompts or prompts[-1] != request["prompt"]:
                 prompts.append(request["prompt"])
         return to_env_action(self.chunker.pop(), self.conventions)
+
+    def _check_frame_size(self, observation: Mapping[str, np.ndarray]) -> None:
+        """Warn (once per agent) when the env's frames are not the size an in-process policy
+        was trained on: they are resized, which training never showed it."""
+        if self._size_warned or self.backend.name != "lerobot":
+            return
+        shape = np.shape(observation.get("agentview_image"))[:2]
+        size = self.conventions.image_size
+        if shape and tuple(shape) != (size, size):
+            import warnings
+
+            self._size_warned = True
+            warnings.warn(FrameSizeWarning(
+                f"the policy was trained on {size}x{size} frames but the env renders {shape[1]}x{shape[0]}: "
+                f"they are resized, which training never showed it; run it on the env's own {size}x{size} "
+                f"renders (hanoi-bench run --camera-size {size})"), stacklevel=3)
 
     def close(self) -> None:
         self.backend.close()
