@@ -54,7 +54,18 @@ NSM_MODEL := packages/nsm-agent/src/nsm_agent/models/default
 NSM50_DATA := data/nsm-50
 NSM50_MODEL := models/nsm-50
 
-.PHONY: help setup test test-slow lint demo bench reproduce train train-nsm50 clean $(addprefix test-,$(PACKAGES))
+# The learned baselines of the comparison's other side (docs/RESULTS.md, Table II): ACT from
+# scratch, end-to-end and planner-guided (the command as a vector), on vla-300 rendered at
+# 128x128 (LIBERO's size: a quarter of the backbone's compute at 256), sized to train on a
+# CPU. Resumable: rerunning continues each training from its last checkpoint.
+BASELINE_DATA := data/vla-300-128
+BASELINE_OUT := outputs/baselines
+BASELINE_STEPS ?= 20000
+BASELINE_OPTS = --policy act --full --steps $(BASELINE_STEPS) --batch-size 8 --lr 1e-4 --warmup-steps 500 \
+	--save-freq 2500 --log-freq 100 --action-horizon 50 --policy-opt dim_model=256 \
+	--policy-opt dim_feedforward=1024 --policy-opt n_heads=8
+
+.PHONY: help setup test test-slow lint demo bench reproduce train train-nsm50 train-baselines clean $(addprefix test-,$(PACKAGES))
 
 help:
 	@echo "make setup          venv (.venv) with all four packages editable + dev tools"
@@ -66,6 +77,7 @@ help:
 	@echo "make bench          the benchmarks under bench/"
 	@echo "make train          collect nsm-100 (resumable) and train the NSM model shipped in nsm-agent"
 	@echo "make train-nsm50    collect nsm-50 (resumable) and train models/nsm-50 (the paper's 50-demo budget)"
+	@echo "make train-baselines  collect vla-300 at 128x128 (resumable) and train the ACT baselines (e2e, pg; resumable)"
 	@echo "make reproduce      the full protocol (all settings, 50 episodes, all installed agents) -> docs/RESULTS.md"
 
 $(BIN)/python:
@@ -118,6 +130,14 @@ train: setup
 train-nsm50: setup
 	$(BIN)/hanoi-env collect --preset nsm-50 --out $(NSM50_DATA) --resume
 	$(BIN)/nsm-agent train --dataset $(NSM50_DATA) --out $(NSM50_MODEL) --overwrite
+
+train-baselines: setup
+	$(BIN)/hanoi-env collect --preset vla-300 --camera-size 128 --out $(BASELINE_DATA) --resume
+	for mode in e2e pg; do
+	  out=$(BASELINE_OUT)/act-$$mode
+	  resume=$$([ -e $$out/train/checkpoints/last ] && echo --resume || true)
+	  OMP_NUM_THREADS=2 $(BIN)/vla-agent finetune --dataset $(BASELINE_DATA) --mode $$mode --out $$out $$resume $(BASELINE_OPTS)
+	done
 
 bench: setup
 	for b in bench/[!_]*.py; do echo "== $$b"; $(BIN)/python $$b; done

@@ -138,3 +138,17 @@ def test_a_checkpoint_whose_files_disagree_is_refused(act_pg, tmp_path):
     (policy / "vla_conventions.json").write_text(json.dumps(conv))
     with pytest.raises(CheckpointError, match=r"reads .observation.environment_state., but its vla_conventions\.json"):
         LeRobotBackend(policy)
+
+
+def test_export_writes_a_policy_directory_of_any_checkpoint(act_pg, tmp_path):
+    from vla_agent.backends.lerobot import LeRobotBackend
+    from vla_agent.cli import main
+    from vla_agent.finetune import checkpoint_steps
+
+    assert checkpoint_steps(act_pg) == [2]
+    assert main(["export", str(act_pg), "--step", "2", "--out", str(tmp_path / "step-2")]) == 0
+    exported = LeRobotBackend(tmp_path / "step-2")
+    assert exported.conventions == LeRobotBackend(act_pg / "policy").conventions
+    assert main(["export", str(act_pg), "--step", "3", "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
+    assert main(["export", str(tmp_path), "--out", str(tmp_path / "y")]) == 2

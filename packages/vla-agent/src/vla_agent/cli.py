@@ -117,6 +117,11 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--replan-interval", type=_positive, default=50)
     a.add_argument("--prompt", default=E2E_PROMPT)
 
+    e = sub.add_parser("export", help="a policy directory of one checkpoint of a `finetune` output (learning curves)")
+    e.add_argument("run", type=Path, help="the `finetune --out` folder")
+    e.add_argument("--step", type=_positive, default=None, help="the checkpoint's training step (default: the last)")
+    e.add_argument("--out", type=Path, required=True, help="the policy directory to write (replaced)")
+
     i = sub.add_parser("info", help="check a policy directory and print what it records")
     i.add_argument("policy", type=Path)
     i.add_argument("--load", action="store_true", help="also build the policy and verify its weights")
@@ -353,6 +358,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == "plan":
             return _plan(args)
+        if args.command == "export":
+            from vla_agent.finetune import export_checkpoint
+
+            print(export_checkpoint(args.run, args.step, args.out))
+            return 0
         return _info(args)
     except (CheckpointError, ConventionError, FinetuneError, PlannerError, OSError, ValueError) as err:  # ConventionError is a ValueError; named for readers
         print(f"vla-agent: error: {err}", file=sys.stderr)

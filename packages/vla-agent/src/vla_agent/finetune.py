@@ -58,7 +58,9 @@ __all__ = [
     "POLICIES",
     "FinetuneConfig",
     "FinetuneError",
+    "checkpoint_steps",
     "dataset_conventions",
+    "export_checkpoint",
     "finetune",
     "lerobot_train_args",
     "make_view",
@@ -386,12 +388,13 @@ def _run_logged(cmd: Sequence[str], log: Path) -> int:
         return proc.wait()
 
 
-def _assemble(cfg: FinetuneConfig, train_dir: Path, base: Path, conventions: Conventions) -> Path:
-    last = train_dir / "checkpoints" / "last" / "pretrained_model"
+def _assemble(cfg: FinetuneConfig, train_dir: Path, base: Path, conventions: Conventions,
+              checkpoint: str = "last", policy_dir: Path | None = None) -> Path:
+    last = train_dir / "checkpoints" / checkpoint / "pretrained_model"
     if not (last / "config.json").is_file():
         raise FinetuneError(f"lerobot-train wrote no checkpoint ({last}); see {cfg.out / 'train.log'}")
-    policy_dir = cfg.out / "policy"
-    tmp = cfg.out / "policy.tmp"
+    policy_dir = cfg.out / "policy" if policy_dir is None else Path(policy_dir)
+    tmp = policy_dir.with_name(policy_dir.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(last.resolve(), tmp)
     config = json.loads((tmp / "config.json").read_text())
@@ -513,6 +516,33 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
     if rc != 0:
         raise FinetuneError(f"lerobot-train exited with status {rc}; see {out / 'train.log'}")
     return _assemble(cfg, train_dir, base, conventions)
+
+
+def checkpoint_steps(out: Path) -> list[int]:
+    """The training steps ``out`` (a ``finetune`` output) holds checkpoints of, in order."""
+    folder = Path(out) / "train" / "checkpoints"
+    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
+
+
+def export_checkpoint(out: Path, step: int | None, dest: Path) -> Path:
+    """``dest``: a policy directory (as ``OUT/policy``) of the checkpoint at ``step`` of the
+    fine-tuning in ``out`` (None: the last), e.g. to evaluate a learning curve's points."""
+    out = Path(out)
+    manifest_path = out / MANIFEST
+    if not manifest_path.is_file():
+        raise FinetuneError(f"{out} is not a `vla-agent finetune` output ({manifest_path} is missing)")
+    manifest = json.loads(manifest_path.read_text())
+    steps = checkpoint_steps(out)
+    if not steps:
+        raise FinetuneError(f"{out} holds no checkpoint yet ({out / 'train' / 'checkpoints'})")
+    if step is not None and step not in steps:
+        raise FinetuneError(f"{out} has no checkpoint at step {step}; it has {steps}")
+    name = "last" if step is None else f"{step:06d}"
+    config = dict(manifest["config"])
+    cfg = FinetuneConfig(**{**config, "dataset": Path(config["dataset"]), "out": out})
+    base = Path(cfg.base) if cfg.base is not None and not (out / "base").is_dir() else out / "base"
+    conventions = Conventions.from_dict(manifest["conventions"])
+    return _assemble(cfg, out / "train", base, conventions, checkpoint=name, policy_dir=Path(dest))
 
 
 def energy_wrapped(out: Path, resume: bool, no_energy: bool, argv: Sequence[str]) -> int | None:
