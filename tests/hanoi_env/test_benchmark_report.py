@@ -199,6 +199,26 @@ def test_training_table_from_energy_meter_documents(tmp_path):
         training_table([("x", bad)])
 
 
+def test_the_sessions_of_one_training_add_up_under_one_label(tmp_path):
+    """A resumed fine-tuning writes training_energy.json, training_energy.session2.json, ...:
+    given under one label they are one column, times and energies summed."""
+    first, second, other = tmp_path / "s1.json", tmp_path / "s2.json", tmp_path / "o.json"
+    first.write_text(json.dumps(window_doc(3600.0, None, 30e3)))
+    second.write_text(json.dumps({"format": "energy-meter-run", "version": 1, "status": "completed",
+                                  "result": window_doc(1800.0, None, 15e3)}))
+    other.write_text(json.dumps(window_doc(600.0, None, 5e3)))
+    table, records = training_table([("act-e2e", first), ("nsm", other), ("act-e2e", second)])
+    md = to_markdown(table)
+    assert table.columns == ["act-e2e", "nsm"]
+    assert "| Time | 1h 30m | 10m |" in md
+    assert "| CPU energy (MJ) | 0.045 (est.) | 0.0050 (est.) |" in md
+    assert "| CPU mean power (W) | 8.3 (est.) | 8.3 (est.) |" in md  # 45 kJ over 5400 s
+    assert "| CPU mean util. (%) | 3.12 | 3.12 |" in md  # the time-weighted mean of equal values
+    assert "2 sessions added up" in md
+    total = next(r for r in records if r["agent"] == "act-e2e" and r["metric"] == "cpu_energy_j")
+    assert total["value"] == 45e3 and total["provenance"] == "estimated"
+
+
 def test_training_table_from_a_real_energy_meter_run(tmp_path):
     em = pytest.importorskip("energy_meter")
     with em.EnergyMeter(rate_hz=20) as meter:

@@ -808,9 +808,58 @@ def check_training(entries: Sequence[tuple[str, Path]]) -> None:
         _load_energy_doc(Path(path))
 
 
+_PROVENANCE_ORDER = ("unavailable", "estimated", "integrated", "counter")  # weakest first
+
+
+def _sum_figures(figs: Sequence[Mapping[str, Any] | None]) -> dict[str, Any] | None:
+    """One figure for the sum of ``figs`` (None unless every one has a value); its provenance
+    is the weakest of theirs (an estimate plus a counter reading is an estimate)."""
+    if not figs or any(not f or f.get("value") is None for f in figs):
+        return next((dict(f) for f in figs if f and f.get("value") is None), None)
+    provenance = min((f.get("provenance", "unavailable") for f in figs),
+                     key=lambda p: _PROVENANCE_ORDER.index(p) if p in _PROVENANCE_ORDER else 0)
+    return {"value": sum(float(f["value"]) for f in figs), "unit": figs[0].get("unit"), "provenance": provenance,
+            "approximate": any(bool(f.get("approximate")) for f in figs)}
+
+
+def _combine_sessions(docs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One training measured in several sessions (a resumed fine-tuning: ``training_energy.json``,
+    ``training_energy.session2.json``, ...): durations and energies add up, mean powers are
+    the total energy over the total time, utilisation is weighted by each session's time."""
+    if len(docs) == 1:
+        return docs[0]
+    windows = [d["window"] for d in docs]
+    duration = sum(float(w["duration_s"]) for w in windows)
+    totals: dict[str, Any] = {}
+    for kind in ("gpu", "cpu", "all"):
+        energy = _sum_figures([w.get("totals", {}).get(kind, {}).get("energy_j") for w in windows])
+        power = None
+        if energy is not None:
+            power = dict(energy)
+            if energy.get("value") is not None:
+                power.update(value=energy["value"] / duration if duration else None, unit="W")
+        totals[kind] = {"energy_j": energy, "mean_power_w": power}
+    utilization: dict[str, Any] = {}
+    for key in {k for w in windows for k in w.get("utilization", {})}:
+        figs = [w.get("utilization", {}).get(key) for w in windows]
+        if all(f and f.get("value") is not None for f in figs) and duration:
+            value = sum(float(f["value"]) * float(w["duration_s"]) for f, w in zip(figs, windows, strict=True))
+            utilization[key] = {**figs[0], "value": value / duration}
+    notes = [f"{len(docs)} sessions added up: {', '.join(d['path'] for d in docs)}"]
+    notes += [n for w in windows for n in w.get("notes", [])]
+    statuses = {d["status"] for d in docs}
+    return {"path": " + ".join(d["path"] for d in docs),
+            "status": "completed" if statuses == {"completed"} else ", ".join(sorted(statuses)),
+            "window": {"duration_s": duration, "totals": totals, "utilization": utilization, "notes": notes}}
+
+
 def training_table(entries: Sequence[tuple[str, Path]], paper: bool = False) -> tuple[Table, list[dict[str, Any]]]:
-    """Table I from energy-meter documents, one column per label."""
-    docs = [(label, _load_energy_doc(path)) for label, path in entries]
+    """Table I from energy-meter documents, one column per label; documents given under one
+    label are the sessions of one training and add up (:func:`_combine_sessions`)."""
+    grouped: dict[str, list[dict[str, Any]]] = {}
+    for label, path in entries:
+        grouped.setdefault(label, []).append(_load_energy_doc(path))
+    docs = [(label, _combine_sessions(group)) for label, group in grouped.items()]
     labels = [label for label, _ in docs]
     metrics: dict[str, list[str]] = {k: [] for k in PAPER_TRAINING}
     records = []
