@@ -230,7 +230,17 @@ def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
         command_style=args.command_style, image_convention=args.image_convention, policy_options=dict(args.policy_opt),
         rename_map=args.rename_map,
     )
-    policy = finetune(cfg, resume=args.resume)
+    try:
+        policy = finetune(cfg, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"vla-agent: interrupted; {args.out} keeps its checkpoints: continue with --resume", file=sys.stderr)
+        import signal
+
+        # end as an interrupted process does (the parent sees SIGINT: energy-meter records
+        # "interrupted", a shell shows 130), not with an ordinary error status
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGINT)
+        return 130  # not reached where SIGINT ends the process
     print(f"policy: {policy} (run it: hanoi-bench run --agent vla-{args.mode} --agent-opt policy={policy})")
     return 0
 

@@ -30,13 +30,16 @@ Table I. vla-agent never imports energy-meter: it runs its CLI.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -375,17 +378,52 @@ def _lerobot_train_cmd() -> list[str]:
     return [sys.executable, "-m", "vla_agent.lerobot_train"]
 
 
+@contextlib.contextmanager
+def _forwarding_sigterm(proc: subprocess.Popen) -> Iterator[None]:
+    """While the block runs, a SIGTERM to this process is passed on to ``proc`` (which then
+    stops as it would itself, e.g. lerobot-train after its last checkpoint) instead of ending
+    this process at once and leaving ``proc`` running without it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, lambda signum, _frame: proc.send_signal(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _run_logged(cmd: Sequence[str], log: Path) -> int:
-    """Run ``cmd``, its output both on this terminal (LeRobot's progress bar) and in ``log``."""
+    """Run ``cmd``, its output both on this terminal (LeRobot's progress bar) and in ``log``.
+
+    A Ctrl-C reaches ``cmd`` too (the terminal signals both); its output is read to the end,
+    so what it printed while stopping is in ``log``, and then the KeyboardInterrupt is raised."""
+    interrupted = False
     with open(log, "ab") as fh:
         fh.write(("+ " + " ".join(cmd) + "\n").encode())
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         assert proc.stdout is not None
-        while chunk := proc.stdout.read1(4096):
-            fh.write(chunk)
-            sys.stderr.buffer.write(chunk)
-            sys.stderr.flush()
-        return proc.wait()
+        with _forwarding_sigterm(proc):
+            while True:
+                try:
+                    chunk = proc.stdout.read1(4096)
+                except KeyboardInterrupt:
+                    interrupted = True
+                    continue  # the command got it too: keep reading until it ends
+                if not chunk:
+                    break
+                fh.write(chunk)
+                sys.stderr.buffer.write(chunk)
+                sys.stderr.flush()
+            while True:
+                try:
+                    rc = proc.wait()
+                    break
+                except KeyboardInterrupt:
+                    interrupted = True
+    if interrupted:
+        raise KeyboardInterrupt
+    return rc
 
 
 def _assemble(cfg: FinetuneConfig, train_dir: Path, base: Path, conventions: Conventions,
@@ -558,7 +596,14 @@ def energy_wrapped(out: Path, resume: bool, no_energy: bool, argv: Sequence[str]
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"vla-finetune-energy-{os.getpid()}.json"
     cmd = [meter, "run", "-o", str(tmp), "--", sys.executable, "-m", "vla_agent.cli", *argv]
     print(f"measuring energy: {' '.join(cmd[:4])} -- ...", file=sys.stderr)
-    rc = subprocess.call(cmd, env={**os.environ, CHILD_ENV: "1"})
+    proc = subprocess.Popen(cmd, env={**os.environ, CHILD_ENV: "1"})
+    with _forwarding_sigterm(proc):  # energy-meter passes it on, and writes its document
+        while True:
+            try:
+                rc = proc.wait()
+                break
+            except KeyboardInterrupt:
+                continue  # energy-meter leaves Ctrl-C to the training, then writes its document
     if tmp.exists() and out.is_dir():
         shutil.move(str(tmp), out / name)
         print(f"energy: {out / name} (hanoi-bench report --training LABEL={out / name})", file=sys.stderr)

@@ -1,0 +1,86 @@
+"""A fine-tuning under energy-meter stopped by Ctrl-C or SIGTERM: its energy document is kept,
+nothing is left running, and ``--resume`` continues from the last checkpoint."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("lerobot")
+pytest.importorskip("energy_meter")
+
+from vla_agent.finetune import checkpoint_steps
+
+SMALL_ACT = ("dim_model=32", "n_heads=2", "dim_feedforward=64", "n_encoder_layers=1", "n_decoder_layers=1",
+             "n_vae_encoder_layers=1")
+
+
+def _cmd(dataset: Path, out: Path, steps: int, resume: bool = False) -> list[str]:
+    return [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(dataset), "--policy", "act",
+            "--mode", "e2e", "--full", "--out", str(out), "--steps", str(steps), "--batch-size", "2",
+            "--save-freq", "5", "--log-freq", "1", "--action-horizon", "8", "--warmup-steps", "1",
+            "--image-convention", "upright", "--command-style", "paper",
+            *(a for o in SMALL_ACT for a in ("--policy-opt", o)), *(["--resume"] if resume else [])]
+
+
+def _start(cmd: list[str]) -> subprocess.Popen:
+    # a session of its own: its process group is what a terminal's Ctrl-C signals
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+
+def _wait_for_checkpoint(out: Path, proc: subprocess.Popen, timeout: float = 300.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not checkpoint_steps(out):
+        assert proc.poll() is None, proc.stderr.read()[-3000:]
+        assert time.monotonic() < deadline, "no checkpoint in time"
+        time.sleep(0.5)
+
+
+def _left_running(out: Path) -> list[str]:
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if str(out) in cmdline:
+            found.append(f"{pid}: {cmdline[:120]}")
+    return found
+
+
+@pytest.mark.slow
+def test_ctrl_c_and_sigterm_keep_the_energy_and_leave_nothing_running(tiny_dataset, tmp_path):
+    out = tmp_path / "run"
+    proc = _start(_cmd(tiny_dataset, out, 100_000))
+    _wait_for_checkpoint(out, proc)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted" in err and "--resume" in err
+    assert not _left_running(out)
+    first = json.loads((out / "training_energy.json").read_text())
+    assert first["status"] == "interrupted" and first["result"]["duration_s"] > 0
+
+    last = max(checkpoint_steps(out))
+    resumed = subprocess.run(_cmd(tiny_dataset, out, last + 2, resume=True), capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert max(checkpoint_steps(out)) == last + 2 and (out / "policy" / "config.json").is_file()
+    assert json.loads((out / "training_energy.session2.json").read_text())["status"] == "completed"
+
+    proc = _start(_cmd(tiny_dataset, out, 100_000, resume=True))
+    deadline = time.monotonic() + 300
+    while max(checkpoint_steps(out)) <= last + 2:
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)  # `kill PID` of the command alone (a job scheduler's stop)
+    proc.communicate(timeout=180)
+    assert proc.returncode != 0
+    assert not _left_running(out)  # lerobot-train did not outlive the command
+    third = json.loads((out / "training_energy.session3.json").read_text())
+    assert third["status"] != "running" and third["result"]["duration_s"] > 0
