@@ -84,3 +84,18 @@ def test_ctrl_c_and_sigterm_keep_the_energy_and_leave_nothing_running(tiny_datas
     assert not _left_running(out)  # lerobot-train did not outlive the command
     third = json.loads((out / "training_energy.session3.json").read_text())
     assert third["status"] != "running" and third["result"]["duration_s"] > 0
+
+
+def test_a_start_stopped_before_its_first_checkpoint_starts_again_keeping_its_energy(tiny_dataset, tmp_path):
+    """What a start stopped before its first checkpoint leaves (its manifest, log and energy
+    document) does not block the next start, which keeps the log and the energy beside its own."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "finetune.json").write_text(json.dumps({"format": 1, "config": {}, "sessions": 1}))
+    (out / "train.log").write_text("+ lerobot-train ...\nKeyboardInterrupt\n")
+    (out / "training_energy.json").write_text(json.dumps({"status": "interrupted"}))
+    proc = subprocess.run([*_cmd(tiny_dataset, out, 2), "--no-energy"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "stopped before its first checkpoint; starting it again" in proc.stderr
+    assert (out / "policy" / "config.json").is_file() and (out / "train.failed.log").is_file()
+    assert json.loads((out / "training_energy.json").read_text()) == {"status": "interrupted"}

@@ -32,3 +32,53 @@ def test_a_real_runs_log_gives_every_logged_step(tmp_path):
     text = CMD.format(steps=30) + "".join(_bar(s, 30) + _loss(str(s), 10.0 / s) for s in range(5, 31, 5))
     log.write_text(text)
     assert [s for s, _ in read_losses(log)] == [5, 10, 15, 20, 25, 30]
+
+
+def _checkpoint(folder, step, complete=True):
+    """A LeRobot checkpoint's files (contents do not matter here); incomplete: killed mid-save."""
+    import json
+
+    d = folder / f"{step:06d}"
+    (d / "pretrained_model").mkdir(parents=True)
+    (d / "pretrained_model" / "config.json").write_text("{}")
+    (d / "pretrained_model" / "train_config.json").write_text(json.dumps({"scheduler": {"type": "cosine"}}))
+    (d / "training_state").mkdir()
+    for name in ("training_step.json", "optimizer_state.safetensors"):
+        (d / "training_state" / name).write_text("x")
+    if complete:
+        (d / "training_state" / "scheduler_state.json").write_text("{}")
+    return d
+
+
+def test_a_kill_during_a_save_leaves_last_on_the_latest_complete_checkpoint(tmp_path):
+    import pytest
+
+    from vla_agent.finetune import _repair_last, checkpoint_steps
+
+    folder = tmp_path / "run" / "train" / "checkpoints"
+    _checkpoint(folder, 5)
+    _checkpoint(folder, 10)
+    _checkpoint(folder, 15, complete=False)  # the save the kill interrupted; `last` unlinked meanwhile
+    assert checkpoint_steps(tmp_path / "run") == [5, 10]
+    with pytest.warns(UserWarning, match="now names 000010, the latest complete checkpoint"):
+        _repair_last(tmp_path / "run" / "train")
+    assert (folder / "last").resolve() == (folder / "000010").resolve()
+    (folder / "last").unlink()
+    (folder / "last").symlink_to("000015")  # pointing at an incomplete one: repaired too
+    with pytest.warns(UserWarning):
+        _repair_last(tmp_path / "run" / "train")
+    assert (folder / "last").resolve().name == "000010"
+
+
+def test_only_an_incomplete_first_checkpoint_is_a_failed_start(tmp_path):
+    import json
+
+    from vla_agent.finetune import MANIFEST, _failed_start, _repair_last
+
+    out = tmp_path / "run"
+    folder = out / "train" / "checkpoints"
+    _checkpoint(folder, 5, complete=False)
+    (out / MANIFEST).write_text(json.dumps({"format": 1}))
+    (out / "training_energy.json").write_text("{}")
+    _repair_last(out / "train")
+    assert _failed_start(out)  # nothing to resume from

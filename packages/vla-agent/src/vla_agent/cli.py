@@ -216,7 +216,7 @@ def _camera_map(text: str) -> dict[str, str]:
 def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from vla_agent.finetune import LORA_POLICIES, FinetuneConfig, energy_wrapped, finetune
 
-    wrapped = energy_wrapped(args.out, args.resume, args.no_energy, argv)
+    wrapped = energy_wrapped(args.out, args.no_energy, argv)
     if wrapped is not None:
         return wrapped
     lora_r = None if args.full or args.policy not in LORA_POLICIES else (args.lora_r or 16)

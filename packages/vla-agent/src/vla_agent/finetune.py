@@ -453,6 +453,39 @@ def _assemble(cfg: FinetuneConfig, train_dir: Path, base: Path, conventions: Con
 _START_FILES = ("dataset_view", "base", "train", MANIFEST)  # what a start writes before lerobot-train checkpoints
 
 
+def _complete(checkpoint: Path) -> bool:
+    """LeRobot wrote all of ``checkpoint`` (its ``save_checkpoint`` writes the model, then the
+    training state, the scheduler's last): a kill during a save leaves one that is not."""
+    state = checkpoint / "training_state"
+    needed = [checkpoint / "pretrained_model" / "config.json", state / "training_step.json",
+              state / "optimizer_state.safetensors"]
+    try:
+        scheduler = json.loads((checkpoint / "pretrained_model" / "train_config.json").read_text()).get("scheduler")
+    except (OSError, json.JSONDecodeError):
+        return False
+    if scheduler is not None:
+        needed.append(state / "scheduler_state.json")
+    return all(p.is_file() for p in needed)
+
+
+def _repair_last(train_dir: Path) -> None:
+    """Point ``checkpoints/last`` at the latest complete checkpoint when it is missing or
+    names an incomplete one (LeRobot unlinks and re-creates it after each save, so a kill
+    in between, or during the first save, leaves none)."""
+    folder = train_dir / "checkpoints"
+    last = folder / "last"
+    if last.exists() and _complete(last):
+        return
+    steps = [p for p in sorted(folder.iterdir()) if p.name.isdigit() and _complete(p)] if folder.is_dir() else []
+    if not steps:
+        return
+    if last.is_symlink() or last.exists():
+        last.unlink()
+    last.symlink_to(steps[-1].name)
+    warnings.warn(f"{last} was missing or incomplete (a kill during a checkpoint's save); it now names "
+                  f"{steps[-1].name}, the latest complete checkpoint", stacklevel=3)
+
+
 def _failed_start(out: Path) -> bool:
     """``out`` holds only what a start writes, and no checkpoint and no policy: it failed."""
     if not (out / MANIFEST).is_file() or (out / "train" / "checkpoints" / "last").exists() or (out / "policy").exists():
@@ -481,7 +514,9 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
     out = Path(cfg.out)
     train_dir = out / "train"
     manifest_path = out / MANIFEST
-    if _failed_start(out):
+    _repair_last(train_dir)
+    restarted = _failed_start(out)
+    if restarted:
         # a start that failed before its first checkpoint (bad options, a crash in set-up):
         # nothing to resume and nothing worth keeping; its log is kept beside the new one
         warnings.warn(f"{out} holds a training that stopped before its first checkpoint; starting it again "
@@ -498,7 +533,7 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
         manifest = json.loads(manifest_path.read_text())
         if manifest["config"]["policy"] != cfg.policy or manifest["config"]["mode"] != cfg.mode:
             raise FinetuneError(f"--resume: {out} trains {manifest['config']['policy']} in {manifest['config']['mode']} mode, not {cfg.policy}/{cfg.mode}")
-    elif out.exists() and any(out.iterdir()):
+    elif out.exists() and any(out.iterdir()) and not restarted:  # a restart keeps the failed start's log and energy
         raise FinetuneError(f"{out} is not empty; pass --resume to continue its training or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     if not resume:  # marks OUT as this tool's before anything else is written (see _failed_start)
@@ -557,9 +592,11 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
 
 
 def checkpoint_steps(out: Path) -> list[int]:
-    """The training steps ``out`` (a ``finetune`` output) holds checkpoints of, in order."""
+    """The training steps ``out`` (a ``finetune`` output) holds complete checkpoints of, in order."""
     folder = Path(out) / "train" / "checkpoints"
-    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
+    if not folder.is_dir():
+        return []
+    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit() and _complete(p))
 
 
 def export_checkpoint(out: Path, step: int | None, dest: Path) -> Path:
@@ -583,15 +620,16 @@ def export_checkpoint(out: Path, step: int | None, dest: Path) -> Path:
     return _assemble(cfg, out / "train", base, conventions, checkpoint=name, policy_dir=Path(dest))
 
 
-def energy_wrapped(out: Path, resume: bool, no_energy: bool, argv: Sequence[str]) -> int | None:
+def energy_wrapped(out: Path, no_energy: bool, argv: Sequence[str]) -> int | None:
     """Re-run this command under ``energy-meter run`` when it is installed (None: run it here)."""
     exe = Path(sys.executable).with_name("energy-meter")
     meter = str(exe) if exe.exists() else shutil.which("energy-meter")
     if meter is None or no_energy or os.environ.get(CHILD_ENV):
         return None
+    # the first name no earlier session of OUT took (a restarted failed start keeps its file too)
     session = 1
-    if resume and (out / MANIFEST).is_file():
-        session = int(json.loads((out / MANIFEST).read_text()).get("sessions", 1)) + 1
+    while (out / ("training_energy.json" if session == 1 else f"training_energy.session{session}.json")).exists():
+        session += 1
     name = "training_energy.json" if session == 1 else f"training_energy.session{session}.json"
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"vla-finetune-energy-{os.getpid()}.json"
     cmd = [meter, "run", "-o", str(tmp), "--", sys.executable, "-m", "vla_agent.cli", *argv]
