@@ -40,16 +40,19 @@ def _vcodec(text: str) -> str:
 
 def _camera_size(text: str) -> int:
     """``--camera-size``: an integer in the env's bounds, checked while parsing."""
-    from hanoi_env.collect.runner import CAMERA_SIZE_RANGE  # light: no simulator, no LeRobot
+    from hanoi_env.collect.runner import (  # light: no simulator, no LeRobot
+        CollectionError,
+        check_camera_size,
+    )
 
-    low, high = CAMERA_SIZE_RANGE
     try:
-        value = int(text)
+        value: object = int(text)
     except ValueError:
-        value = None
-    if value is None or not low <= value <= high:
-        raise argparse.ArgumentTypeError(f"must be an integer from {low} to {high} pixels, got {text!r}")
-    return value
+        value = text  # named as given in check_camera_size's error
+    try:
+        return check_camera_size(value)
+    except CollectionError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -30,7 +30,9 @@ from typing import Any
 
 __all__ = ["OUR_CAMERAS", "BaseAdaptError", "adapt_base", "camera_map_of", "resolve_base"]
 
-OUR_CAMERAS = ("observation.images.image", "observation.images.wrist_image")  # agentview, wrist
+from vla_agent.checkpoint import IMAGE_FEATURES
+
+OUR_CAMERAS = tuple(IMAGE_FEATURES.values())  # agentview, wrist: this project's camera features
 
 
 class BaseAdaptError(ValueError):

@@ -203,13 +203,10 @@ def _plan_parser(sub) -> None:
 
 
 def _camera_map(text: str) -> dict[str, str]:
-    """``--rename-map``: a JSON object of strings."""
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise argparse.ArgumentTypeError(f"not JSON ({err}): {text!r}") from None
-    if not isinstance(value, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in value.items()):
-        raise argparse.ArgumentTypeError(f"must be a JSON object of feature names, got {text!r}")
+    """``--rename-map``: a JSON object of feature names."""
+    value = _json_object(text)
+    if not all(isinstance(v, str) for v in value.values()):
+        raise argparse.ArgumentTypeError(f"must map feature names to feature names, got {text!r}")
     return value
 
 

@@ -44,7 +44,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vla_agent.checkpoint import LANGUAGE_FREE, PI0_FAMILY
+from vla_agent.checkpoint import IMAGE_FEATURES, LANGUAGE_FREE, PI0_FAMILY
+from vla_agent.command_input import COMMAND_FEATURE
 from vla_agent.conventions import (
     COMMAND_STYLES,
     E2E_PROMPT,
@@ -286,8 +287,8 @@ def _coerce(value: str) -> Any:
         return value
 
 
-POLICY_INPUTS = ("observation.state", "observation.images.image", "observation.images.wrist_image",
-                 "observation.environment_state")  # the last: a language-free pg policy's command vector
+POLICY_INPUTS = ("observation.state", *IMAGE_FEATURES.values(),
+                 COMMAND_FEATURE)  # the last: a language-free pg policy's command vector
 
 
 def build_base(policy_type: str, view: Path, out: Path, action_horizon: int, options: dict[str, str],
@@ -415,15 +416,21 @@ def _run_logged(cmd: Sequence[str], log: Path) -> int:
                 fh.write(chunk)
                 sys.stderr.buffer.write(chunk)
                 sys.stderr.flush()
-            while True:
-                try:
-                    rc = proc.wait()
-                    break
-                except KeyboardInterrupt:
-                    interrupted = True
-    if interrupted:
+            rc, late = _wait_through_ctrl_c(proc)
+    if interrupted or late:
         raise KeyboardInterrupt
     return rc
+
+
+def _wait_through_ctrl_c(proc: subprocess.Popen) -> tuple[int, bool]:
+    """``proc``'s exit status once it has ended, and whether a Ctrl-C came meanwhile (the
+    terminal signals ``proc`` too, so it ends by itself; waiting on lets it finish writing)."""
+    interrupted = False
+    while True:
+        try:
+            return proc.wait(), interrupted
+        except KeyboardInterrupt:
+            interrupted = True
 
 
 def _assemble(cfg: FinetuneConfig, train_dir: Path, base: Path, conventions: Conventions,
@@ -636,12 +643,7 @@ def energy_wrapped(out: Path, no_energy: bool, argv: Sequence[str]) -> int | Non
     print(f"measuring energy: {' '.join(cmd[:4])} -- ...", file=sys.stderr)
     proc = subprocess.Popen(cmd, env={**os.environ, CHILD_ENV: "1"})
     with _forwarding_sigterm(proc):  # energy-meter passes it on, and writes its document
-        while True:
-            try:
-                rc = proc.wait()
-                break
-            except KeyboardInterrupt:
-                continue  # energy-meter leaves Ctrl-C to the training, then writes its document
+        rc, _ = _wait_through_ctrl_c(proc)  # energy-meter leaves Ctrl-C to the training, then writes it
     if tmp.exists() and out.is_dir():
         shutil.move(str(tmp), out / name)
         print(f"energy: {out / name} (hanoi-bench report --training LABEL={out / name})", file=sys.stderr)

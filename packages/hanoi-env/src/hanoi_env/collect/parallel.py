@@ -42,6 +42,7 @@ import numpy as np
 
 from hanoi_env.collect.presets import PRESETS, EpisodeSpec
 from hanoi_env.collect.runner import (
+    DEFAULT_CAMERA_SIZE,
     STAGING,
     VERSION,
     EpisodeOutcome,
@@ -80,7 +81,7 @@ class WorkerConfig:
     png_level: int  # the level the writer stores PNG frames at (png_compress_level)
     render_unrecorded: bool = True
     vcodec: str | None = None  # a video collection's encoder (the workers encode the episodes' MP4s)
-    camera_size: int = 256  # the side of both cameras' frames
+    camera_size: int = DEFAULT_CAMERA_SIZE  # the side of both cameras' frames
 
     def header(self, spec: EpisodeSpec) -> dict[str, Any]:
         """What a staged file of ``spec`` must say to be re-used."""

@@ -242,10 +242,8 @@ def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> li
             raise CollectionError(f"output directory {out} exists and is not empty; pass --resume or --overwrite")
     if resume and (out / MANIFEST).exists():
         old = read_manifest(out)  # refuses another format version: never mix versions in one dataset
-        keys = ("preset", "seed", "n_blocks", "prompt", "video", "camera_size")
-        defaults = {"camera_size": DEFAULT_CAMERA_SIZE}  # manifests written before it was a setting
-        diff = {k: (old.get(k, defaults.get(k)), manifest[k]) for k in keys
-                if old.get(k, defaults.get(k)) != manifest[k]}
+        keys = ("preset", "seed", "n_blocks", "prompt", "video")  # codec and camera size: _vcodec, _camera_size
+        diff = {k: (old.get(k), manifest[k]) for k in keys if old.get(k) != manifest[k]}
         if diff:
             raise CollectionError(f"--resume with different settings than {out / MANIFEST}: {diff}")
         records = []
