@@ -57,7 +57,8 @@ NSM50_MODEL := models/nsm-50
 # The learned baselines of the comparison's other side (docs/RESULTS.md, Table II): ACT from
 # scratch, end-to-end and planner-guided (the command as a vector), on vla-300 rendered at
 # 128x128 (LIBERO's size: a quarter of the backbone's compute at 256), sized to train on a
-# CPU. Resumable: rerunning continues each training from its last checkpoint.
+# CPU. Resumable: rerunning continues each training from its last checkpoint. The data are
+# LeRobot's AV1 (--vcodec libsvtav1), the encoding the baselines were first collected with.
 BASELINE_DATA := data/vla-300-128
 BASELINE_OUT := outputs/baselines
 BASELINE_STEPS ?= 20000
@@ -132,7 +133,7 @@ train-nsm50: setup
 	$(BIN)/nsm-agent train --dataset $(NSM50_DATA) --out $(NSM50_MODEL) --overwrite
 
 train-baselines: setup
-	$(BIN)/hanoi-env collect --preset vla-300 --camera-size 128 --out $(BASELINE_DATA) --resume
+	$(BIN)/hanoi-env collect --preset vla-300 --camera-size 128 --vcodec libsvtav1 --out $(BASELINE_DATA) --resume
 	for mode in e2e pg; do
 	  out=$(BASELINE_OUT)/act-$$mode
 	  resume=$$([ -e $$out/train/checkpoints/last ] && echo --resume || true)

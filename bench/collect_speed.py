@@ -55,7 +55,7 @@ from hanoi_env.collect.runner import collect
 from hanoi_env.collect.speedups import Speedups
 
 # what each compared collection passes to collect(): the earlier defaults and today's
-# (PNG level 6 and AV1 were LeRobot's defaults, and the collection's, before the speed-ups)
+# (PNG level 6 and AV1 at crf 30 were LeRobot's defaults, and the collection's, before the speed-ups)
 BEFORE = Speedups(exact_image_stats=False, light_reopen=False, skip_unrecorded_renders=False)
 CONFIGS = {
     "before": {"png": {"png_level": 6, "speedups": BEFORE}, "video": {"vcodec": "libsvtav1", "speedups": BEFORE}},
@@ -261,10 +261,11 @@ def throughput(preset: str, episodes: int, runs: list[tuple[str, int]],
 
 def video_words(preset: str) -> str:
     """How ``preset``'s `now` collection stores its camera frames."""
-    from hanoi_env.collect.writer import DEFAULT_PNG_LEVEL, DEFAULT_VCODEC
+    from hanoi_env.collect.codecs import DEFAULT_VIDEO_ENCODING
+    from hanoi_env.collect.writer import DEFAULT_PNG_LEVEL
 
     if PRESETS[preset].get("video", True):
-        return f"video, {DEFAULT_VCODEC}"
+        return f"video, {DEFAULT_VIDEO_ENCODING.describe()}"
     return f"PNG frames, level {DEFAULT_PNG_LEVEL}"
 
 

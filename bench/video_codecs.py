@@ -1,13 +1,14 @@
-"""Video codecs for collected camera frames: cost, size and what the lossy frames do.
+"""Video encodings for collected camera frames: cost, size and what the lossy frames do.
 
 Takes lossless frames with ground-truth block positions (an NSM collection's PNG frames,
 ``hanoi-env collect --preset nsm-100``), encodes each episode's two camera streams with
-each codec through LeRobot's own ``encode_video_frames`` (its defaults: crf 30, GOP 2,
-yuv420p; the call ``LeRobotDataset.save_episode`` makes), decodes them with PyAV (what
-LeRobot's ``pyav`` backend and ``hanoi-env show`` use), and reports per codec:
+each encoding as a video collection does (``hanoi_env.collect.video.encode_video``: for
+LeRobot's own encodings, a codec alone, the bytes of LeRobot's ``encode_video_frames`` at
+crf 30, GOP 2, yuv420p, as the collection tests check), decodes them with PyAV (what
+LeRobot's ``pyav`` backend and ``hanoi-env show`` use), and reports per encoding:
 
-- encoding CPU milliseconds per frame and camera (one encoder thread, this process), and
-  the bytes per frame;
+- encoding and decoding CPU milliseconds per frame and camera (one encoder thread, this
+  process), and the bytes per frame;
 - the decoded frames against the lossless ones: PSNR, and the mean absolute difference;
 - the shipped NSM perception (``nsm_agent``'s default model, trained on lossless frames)
   run on the decoded frames: its 3-D block-position error against the labels, beside its
@@ -15,6 +16,9 @@ LeRobot's ``pyav`` backend and ``hanoi-env show`` use), and reports per codec:
   codec that moves this error is one the NSM perception data cannot use).
 
     python bench/video_codecs.py --dataset data/nsm-100 --episodes 6 --write
+
+An encoding is ``CODEC[:CRF[:PRESET]]`` (``--encodings``), e.g. ``h264:18:ultrafast``, the
+collection's default; a codec alone is LeRobot's encoding of it.
 """
 
 from __future__ import annotations
@@ -31,28 +35,35 @@ import numpy as np
 from _benchmarks_md import append_to_benchmarks  # bench/ is on sys.path when run as a script
 from _nsm_data import nsm_collection_missing
 
-CODECS = ("libsvtav1", "h264", "hevc")
+ENCODINGS = ("libsvtav1", "h264", "hevc", "h264:18:ultrafast", "h264:20:veryfast")
 
 
-def _encode_decode(frames: np.ndarray, codec: str, work: Path) -> tuple[np.ndarray, float, int]:
-    """``frames`` through LeRobot's encoder and back: decoded frames, encoding CPU seconds, bytes."""
+def parse_encoding(text: str):
+    """``CODEC[:CRF[:PRESET]]`` as a checked VideoEncoding (a codec alone: LeRobot's)."""
+    from hanoi_env.collect.codecs import video_encoding
+
+    codec, _, rest = text.partition(":")
+    crf, _, preset = rest.partition(":")
+    return video_encoding(codec, int(crf) if crf else None, preset or None)
+
+
+def _encode_decode(frames: np.ndarray, encoding, work: Path) -> tuple[np.ndarray, float, float, int]:
+    """``frames`` through the collection's encoder and back: decoded frames, encoding and
+    decoding CPU seconds, bytes."""
     import av
-    import PIL.Image
-    from lerobot.datasets.video_utils import encode_video_frames
 
-    imgs = work / "frames"
-    imgs.mkdir(parents=True, exist_ok=True)
-    for old in imgs.glob("*.png"):
-        old.unlink()
-    for i, frame in enumerate(frames):
-        PIL.Image.fromarray(frame).save(imgs / f"frame-{i:06d}.png", compress_level=1)
-    out = work / f"{codec}.mp4"
+    from hanoi_env.collect.video import encode_video
+
+    out = work / "video.mp4"
     cpu = time.process_time()
-    encode_video_frames(imgs, out, 30, vcodec=codec, overwrite=True, encoder_threads=1)
+    encode_video(list(frames), out, 20, encoding, encoder_threads=1)
     cpu = time.process_time() - cpu
+    dec = time.process_time()
     with av.open(str(out)) as container:
+        container.streams.video[0].thread_count = 1
         decoded = np.stack([f.to_ndarray(format="rgb24") for f in container.decode(video=0)])
-    return decoded, cpu, out.stat().st_size
+    dec = time.process_time() - dec
+    return decoded, cpu, dec, out.stat().st_size
 
 
 def _psnr(a: np.ndarray, b: np.ndarray) -> float:
@@ -82,12 +93,17 @@ def main() -> None:
     p.add_argument("--dataset", type=Path, default=Path("data/nsm-100"),
                    help="an NSM collection with PNG (lossless) frames and labels")
     p.add_argument("--episodes", type=int, default=6, help="its first episodes to encode")
-    p.add_argument("--codecs", default=",".join(CODECS), help=f"comma-separated, from {', '.join(CODECS)}")
+    p.add_argument("--encodings", default=",".join(ENCODINGS),
+                   help="comma-separated CODEC[:CRF[:PRESET]] (a codec alone: LeRobot's encoding of it)")
     p.add_argument("--write", action="store_true", help="append the table to docs/BENCHMARKS.md")
     args = p.parse_args()
-    codecs = [c for c in args.codecs.split(",") if c]
-    if bad := [c for c in codecs if c not in CODECS]:
-        p.error(f"unknown codec {bad[0]!r}; choose from {', '.join(CODECS)}")
+    try:
+        encodings = {text: parse_encoding(text) for text in args.encodings.split(",") if text}
+    except ValueError as e:
+        p.error(str(e))
+    from hanoi_env.collect.codecs import quiet_encoders
+
+    quiet_encoders()
     if nsm_collection_missing(args.dataset):
         return
     ds = NSMDataset(args.dataset)
@@ -95,21 +111,23 @@ def main() -> None:
         p.error(f"{args.dataset} stores video: the comparison needs lossless (PNG) frames")
     model = BlockPerception.load(default_model_dir() / "perception")
 
-    rows = {name: {"cpu": 0.0, "bytes": 0, "psnr": [], "mad": [], "err": []} for name in ("lossless", *codecs)}
+    rows = {name: {"cpu": 0.0, "dec": 0.0, "bytes": 0, "psnr": [], "mad": [], "err": []}
+            for name in ("lossless", *encodings)}
     frames_n = 0
     with tempfile.TemporaryDirectory(prefix="video-codecs-") as tmp:
         for i in tqdm(range(min(args.episodes, len(ds))), desc="encode + perceive", unit="ep"):
             ep = ds.episode(i)
             frames_n += len(ep.state)
             rows["lossless"]["err"] += _perception_errors(model, ep, ep.agentview, ep.wrist, ds.blocks)
-            for codec in codecs:
+            for codec, encoding in encodings.items():
                 views = []
                 for raw in (ep.agentview, ep.wrist):
-                    decoded, cpu, size = _encode_decode(raw, codec, Path(tmp))
+                    decoded, cpu, dec, size = _encode_decode(raw, encoding, Path(tmp))
                     if decoded.shape != raw.shape:
                         raise RuntimeError(f"{codec}: {decoded.shape[0]} frames decoded of {raw.shape[0]}")
                     r = rows[codec]
                     r["cpu"] += cpu
+                    r["dec"] += dec
                     r["bytes"] += size
                     r["psnr"].append(_psnr(decoded, raw))
                     r["mad"].append(float(np.mean(np.abs(decoded.astype(np.int16) - raw.astype(np.int16)))))
@@ -117,26 +135,29 @@ def main() -> None:
                 rows[codec]["err"] += _perception_errors(model, ep, views[0], views[1], ds.blocks)
 
     lines = [
-        f"### Video codecs for camera frames ({dt.date.today().isoformat()})",
+        f"### Video encodings for camera frames ({dt.date.today().isoformat()})",
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU. Command: `python bench/video_codecs.py "
-        f"--dataset {args.dataset} --episodes {args.episodes}`. {frames_n} frames of {args.episodes} episodes, "
-        "both cameras 256x256, encoded by LeRobot's `encode_video_frames` (crf 30, GOP 2, yuv420p, one "
-        "encoder thread) and decoded with PyAV; perception error of the shipped NSM model against the labels "
-        "(every block a camera sees, every frame).",
+        f"--dataset {args.dataset} --episodes {args.episodes} --encodings {args.encodings}`. {frames_n} frames "
+        f"of {args.episodes} episodes, both cameras 256x256, encoded as a collection encodes them (GOP 2, "
+        "yuv420p, one encoder thread; a codec alone is LeRobot's encoding: crf 30, its preset) and decoded "
+        "with PyAV (one thread); perception error of the shipped NSM model against the labels (every block "
+        "a camera sees, every frame).",
         "",
-        "| frames | encode CPU ms per frame per camera | KB per frame per camera | PSNR dB (mean) "
-        "| mean abs. difference (0-255) | perception error mm: median | p95 | max |",
-        "|---|---|---|---|---|---|---|---|",
+        "| frames | encoding | encode CPU ms per frame per camera | decode CPU ms | KB per frame per camera "
+        "| PSNR dB (mean) | mean abs. difference (0-255) | perception error mm: median | p95 | max |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in rows.items():
         err = np.array(r["err"])
         per = 2 * frames_n
         cost = "-" if name == "lossless" else f"{1000 * r['cpu'] / per:.2f}"
+        dec = "-" if name == "lossless" else f"{1000 * r['dec'] / per:.2f}"
+        described = "-" if name == "lossless" else encodings[name].describe()
         size = "-" if name == "lossless" else f"{r['bytes'] / per / 1024:.2f}"
         psnr = "-" if name == "lossless" else f"{np.mean(r['psnr']):.1f}"
         mad = "-" if name == "lossless" else f"{np.mean(r['mad']):.2f}"
-        lines.append(f"| {name} | {cost} | {size} | {psnr} | {mad} | {np.median(err):.2f} | "
+        lines.append(f"| {name} | {described} | {cost} | {dec} | {size} | {psnr} | {mad} | {np.median(err):.2f} | "
                      f"{np.percentile(err, 95):.2f} | {err.max():.1f} |")
     text = "\n".join(lines) + "\n"
     print(text)

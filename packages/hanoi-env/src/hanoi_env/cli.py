@@ -77,9 +77,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="zlib level of the PNG frames (image features; the pixels are the same at every level): "
                         "default 1, or the level a resumed collection was started at; LeRobot's own is 6")
     c.add_argument("--vcodec", type=_vcodec, default=None, metavar="CODEC",
-                   help="LeRobot's encoder of video features: libsvtav1 (AV1, LeRobot's default and ours), h264 "
-                        "(half the encoding time, 5 dB lower PSNR at the same crf), hevc, or a hardware one "
-                        "LeRobot names; a resumed collection keeps the codec it was started with")
+                   help="LeRobot's encoder of video features: h264, hevc, libsvtav1 (AV1, LeRobot's default) or "
+                        "a hardware one LeRobot names. Default: h264 at crf 18 with the ultrafast preset (a twelfth "
+                        "of AV1's encoding time, the same NSM perception error, twice the bytes); a codec given "
+                        "alone is encoded as LeRobot encodes it (crf 30, its preset). A resumed collection keeps "
+                        "the encoding it was started with")
+    c.add_argument("--crf", type=int, default=None, metavar="N",
+                   help="the video encoder's constant rate factor (lower: better and larger; h264/hevc 0-51, "
+                        "libsvtav1 1-63); default 18 for the default h264, LeRobot's 30 with --vcodec")
+    c.add_argument("--encoder-preset", default=None, metavar="NAME",
+                   help="the video encoder's speed preset: x264/x265's ultrafast ... veryslow, or SVT-AV1's 0-13; "
+                        "default ultrafast for the default h264, LeRobot's with --vcodec")
     c.add_argument("--camera-size", type=_camera_size, default=None, metavar="PIXELS",
                    help="side of both cameras' square frames (default 256, the benchmark protocol's, or the size a "
                         "resumed collection was started at); a policy trained on them runs with `hanoi-bench run "
@@ -96,8 +104,25 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_video_encoding(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """A new collection's ``--vcodec/--crf/--encoder-preset`` checked together, before the
+    simulator is imported (a resumed one is checked against what it started with)."""
+    if args.command != "collect" or args.resume or (args.crf is None and args.encoder_preset is None):
+        return
+    try:
+        from hanoi_env.collect.codecs import video_encoding
+
+        video_encoding(args.vcodec, args.crf, args.encoder_preset)
+    except ImportError:  # no lerobot: collect() says how to install it
+        return
+    except ValueError as e:
+        parser.error(str(e))
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _check_video_encoding(parser, args)
     try:
         if args.command == "collect":
             from hanoi_env.collect.parallel import WorkerError
@@ -115,7 +140,8 @@ def main(argv: list[str] | None = None) -> int:
                 summary = collect(args.out, args.preset, args.episodes, args.seed, args.n_blocks, args.prompt,
                                   args.video, args.resume, args.overwrite, workers=workers,
                                   png_level=args.png_level, vcodec=args.vcodec,
-                                  camera_size=args.camera_size)
+                                  camera_size=args.camera_size, crf=args.crf,
+                                  encoder_preset=args.encoder_preset)
             except KeyboardInterrupt:
                 print("interrupted: every completed episode is saved; continue with --resume", file=sys.stderr)
                 return 130

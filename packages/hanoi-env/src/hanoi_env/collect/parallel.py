@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from hanoi_env.collect.codecs import VideoEncoding
 from hanoi_env.collect.presets import PRESETS, EpisodeSpec
 from hanoi_env.collect.runner import (
     DEFAULT_CAMERA_SIZE,
@@ -80,7 +81,7 @@ class WorkerConfig:
     video: bool
     png_level: int  # the level the writer stores PNG frames at (png_compress_level)
     render_unrecorded: bool = True
-    vcodec: str | None = None  # a video collection's encoder (the workers encode the episodes' MP4s)
+    encoding: VideoEncoding | None = None  # a video collection's (the workers encode the episodes' MP4s)
     camera_size: int = DEFAULT_CAMERA_SIZE  # the side of both cameras' frames
 
     def header(self, spec: EpisodeSpec) -> dict[str, Any]:
@@ -91,12 +92,12 @@ class WorkerConfig:
 class EpisodeRecorder:
     """The writer a worker hands to ``run_attempts``: keeps each row in memory, its camera
     frames encoded as the PNGs LeRobot would write (the writer's largest cost, done here),
-    or, with ``vcodec`` (a video collection), as they are, for :meth:`encode_videos`."""
+    or, with ``encoding`` (a video collection), as they are, for :meth:`encode_videos`."""
 
-    def __init__(self, labels: bool, compress_level: int, vcodec: str | None = None) -> None:
+    def __init__(self, labels: bool, compress_level: int, encoding: VideoEncoding | None = None) -> None:
         self.labels = labels
         self.compress_level = compress_level
-        self.vcodec = vcodec
+        self.encoding = encoding
         self.frames: list[dict] = []
         self.image_shapes: dict[str, list[int]] = {}
 
@@ -105,7 +106,7 @@ class EpisodeRecorder:
         frame = build_frame(obs, action, task, subtask_index, move_index, symbolic_state, grasped, self.labels)
         for key in IMAGE_KEYS:
             self.image_shapes[key] = list(frame[key].shape)
-            if self.vcodec is None:
+            if self.encoding is None:
                 frame[key] = encode_png(frame[key], self.compress_level)
             else:  # kept until the episode ends: a copy, whatever the renderer does with its buffer
                 frame[key] = np.array(frame[key], dtype=np.uint8, copy=True)
@@ -125,11 +126,26 @@ class EpisodeRecorder:
             frames = [f.pop(key) for f in self.frames]
             path = work_dir / f"{key}.{os.getpid()}.mp4"
             try:
-                encode_video(frames, path, CONTROL_FREQ, self.vcodec)
+                encode_video(frames, path, CONTROL_FREQ, self.encoding)
                 videos[key] = EpisodeVideo(path.read_bytes(), video_stats(frames))
             finally:
                 path.unlink(missing_ok=True)
         return videos
+
+
+def feed_recorded(writer, recorder: EpisodeRecorder) -> dict[str, EpisodeVideo]:
+    """Encode a video recorder's episode and hand its rows to ``writer`` (the serial
+    collection's path for an encoding LeRobot cannot make); returns the MP4s for the
+    writer's ``save_episode``."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="hanoi-encode-") as work:
+        videos = recorder.encode_videos(Path(work))
+    for frame in recorder.frames:
+        for key in videos:
+            frame[key] = FrameInVideo.of(tuple(recorder.image_shapes[key]))
+        writer.add_built_frame(frame)
+    return videos
 
 
 def staged_path(out: Path, index: int) -> Path:
@@ -239,10 +255,10 @@ def _simulate(spec: EpisodeSpec) -> int:
     if first:
         _ENV = make_collection_env(config.n_blocks, config.camera_size)
     recorder = EpisodeRecorder(PRESETS[config.preset]["labels"], config.png_level,
-                               config.vcodec if config.video else None)
+                               config.encoding if config.video else None)
     outcome = run_attempts(_ENV, spec, recorder, config.preset, config.prompt, config.max_attempts,
                            config.render_unrecorded)
-    videos = recorder.encode_videos(_STATE["staging"]) if outcome.ok and recorder.vcodec else {}
+    videos = recorder.encode_videos(_STATE["staging"]) if outcome.ok and recorder.encoding else {}
     if first:
         # After the first render, so it runs before MuJoCo's own EGL teardown (atexit is
         # last-in first-out): the GL context is freed while EGL is still up.

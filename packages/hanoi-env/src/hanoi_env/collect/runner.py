@@ -94,7 +94,7 @@ class CollectionSummary:
 
 
 def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str | None, video: bool,
-              png_level: int | None, vcodec: str | None = None, camera_size: int = DEFAULT_CAMERA_SIZE) -> dict:
+              png_level: int | None, encoding=None, camera_size: int = DEFAULT_CAMERA_SIZE) -> dict:
     from hanoi_env import __version__
     from hanoi_env.task import BLOCKS
 
@@ -102,8 +102,11 @@ def _manifest(preset: str, episodes: int, seed: int, n_blocks: int, prompt: str 
             "episodes": episodes, "seed": seed, "n_blocks": n_blocks, "prompt": prompt, "video": video,
             # the zlib level of the PNG frames of image features (None with video features)
             "png_level": png_level,
-            # LeRobot's encoder of the video features (None with PNG frames)
-            "vcodec": vcodec,
+            # the video features' encoding: LeRobot's codec, crf and the encoder's speed preset
+            # (None: LeRobot's); all None with PNG frames
+            "vcodec": None if encoding is None else encoding.vcodec,
+            "crf": None if encoding is None else encoding.crf,
+            "encoder_preset": None if encoding is None else encoding.preset,
             # the side of both cameras' square frames (256 for a manifest that names none)
             "camera_size": camera_size,
             # the block catalogue (the same entries as an episode's reset info), for readers
@@ -183,32 +186,38 @@ def _png_level(out: Path, video: bool, png_level: int | None, resume: bool) -> i
     return DEFAULT_PNG_LEVEL if png_level is None else png_level
 
 
-def _vcodec(out: Path, video: bool, vcodec: str | None, resume: bool) -> str | None:
-    """The encoder of the collection's video features (None with PNG frames).
+def _video_encoding(out: Path, video: bool, vcodec: str | None, crf: int | None, preset: str | int | None,
+                    resume: bool):
+    """The encoding of the collection's video features (None with PNG frames).
 
-    A resumed collection keeps the codec it was started with (LeRobot's AV1 for one whose
-    manifest names none: written before the codec was a setting); asking for another is
-    a :class:`CollectionError` (one dataset's episodes are one codec)."""
-    from hanoi_env.collect.codecs import DEFAULT_VCODEC, LEROBOT_VCODEC, check_vcodec
+    A resumed collection keeps the encoding it was started with (LeRobot's crf 30 and preset
+    for one whose manifest names none; LeRobot's AV1 for one that names no codec: written
+    before these were settings); asking for another is a :class:`CollectionError` (one
+    dataset's episodes are one encoding)."""
+    from hanoi_env.collect.codecs import LEROBOT_CRF, LEROBOT_VCODEC, VideoEncoding, video_encoding
 
-    if vcodec is not None:
-        try:
-            check_vcodec(vcodec)
-        except ValueError as e:
-            raise CollectionError(str(e)) from None
+    asked = {"vcodec": vcodec, "crf": crf, "encoder preset": preset}
+    try:
+        wanted = video_encoding(vcodec, crf, preset)
+    except ValueError as e:
+        raise CollectionError(str(e)) from None
     if not video:
-        if vcodec is not None:
-            raise CollectionError("vcodec applies to video features; this collection stores PNG frames "
+        if given := [name for name, value in asked.items() if value is not None]:
+            raise CollectionError(f"{given[0]} applies to video features; this collection stores PNG frames "
                                   "(pass --video to store video)")
         return None
     old = read_manifest(out) if resume else None
-    if old is not None and old.get("video"):
-        started = old.get("vcodec") or LEROBOT_VCODEC
-        if vcodec not in (None, started):
-            raise CollectionError(f"--resume with vcodec {vcodec}, but {out / MANIFEST} was started with "
-                                  f"{started}; resume without --vcodec, or collect again")
-        return str(started)
-    return DEFAULT_VCODEC if vcodec is None else vcodec
+    if old is None or not old.get("video"):
+        return wanted
+    started = VideoEncoding(old.get("vcodec") or LEROBOT_VCODEC, old.get("crf", LEROBOT_CRF),
+                            old.get("encoder_preset"))
+    for name, value, kept in (("vcodec", vcodec, started.vcodec), ("crf", crf, started.crf),
+                              ("encoder preset", preset, started.preset)):
+        if value is not None and str(value) != str(kept):
+            raise CollectionError(f"--resume with {name} {value}, but {out / MANIFEST} was started with "
+                                  f"{started.describe()}; resume without --{name.replace(' ', '-')}, "
+                                  "or collect again")
+    return started
 
 
 def check_camera_size(camera_size: object) -> int:
@@ -242,7 +251,7 @@ def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> li
             raise CollectionError(f"output directory {out} exists and is not empty; pass --resume or --overwrite")
     if resume and (out / MANIFEST).exists():
         old = read_manifest(out)  # refuses another format version: never mix versions in one dataset
-        keys = ("preset", "seed", "n_blocks", "prompt", "video")  # codec and camera size: _vcodec, _camera_size
+        keys = ("preset", "seed", "n_blocks", "prompt", "video")  # encoding and camera size: _video_encoding, _camera_size
         diff = {k: (old.get(k), manifest[k]) for k in keys if old.get(k) != manifest[k]}
         if diff:
             raise CollectionError(f"--resume with different settings than {out / MANIFEST}: {diff}")
@@ -437,13 +446,26 @@ def make_collection_env(n_blocks: int, camera_size: int = DEFAULT_CAMERA_SIZE):
 
 
 def _serial_outcomes(specs: list[EpisodeSpec], writer, preset: str, n_blocks: int, prompt: str | None,
-                     max_attempts: int, render_unrecorded: bool,
-                     camera_size: int = DEFAULT_CAMERA_SIZE) -> Iterator[EpisodeOutcome]:
-    """Each spec's outcome, simulated here, its frames streamed into ``writer``."""
+                     max_attempts: int, render_unrecorded: bool, camera_size: int = DEFAULT_CAMERA_SIZE,
+                     encoding=None) -> Iterator[EpisodeOutcome]:
+    """Each spec's outcome, simulated here, its frames streamed into ``writer``.
+
+    A video ``encoding`` LeRobot's ``save_episode`` cannot make (another crf or preset) is
+    made here as a parallel worker makes it: the frames are kept in memory, encoded into
+    MP4s when the episode succeeds and handed to ``writer`` with them."""
+    from hanoi_env.collect.parallel import EpisodeRecorder, feed_recorded
+
     env = make_collection_env(n_blocks, camera_size)
     try:
         for spec in specs:
-            yield run_attempts(env, spec, writer, preset, prompt, max_attempts, render_unrecorded)
+            if encoding is None or encoding.is_lerobots:
+                yield run_attempts(env, spec, writer, preset, prompt, max_attempts, render_unrecorded)
+                continue
+            recorder = EpisodeRecorder(PRESETS[preset]["labels"], writer.png_level, encoding)
+            outcome = run_attempts(env, spec, recorder, preset, prompt, max_attempts, render_unrecorded)
+            if outcome.ok:
+                outcome.videos = feed_recorded(writer, recorder)
+            yield outcome
     finally:
         env.close()
 
@@ -480,6 +502,8 @@ def collect(
     speedups: Speedups | None = None,
     vcodec: str | None = None,
     camera_size: int | None = None,
+    crf: int | None = None,
+    encoder_preset: str | int | None = None,
 ) -> CollectionSummary:
     """Collect a preset into ``out`` (see the module docstring).
 
@@ -489,9 +513,10 @@ def collect(
     ``DEFAULT_PNG_LEVEL``, or the level a resumed collection was started with). The pixels
     are the same at every level; the files' bytes and sizes are not. ``speedups``
     (:class:`~hanoi_env.collect.writer.Speedups`, all on by default) change how fast the
-    same dataset is written, never what it holds. ``vcodec``: LeRobot's encoder of video
-    features (default ``DEFAULT_VCODEC``, or the codec a resumed collection was started
-    with). ``camera_size``: the side of both cameras' square frames (default 256, the
+    same dataset is written, never what it holds. ``vcodec``, ``crf``, ``encoder_preset``: the
+    video features' encoding (:func:`~hanoi_env.collect.codecs.video_encoding`: default
+    ``DEFAULT_VIDEO_ENCODING``, h264 at crf 18, ``ultrafast``; a ``vcodec`` alone means
+    LeRobot's encoding of it; a resumed collection keeps its own). ``camera_size``: the side of both cameras' square frames (default 256, the
     benchmark protocol's, or the size a resumed collection was started with; LIBERO's
     datasets use 128).
     """
@@ -511,9 +536,9 @@ def collect(
     out = Path(out)
     _check_out_dir(out)
     png_level = _png_level(out, video, png_level, resume)
-    vcodec = _vcodec(out, video, vcodec, resume)
+    encoding = _video_encoding(out, video, vcodec, crf, encoder_preset, resume)
     camera_size = _camera_size(out, camera_size, resume)
-    manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video, png_level, vcodec, camera_size)
+    manifest = _manifest(preset, len(specs), seed, n_blocks, prompt, video, png_level, encoding, camera_size)
     records = _prepare_dir(out, manifest, resume, overwrite)
     repo_id = f"hanoi-env/{preset}"
     writer_exists = resume and episodes_on_disk(out) > 0
@@ -523,7 +548,8 @@ def collect(
         shutil.rmtree(out)
         records = []
     writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists,
-                           labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups, vcodec=vcodec,
+                           labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups,
+                           vcodec=None if encoding is None else encoding.vcodec,
                            image_size=camera_size)
     # Records written after the last episode the dataset really holds are dropped (a kill
     # between the record and the dataset's own files).
@@ -559,12 +585,12 @@ def collect(
     if workers == 1:
         shutil.rmtree(out / STAGING, ignore_errors=True)  # a parallel run's leftovers: simulated again here
         outcomes = _serial_outcomes(todo, writer, preset, n_blocks, prompt, max_attempts,
-                                    not speedups.skip_unrecorded_renders, camera_size)
+                                    not speedups.skip_unrecorded_renders, camera_size, encoding)
     else:
         from hanoi_env.collect.parallel import WorkerConfig, parallel_outcomes
 
         config = WorkerConfig(preset, n_blocks, prompt, max_attempts, seed, video, writer.png_level,
-                              not speedups.skip_unrecorded_renders, vcodec, camera_size)
+                              not speedups.skip_unrecorded_renders, encoding, camera_size)
         outcomes = parallel_outcomes(out, todo, writer, config, workers)
     try:
         for outcome in outcomes:

@@ -11,10 +11,13 @@ dataset. No PNG is encoded, written or decoded, and the encoding runs in the wor
 
 Written here because LeRobot has no entry point that encodes arrays with its options (its
 streaming encoder computes other statistics, over every frame): :func:`encode_video` makes
-``encode_video_frames``'s calls in its order with its defaults (GOP 2, crf 30, yuv420p, the
-codec options of ``_get_codec_options``), and a PNG frame decodes to exactly the array it
-was made of, so the encoder sees the same pixels and writes the same bytes. The tests
-compare a parallel video collection with a serial one (LeRobot's own path) file by file.
+``encode_video_frames``'s calls in its order with its defaults (GOP 2, yuv420p, the codec
+options of ``_get_codec_options``) and the encoding's crf and preset, and a PNG frame decodes
+to exactly the array it was made of, so for LeRobot's own encoding the encoder sees the same
+pixels and writes the same bytes. The tests compare a parallel video collection with a
+serial one (LeRobot's own path) file by file. An encoding LeRobot's ``save_episode`` cannot
+make (another crf or preset: :class:`~hanoi_env.collect.codecs.VideoEncoding`) is made here in
+the serial collection too.
 """
 
 from __future__ import annotations
@@ -25,23 +28,28 @@ from pathlib import Path
 
 import numpy as np
 
+from hanoi_env.collect.codecs import VideoEncoding
+
 __all__ = ["encode_video", "video_stats"]
 
 # encode_video_frames' defaults in LeRobot 0.4.4, which save_episode uses
-GOP, CRF, PIX_FMT = 2, 30, "yuv420p"
+GOP, PIX_FMT = 2, "yuv420p"
 
 
-def encode_video(frames: Sequence[np.ndarray], path: Path, fps: int, vcodec: str,
+def encode_video(frames: Sequence[np.ndarray], path: Path, fps: int, encoding: VideoEncoding | str,
                  encoder_threads: int | None = None) -> None:
     """Encode ``frames`` (H x W x 3 uint8, RGB) into the MP4 ``path`` as LeRobot's
-    ``encode_video_frames`` encodes the same frames read from PNG files."""
+    ``encode_video_frames`` encodes the same frames read from PNG files (``encoding``: a
+    codec name means LeRobot's encoding of it)."""
     import av
-    from lerobot.datasets.video_utils import _get_codec_options, resolve_vcodec
+    from lerobot.datasets.video_utils import resolve_vcodec
 
     if len(frames) == 0:
         raise ValueError(f"no frames to encode into {path}")
-    vcodec = resolve_vcodec(vcodec)
-    options = _get_codec_options(vcodec, GOP, CRF, None)
+    if isinstance(encoding, str):
+        encoding = VideoEncoding(encoding)
+    vcodec = resolve_vcodec(encoding.vcodec)
+    options = VideoEncoding(vcodec, encoding.crf, encoding.preset).codec_options(GOP)
     if encoder_threads is not None:
         if vcodec == "libsvtav1":
             options["svtav1-params"] = f"lp={encoder_threads}"

@@ -42,8 +42,9 @@ Image features are PNG files at zlib level ``png_level`` (default ``DEFAULT_PNG_
 LeRobot's ``add_frame`` writes 6): lossless at every level, so the pixels are the same and
 only the files' bytes and sizes differ. Episode statistics of camera frames come from
 :mod:`hanoi_env.collect.frame_stats` (LeRobot's values, bit for bit, faster). Video
-features are encoded by LeRobot with ``vcodec`` (default ``DEFAULT_VCODEC``, LeRobot's own
-AV1), or arrive as MP4s a parallel worker encoded the same way (:mod:`hanoi_env.collect.video`).
+features are encoded by LeRobot with ``vcodec`` (None: LeRobot's own AV1) at LeRobot's crf
+and preset, or arrive as MP4s encoded where the frames were made (a parallel worker, or the
+serial collection for an encoding LeRobot cannot make: :mod:`hanoi_env.collect.video`).
 
 Crash safety: after every episode the writers are closed (``finalize``) and the dataset
 is reopened for appending, the way ``lerobot-record --resume`` does it (from the metadata
