@@ -13,10 +13,20 @@ upright) and ``state`` (float32 (8,): end-effector position (robosuite's ``robot
 site), end-effector orientation as axis-angle (robosuite's ``robot0_eef_quat``, the hand
 body, through robosuite's ``quat2axisangle`` with no sign flip: angle in [0, 2 pi],
 continuous around the working pose, about (3.14, 0, 0.2) at the start), the two finger
-joint positions). ``obs_mode="state"`` adds privileged
-``block_pos`` (float32 (5, 3), world frame, zeros for absent blocks), ``block_quat``
-(float32 (5, 4), wxyz) and ``blocks_present`` (int8 (5,)), indexed by block id - 1.
-Agents are evaluated in ``"rgb"`` mode only; ``"state"`` is for experts and debugging.
+joint positions). ``obs_mode`` says what is observed:
+
+| ``obs_mode`` | camera images | ``state`` | privileged block poses |
+|---|---|---|---|
+| ``"rgb"`` (default, the evaluation mode) | yes | yes | no |
+| ``"state"`` | no (nothing is rendered) | yes | yes |
+| ``"rgb+state"`` | yes | yes | yes |
+
+The privileged keys are ``block_pos`` (float32 (5, 3), world frame, zeros for absent
+blocks), ``block_quat`` (float32 (5, 4), wxyz) and ``blocks_present`` (int8 (5,)), indexed
+by block id - 1. ``cameras`` picks which images an image mode renders (default both;
+``()`` none); ``"state"`` with cameras is a ``ValueError`` naming ``"rgb+state"``.
+Agents are evaluated in ``"rgb"`` mode only; the privileged modes are for experts,
+demonstration collection (``"rgb+state"``), RL from state and debugging.
 
 ## Rewards
 +1 for each newly completed sub-task (pick, place) of the evaluation detector.
@@ -26,9 +36,18 @@ Agents are evaluated in ``"rgb"`` mode only; ``"state"`` is for experts and debu
 configuration (not the goal). Block x,y get Gaussian noise (``position_noise_std``, shared
 by the blocks of one stack, truncated at 0.025 m so every start block lies within the
 detector's 0.03 m ``on`` radius). ``task="move"``: one pick-and-place of the optimal solution of
-the standard tower (``options["move_index"]`` or a random one). Explicit configurations:
-``reset(options={"initial": {...}, "goal": {...}})`` with mappings area -> block ids
-bottom to top. The arm starts at robosuite's Panda home pose with robosuite's default joint
+the standard tower (``options["move_index"]`` or a random one). Goals and starts that
+persist: ``gym.make(..., goal=G, initial=I)`` (``task="hanoi"``), each a mapping area ->
+block ids bottom to top or ``"tower-left" | "tower-middle" | "tower-right"`` (every block of
+the episode on that area); every reset uses them, vector-env auto-resets included. One
+episode's: ``reset(options={"initial": {...}, "goal": {...}})`` (the same forms), which
+override the env's for that reset only. A game towards another goal than the tower on the
+right states it in ``info["prompt"]`` (:func:`hanoi_env.task.goal_prompt`: "Play Towers of
+Hanoi: the green block in the middle area, the red block on the green block, ..."); the
+paper's goal keeps the paper's prompt, "Play Towers of Hanoi", and so does the move task.
+``goal_in_obs=True`` adds the goal to the observation: ``goal``, int8 (5,), block id - 1 ->
+goal area (1 left, 2 middle, 3 right; 0 absent), the whole goal since a legal stack is in
+size order. The arm starts at robosuite's Panda home pose with robosuite's default joint
 noise (Gaussian, 0.02 rad per joint). All of it is drawn from the reset seed. Before the
 first observation the scene settles for 50 control steps (1250 physics steps of 2 ms) of
 zero arm motion with the gripper opening; these are not episode steps.
@@ -50,11 +69,13 @@ Reset info: the task specification a user gives an agent (``blocks``, ``initial`
 ``n_blocks`` (1..5, default 3), ``block_ids`` (ids, or ``"random"``: a random subset of
 size ``n_blocks`` of blocks 1-4 at each reset, of 1-5 when ``n_blocks`` is 5), ``task``
 (``"hanoi"`` or ``"move"``), ``init`` (``"tower"`` or ``"random"``),
-``position_noise_std`` (0.01 m), ``camera_size`` (256), ``obs_mode`` (``"rgb"`` or
-``"state"``), ``render_mode`` (``"rgb_array"`` or None), ``no_progress_limit`` (750),
-``illegal_move`` (``"fail"`` or ``"allow"``), ``cameras`` (which image keys to render,
-default both; ``()`` renders nothing), ``visual_mesh_faces`` (face budget of the
-robot's decimated visual meshes, None for the originals; see :mod:`hanoi_env.meshes`).
+``position_noise_std`` (0.01 m), ``camera_size`` (256), ``obs_mode`` (``"rgb"``,
+``"state"`` or ``"rgb+state"``), ``render_mode`` (``"rgb_array"`` or None), ``no_progress_limit`` (750),
+``illegal_move`` (``"fail"`` or ``"allow"``), ``cameras`` (which image keys an image mode
+renders, default both; ``()`` renders nothing), ``visual_mesh_faces`` (face budget of the
+robot's decimated visual meshes, None for the originals; see :mod:`hanoi_env.meshes`),
+``goal``, ``initial`` (None, a configuration or a tower name: above), ``goal_in_obs``
+(False).
 """
 
 from __future__ import annotations
@@ -78,6 +99,7 @@ from hanoi_env.task import (  # noqa: E402
     END_TO_END_PROMPT,
     Configuration,
     InvalidConfigurationError,
+    goal_prompt,
     sample_configuration,
     solve_tower,
 )
@@ -87,10 +109,23 @@ __all__ = ["HanoiRobosuiteEnv"]
 MAX_BLOCKS = len(BLOCKS)
 TASKS = ("hanoi", "move")
 INITS = ("tower", "random")
-OBS_MODES = ("rgb", "state")
+OBS_MODES = ("rgb", "state", "rgb+state")
+PRIVILEGED_OBS_MODES = ("state", "rgb+state")  # the modes that observe the block poses
 RENDER_MODES = ("rgb_array",)
 ILLEGAL_MOVE_MODES = ("fail", "allow")
 CAMERA_KEYS = {"agentview_image": "agentview", "wrist_image": "robot0_eye_in_hand"}
+TOWERS = {f"tower-{a}": a for a in AREAS}  # goal= / initial= names: every block stacked on one area
+
+
+def goal_code(goal: Configuration) -> np.ndarray:
+    """The ``goal`` observation: int8 (5,), block id - 1 -> its goal area (1 left, 2 middle,
+    3 right; 0 absent). A legal configuration is its blocks' areas (each stack is in size
+    order), so this is the whole goal."""
+    code = np.zeros(MAX_BLOCKS, np.int8)
+    for i, stack in enumerate(goal.stacks):
+        for b in stack:
+            code[b - 1] = i + 1
+    return code
 
 
 def _choice(name: str, value: Any, choices: Sequence[Any]) -> Any:
@@ -117,7 +152,10 @@ class HanoiRobosuiteEnv(gym.Env):
         no_progress_limit: int = 750,
         illegal_move: str = "fail",
         visual_mesh_faces: int | None = 1500,
-        cameras: Sequence[str] = tuple(CAMERA_KEYS),
+        cameras: Sequence[str] | None = None,
+        goal: Configuration | Mapping[str, Sequence[int]] | str | None = None,
+        initial: Configuration | Mapping[str, Sequence[int]] | str | None = None,
+        goal_in_obs: bool = False,
     ):
         if not isinstance(n_blocks, int | np.integer) or isinstance(n_blocks, bool) or not 1 <= n_blocks <= MAX_BLOCKS:
             raise ValueError(f"n_blocks={n_blocks!r} is not valid; choose an integer from 1 to {MAX_BLOCKS}")
@@ -152,9 +190,26 @@ class HanoiRobosuiteEnv(gym.Env):
         self.no_progress_limit = int(no_progress_limit)
         self.illegal_move = _choice("illegal_move", illegal_move, ILLEGAL_MOVE_MODES)
         self.visual_mesh_faces = visual_mesh_faces
+        self.goal = self._configuration_arg("goal", goal)
+        self.initial = self._configuration_arg("initial", initial)
+        if self.task == "move" and (self.goal is not None or self.initial is not None):
+            raise ValueError("task='move' draws each episode's initial and goal from the tower's plan; goal= and "
+                             "initial= are for task='hanoi' (or give both per episode: reset(options=...))")
+        if isinstance(self.goal, Configuration) and isinstance(self.initial, Configuration) \
+                and self.goal.blocks != self.initial.blocks:
+            raise InvalidConfigurationError(f"initial and goal hold different blocks: {list(self.initial.blocks)} "
+                                            f"vs {list(self.goal.blocks)}")
+        if not isinstance(goal_in_obs, bool):
+            raise ValueError(f"goal_in_obs={goal_in_obs!r} must be True or False")
+        self.goal_in_obs = goal_in_obs
+        if cameras is None:
+            cameras = () if self.obs_mode == "state" else tuple(CAMERA_KEYS)
         cameras = (cameras,) if isinstance(cameras, str) else tuple(cameras)
         for key in cameras:
             _choice("cameras entry", key, list(CAMERA_KEYS))
+        if self.obs_mode == "state" and cameras:
+            raise ValueError(f"obs_mode='state' renders no camera, but cameras={list(cameras)} were asked for; "
+                             "use obs_mode='rgb+state' for images and the privileged block poses")
         self.cameras = tuple(k for k in CAMERA_KEYS if k in cameras)
 
         size = self.camera_size
@@ -162,10 +217,12 @@ class HanoiRobosuiteEnv(gym.Env):
             key: spaces.Box(0, 255, (size, size, 3), np.uint8) for key in self.cameras
         }
         obs["state"] = spaces.Box(-np.inf, np.inf, (8,), np.float32)
-        if self.obs_mode == "state":
+        if self.privileged:
             obs["block_pos"] = spaces.Box(-np.inf, np.inf, (MAX_BLOCKS, 3), np.float32)
             obs["block_quat"] = spaces.Box(-1.0, 1.0, (MAX_BLOCKS, 4), np.float32)
             obs["blocks_present"] = spaces.MultiBinary(MAX_BLOCKS)
+        if self.goal_in_obs:
+            obs["goal"] = spaces.Box(0, len(AREAS), (MAX_BLOCKS,), np.int8)
         self.observation_space = spaces.Dict(obs)
         self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
 
@@ -181,8 +238,14 @@ class HanoiRobosuiteEnv(gym.Env):
         self._last_frames: dict[str, np.ndarray] = {}
         self._active: tuple[int, ...] = ()
         self._task_spec: dict[str, Any] = {}
+        self._goal_code = np.zeros(MAX_BLOCKS, np.int8)
 
     # -- construction --------------------------------------------------------------------------
+    @property
+    def privileged(self) -> bool:
+        """Whether observations carry the block poses (``obs_mode`` ``"state"`` or ``"rgb+state"``)."""
+        return self.obs_mode in PRIVILEGED_OBS_MODES
+
     @property
     def scene(self):
         """The underlying robosuite environment (built on first use)."""
@@ -201,6 +264,25 @@ class HanoiRobosuiteEnv(gym.Env):
         return self._renderer
 
     # -- episode set-up ------------------------------------------------------------------------
+    def _configuration_arg(self, name: str, value: Any) -> Configuration | str | None:
+        """``goal=`` / ``initial=``: None, a ``TOWERS`` name, or a configuration of ``n_blocks``
+        blocks (the ``block_ids`` ones, when given)."""
+        if value is None:
+            return None
+        if isinstance(value, str):
+            return _choice(name, value, list(TOWERS))
+        try:
+            config = Configuration.coerce(value)
+        except InvalidConfigurationError as e:
+            raise InvalidConfigurationError(f"{name}: {e}; or one of {list(TOWERS)}") from None
+        if len(config.blocks) != self.n_blocks:
+            raise InvalidConfigurationError(f"{name} holds {len(config.blocks)} blocks {list(config.blocks)}, "
+                                            f"but n_blocks={self.n_blocks}")
+        if self.block_ids != "random" and tuple(sorted(config.blocks)) != tuple(self.block_ids):
+            raise InvalidConfigurationError(f"{name} holds blocks {sorted(config.blocks)}, but block_ids="
+                                            f"{list(self.block_ids)}")
+        return config
+
     def _draw_block_ids(self, rng: random.Random) -> tuple[int, ...]:
         if self.block_ids == "random":
             pool = list(range(1, 5)) if self.n_blocks <= 4 else list(range(1, MAX_BLOCKS + 1))
@@ -208,11 +290,15 @@ class HanoiRobosuiteEnv(gym.Env):
         return tuple(self.block_ids)
 
     def _episode_configs(self, options: Mapping[str, Any], rng: random.Random) -> tuple[Configuration, Configuration]:
+        """This episode's initial and goal: ``reset``'s options, else the env's ``initial=`` /
+        ``goal=``, else the task's own (``init``, the tower on the right, or a plan's move)."""
         unknown = set(options) - {"initial", "goal", "move_index"}
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: ['initial', 'goal', 'move_index']")
-        initial = Configuration.coerce(options["initial"]) if options.get("initial") is not None else None
-        goal = Configuration.coerce(options["goal"]) if options.get("goal") is not None else None
+        initial_arg = options["initial"] if options.get("initial") is not None else self.initial
+        goal_arg = options["goal"] if options.get("goal") is not None else self.goal
+        initial = None if initial_arg is None or isinstance(initial_arg, str) else Configuration.coerce(initial_arg)
+        goal = None if goal_arg is None or isinstance(goal_arg, str) else Configuration.coerce(goal_arg)
         if initial is not None and goal is not None:
             if initial.blocks != goal.blocks:
                 raise InvalidConfigurationError(
@@ -222,7 +308,7 @@ class HanoiRobosuiteEnv(gym.Env):
         ids = (initial or goal).blocks if (initial or goal) is not None else self._draw_block_ids(rng)
         if not ids:
             raise InvalidConfigurationError("a configuration needs at least one block")
-        if self.task == "move" and initial is None and goal is None:
+        if self.task == "move" and initial_arg is None and goal_arg is None:
             plan = solve_tower(list(ids))
             k = options.get("move_index")
             k = rng.randrange(len(plan)) if k is None else int(k)
@@ -233,13 +319,18 @@ class HanoiRobosuiteEnv(gym.Env):
                 config = config.apply(m)
             return config, config.apply(plan[k])
         if goal is None:
-            goal = Configuration.tower(ids, "right")
+            goal = Configuration.tower(ids, TOWERS[_choice("goal", goal_arg, list(TOWERS))] if goal_arg else "right")
+        if initial is None and initial_arg is not None:
+            initial = Configuration.tower(ids, TOWERS[_choice("initial", initial_arg, list(TOWERS))])
         if initial is None:
             tower = Configuration.tower(ids, "left")
             if self.init == "tower" and tower != goal:
                 initial = tower
             else:
                 initial = sample_configuration(ids, rng, exclude=[goal])
+        if initial == goal:
+            raise InvalidConfigurationError(f"initial and goal are the same configuration {initial.to_mapping()}: "
+                                            "there is nothing to play")
         return initial, goal
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -259,9 +350,11 @@ class HanoiRobosuiteEnv(gym.Env):
         self._area_pos = {a: area_centre(a) for a in AREAS}
         self.scene.reset_to(initial, np.random.default_rng(int(self.np_random.integers(2**63))))
         self._tracker = ProgressTracker(initial, goal)
+        self._goal_code = goal_code(goal)
         self._task_spec = {
             "task": self.task,
-            "prompt": END_TO_END_PROMPT,
+            # the paper's prompt, unless a game is played towards another goal than its tower on the right
+            "prompt": goal_prompt(goal) if self.task == "hanoi" else END_TO_END_PROMPT,
             "blocks": [
                 {"id": b, "name": BLOCKS[b].name, "colour": BLOCKS[b].colour, "half_size": BLOCKS[b].half_size}
                 for b in self._active
@@ -363,7 +456,7 @@ class HanoiRobosuiteEnv(gym.Env):
         self._last_frames = obs
         obs = dict(obs)
         obs["state"] = self._proprio()
-        if self.obs_mode == "state":
+        if self.privileged:
             sc = self.scene
             data = sc.sim.data
             bp = np.zeros((MAX_BLOCKS, 3), np.float32)
@@ -374,6 +467,8 @@ class HanoiRobosuiteEnv(gym.Env):
                 bq[b - 1] = data.body_xquat[sc.block_body_ids[b]]
                 present[b - 1] = 1
             obs.update(block_pos=bp, block_quat=bq, blocks_present=present)
+        if self.goal_in_obs:
+            obs["goal"] = self._goal_code.copy()
         return obs
 
     def observe(self) -> dict[str, np.ndarray]:

@@ -1,6 +1,6 @@
 """Scripted grasp-and-place expert, driven through the agents' OSC_POSE action interface.
 
-It reads privileged block poses (``obs_mode="state"``) and follows an optimal plan of
+It reads privileged block poses (``obs_mode="state"`` or ``"rgb+state"``) and follows an optimal plan of
 :mod:`hanoi_env.task` from the episode's initial to its goal configuration. Each move is
 two sub-tasks:
 
@@ -116,7 +116,8 @@ class ScriptedExpert:
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """The next action for ``obs`` (needs ``state`` and ``block_pos``)."""
         if "block_pos" not in obs:
-            raise ValueError("the scripted expert needs privileged block poses: make the env with obs_mode='state'")
+            raise ValueError("the scripted expert needs privileged block poses: make the env with obs_mode='state' "
+                             "(or 'rgb+state' for images too)")
         self._obs = obs
         if self._down is None:
             self._down = np.asarray(obs["state"][3:6], dtype=np.float64).copy()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 ENV_ID = "HanoiRobosuite-v0"
+PAPER_MAX_EPISODE_STEPS = 7050  # control steps; hanoi_env.benchmark.protocols' "paper" cap
 
 
 def register_envs() -> None:
@@ -23,4 +24,7 @@ def register_envs() -> None:
         entry_point="hanoi_env.env:HanoiRobosuiteEnv",
         kwargs={"n_blocks": 3},
         disable_env_checker=False,
+        # the paper protocol's episode cap (its runner's horizon): a TimeLimit truncates there;
+        # gym.make(..., max_episode_steps=N) sets another, -1 none
+        max_episode_steps=PAPER_MAX_EPISODE_STEPS,
     )

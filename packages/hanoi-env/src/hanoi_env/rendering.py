@@ -12,12 +12,13 @@ already flips OpenGL's bottom-up rows), uint8 HxWx3.
 from __future__ import annotations
 
 import atexit
+import os
 import weakref
 
 import mujoco
 import numpy as np
 
-__all__ = ["CameraRenderer"]
+__all__ = ["CameraRenderer", "ForkedAfterRenderingError", "check_not_forked_after_rendering"]
 
 _OFF_FLAGS = (
     mujoco.mjtRndFlag.mjRND_SHADOW,
@@ -47,12 +48,38 @@ def _close_all() -> None:
 atexit.register(_close_all)
 
 
+class ForkedAfterRenderingError(RuntimeError):
+    """A process forked from one that had rendered tried to render (EGL would hang)."""
+
+
+_RENDERED_IN: int | None = None  # the pid of the process whose renderers this module created
+
+
+def check_not_forked_after_rendering() -> None:
+    """:class:`ForkedAfterRenderingError` if this process is a ``fork()`` of one that had
+    created a renderer; else records this process as the one that renders.
+
+    EGL state does not survive ``fork()``: the child's first context then waits forever (no
+    error, no timeout), which is what ``gym.vector.AsyncVectorEnv``'s default context on
+    Linux (``fork``) does to a script that rendered before building the vector env. This
+    fails at once instead, naming the fix."""
+    global _RENDERED_IN
+    pid = os.getpid()
+    if _RENDERED_IN is not None and pid != _RENDERED_IN:
+        raise ForkedAfterRenderingError(
+            f"this process (pid {pid}) was forked from process {_RENDERED_IN} after that one rendered with "
+            "EGL, and EGL cannot render in a forked child (it would hang): start the workers with "
+            "gym.vector.AsyncVectorEnv(..., context='spawn') (or 'forkserver'), or build the vector env "
+            "before anything renders")
+    _RENDERED_IN = pid
+
+
 class CameraRenderer:
     """Renders named model cameras of one ``MjModel``/``MjData`` pair.
 
     Under ``AsyncVectorEnv``, a parent process that has already rendered must start its
     workers with ``context="spawn"`` (or ``"forkserver"``): EGL contexts do not survive
-    ``fork()``.
+    ``fork()``, and a forked child's first render raises :class:`ForkedAfterRenderingError`.
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, height: int, width: int):
@@ -71,6 +98,7 @@ class CameraRenderer:
 
     def _ensure(self) -> mujoco.Renderer:
         if self._renderer is None:
+            check_not_forked_after_rendering()
             self.model.vis.quality.offsamples = 0
             self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, self.width)
             self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, self.height)

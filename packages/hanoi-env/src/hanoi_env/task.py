@@ -33,6 +33,7 @@ __all__ = [
     "Move",
     "Subtask",
     "distances_to_goal",
+    "goal_prompt",
     "optimal_distance",
     "pick_command",
     "place_command",
@@ -276,6 +277,21 @@ def place_command(block: int, target: int | str) -> str:
             raise ValueError(f"unknown area {target!r}; valid areas are {list(AREAS)}")
         return f"Place the {colour} block in the {target} area."
     return f"Place the {colour} block on the {BLOCKS[target].colour} block."
+
+
+def goal_prompt(goal: Configuration) -> str:
+    """The task text of a game towards ``goal``: the paper's ``"Play Towers of Hanoi"`` for
+    its goal (the tower on the right area), else that text with the goal in the commands'
+    words, e.g. ``"Play Towers of Hanoi: the green block in the middle area, the red block
+    on the green block, the blue block on the red block."``"""
+    if goal == Configuration.tower(goal.blocks, "right"):
+        return END_TO_END_PROMPT
+    parts = []
+    for area, stack in zip(AREAS, goal.stacks, strict=True):
+        for i, b in enumerate(stack):
+            where = f"in the {area} area" if i == 0 else f"on the {BLOCKS[stack[i - 1]].colour} block"
+            parts.append(f"the {BLOCKS[b].colour} block {where}")
+    return f"{END_TO_END_PROMPT}: {', '.join(parts)}."
 
 
 @dataclass(frozen=True)

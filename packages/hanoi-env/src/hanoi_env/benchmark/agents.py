@@ -176,8 +176,11 @@ class AgentRequirements:
 
     @property
     def obs_mode(self) -> str:
-        """``"state"`` for privileged agents, ``"rgb"`` (the evaluation mode) otherwise."""
-        return "state" if self.privileged else "rgb"
+        """``"rgb"`` (the evaluation mode) for real agents; for privileged ones ``"state"``, or
+        ``"rgb+state"`` when they also declare cameras."""
+        if not self.privileged:
+            return "rgb"
+        return "rgb+state" if self.cameras else "state"
 
     def observation_keys(self) -> tuple[str, ...]:
         """The observation keys the agent is given."""

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from hanoi_env.benchmark.errors import UnknownProtocolError, UsageError
+from hanoi_env.registration import PAPER_MAX_EPISODE_STEPS
 
 __all__ = ["DEFAULT_PROTOCOL", "PAPER_BLOCK_POOL", "PROTOCOLS", "Protocol", "describe_protocol", "get_protocol"]
 
@@ -70,7 +71,7 @@ class Protocol:
 PROTOCOLS: dict[str, Protocol] = {
     p.name: p
     for p in (
-        Protocol("paper", "allow", 7050, 750, PAPER_BLOCK_POOL),
+        Protocol("paper", "allow", PAPER_MAX_EPISODE_STEPS, 750, PAPER_BLOCK_POOL),
         Protocol("strict", "fail", None, 750, None),
     )
 }

@@ -93,11 +93,15 @@ class EnvConfig:
 
         import hanoi_env  # noqa: F401  (registers the env)
 
+        cameras = self.cameras if cameras is None else cameras
+        # a privileged agent's episode filmed: the cameras are rendered beside the block poses
+        obs_mode = "rgb+state" if self.obs_mode == "state" and cameras else self.obs_mode
         return gym.make(
-            "HanoiRobosuite-v0", n_blocks=self.n_blocks, task=self.task, obs_mode=self.obs_mode,
-            cameras=self.cameras if cameras is None else cameras, camera_size=self.camera_size,
+            "HanoiRobosuite-v0", n_blocks=self.n_blocks, task=self.task, obs_mode=obs_mode,
+            cameras=cameras, camera_size=self.camera_size,
             no_progress_limit=self.no_progress_limit, illegal_move=self.illegal_move,
             disable_env_checker=True,
+            max_episode_steps=-1,  # the protocol's cap is the runner's (EpisodeLimits), not a TimeLimit
         )
 
     def to_dict(self) -> dict[str, Any]:

@@ -41,7 +41,7 @@ from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protoc
 from hanoi_env.task import Configuration, optimal_distance, sample_configuration, solve, solve_tower
 
 __all__ = ["DEFAULT_SEED_SET", "SEED_SETS", "SETTINGS", "STARTS", "EpisodeSpec", "Setting", "check_seed_set",
-           "episode_specs", "get_setting", "setting_key"]
+           "episode_spec", "episode_specs", "get_setting", "setting_key"]
 
 STARTS = ("tower", "random")
 SEED_SETS: dict[str, int] = {"dev": 0, "test": 1_000_000}  # seed set -> offset of its episode seeds
@@ -181,3 +181,17 @@ def episode_specs(setting: str | Setting, start: str = "tower", episodes: int = 
                          f"with {episodes} episodes reaches {base_seed + episodes - 1:,}; use --seed-set test "
                          "for the test block")
     return [_spec(s, start, i, offset + base_seed + i, p) for i in range(episodes)]
+
+
+def episode_spec(setting: str | Setting, start: str, index: int, protocol: str | Protocol = DEFAULT_PROTOCOL,
+                 seed_set: str = DEFAULT_SEED_SET) -> EpisodeSpec:
+    """Episode ``index`` of ``episode_specs(setting, start, index + 1, 0, protocol, seed_set)``,
+    without building the ones before it."""
+    s = setting if isinstance(setting, Setting) else get_setting(setting)
+    check_start(start)
+    offset = SEED_SETS[check_seed_set(seed_set)]
+    if isinstance(index, bool) or not isinstance(index, int) or index < 0 or \
+            (seed_set == "dev" and index >= SEED_SETS["test"]):
+        raise UsageError(f"episode index must be an integer from 0 (below {SEED_SETS['test']:,} for dev seeds), "
+                         f"got {index!r}")
+    return _spec(s, start, index, offset + index, get_protocol(protocol))

@@ -434,13 +434,14 @@ def run_attempts(env, spec: EpisodeSpec, writer, preset: str, prompt: str | None
 
 
 def make_collection_env(n_blocks: int, camera_size: int = DEFAULT_CAMERA_SIZE):
-    """The environment every demonstration runs in (state mode: block poses for labels)."""
+    """The environment every demonstration runs in (images, and the block poses for labels;
+    no episode cap: an attempt ends by the expert's own limits or no progress)."""
     import gymnasium as gym
 
     import hanoi_env  # noqa: F401
 
-    env = gym.make("HanoiRobosuite-v0", n_blocks=n_blocks, obs_mode="state", no_progress_limit=750,
-                   camera_size=camera_size)
+    env = gym.make("HanoiRobosuite-v0", n_blocks=n_blocks, obs_mode="rgb+state", no_progress_limit=750,
+                   camera_size=camera_size, max_episode_steps=-1)
     env.unwrapped.steps_after_end = True  # complete presets record the release after success
     return env
 
