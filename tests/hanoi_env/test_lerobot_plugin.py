@@ -69,14 +69,14 @@ def test_episode_length_truncates():
         env.close()
 
 
-def _tiny_act(path):
+def tiny_act(path, size: int = SIZE):
     """An untrained ACT built from config for the collection's features, saved as lerobot-train saves one."""
     from lerobot.configs.types import FeatureType, PolicyFeature
     from lerobot.policies.act.configuration_act import ACTConfig
     from lerobot.policies.act.modeling_act import ACTPolicy
     from lerobot.policies.factory import make_pre_post_processors
 
-    image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, SIZE, SIZE))
+    image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, size, size))
     cfg = ACTConfig(
         input_features={"observation.state": PolicyFeature(type=FeatureType.STATE, shape=(8,)),
                         "observation.images.image": image, "observation.images.wrist_image": image},
@@ -96,7 +96,7 @@ def _tiny_act(path):
 
 
 def test_lerobot_eval_runs_a_policy_on_the_papers_episodes(tmp_path):
-    _tiny_act(tmp_path / "policy")
+    tiny_act(tmp_path / "policy")
     out = tmp_path / "eval"
     r = subprocess.run(
         [sys.executable, "-m", "lerobot.scripts.lerobot_eval", f"--policy.path={tmp_path / 'policy'}",
