@@ -45,7 +45,11 @@ override the env's for that reset only. A game towards another goal than the tow
 right states it in ``info["prompt"]`` (:func:`hanoi_env.task.goal_prompt`: "Play Towers of
 Hanoi: the green block in the middle area, the red block on the green block, ..."); the
 paper's goal keeps the paper's prompt, "Play Towers of Hanoi", and so does the move task.
-``goal_in_obs=True`` adds the goal to the observation: ``goal``, int8 (5,), block id - 1 ->
+``reset(options={"init_state": S})`` ends the reset where the reset ``S`` was taken from
+ended (``S``: a :meth:`HanoiRobosuiteEnv.init_state` of the same initial configuration, e.g.
+from an init-state file: :mod:`hanoi_env.benchmark.init_states`): the same observation, and the
+same actions then give the same steps, bit for bit, so a start no longer depends on the
+sampling code of this mujoco and robosuite. ``goal_in_obs=True`` adds the goal to the observation: ``goal``, int8 (5,), block id - 1 ->
 goal area (1 left, 2 middle, 3 right; 0 absent), the whole goal since a legal stack is in
 size order. The arm starts at robosuite's Panda home pose with robosuite's default joint
 noise (Gaussian, 0.02 rad per joint). All of it is drawn from the reset seed. Before the
@@ -114,7 +118,8 @@ PRIVILEGED_OBS_MODES = ("state", "rgb+state")  # the modes that observe the bloc
 RENDER_MODES = ("rgb_array",)
 ILLEGAL_MOVE_MODES = ("fail", "allow")
 CAMERA_KEYS = {"agentview_image": "agentview", "wrist_image": "robot0_eye_in_hand"}
-TOWERS = {f"tower-{a}": a for a in AREAS}  # goal= / initial= names: every block stacked on one area
+TOWERS = {f"tower-{a}": a for a in AREAS}
+RESET_OPTIONS = ("initial", "goal", "move_index", "init_state")  # goal= / initial= names: every block stacked on one area
 
 
 def goal_code(goal: Configuration) -> np.ndarray:
@@ -292,9 +297,9 @@ class HanoiRobosuiteEnv(gym.Env):
     def _episode_configs(self, options: Mapping[str, Any], rng: random.Random) -> tuple[Configuration, Configuration]:
         """This episode's initial and goal: ``reset``'s options, else the env's ``initial=`` /
         ``goal=``, else the task's own (``init``, the tower on the right, or a plan's move)."""
-        unknown = set(options) - {"initial", "goal", "move_index"}
+        unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: ['initial', 'goal', 'move_index']")
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {list(RESET_OPTIONS)}")
         initial_arg = options["initial"] if options.get("initial") is not None else self.initial
         goal_arg = options["goal"] if options.get("goal") is not None else self.goal
         initial = None if initial_arg is None or isinstance(initial_arg, str) else Configuration.coerce(initial_arg)
@@ -348,7 +353,8 @@ class HanoiRobosuiteEnv(gym.Env):
         from hanoi_env.scene import area_centre
 
         self._area_pos = {a: area_centre(a) for a in AREAS}
-        self.scene.reset_to(initial, np.random.default_rng(int(self.np_random.integers(2**63))))
+        self.scene.reset_to(initial, np.random.default_rng(int(self.np_random.integers(2**63))),
+                            (options or {}).get("init_state"))
         self._tracker = ProgressTracker(initial, goal)
         self._goal_code = goal_code(goal)
         self._task_spec = {
@@ -470,6 +476,18 @@ class HanoiRobosuiteEnv(gym.Env):
         if self.goal_in_obs:
             obs["goal"] = self._goal_code.copy()
         return obs
+
+    def sim_state(self) -> dict[str, np.ndarray]:
+        """The state the next steps depend on, as named arrays (MuJoCo's integration state and
+        the robosuite controllers' goals: :meth:`hanoi_env.scene.HanoiTableEnv.sim_state`)."""
+        return self.scene.sim_state()
+
+    def init_state(self) -> dict[str, np.ndarray]:
+        """The last reset's start, to replay with ``reset(options={"init_state": ...})`` (same
+        initial and goal), as LIBERO's init-state files do (:mod:`hanoi_env.benchmark.init_states`):
+        the :meth:`sim_state` one settling step before the reset ended; the replay runs that
+        step again, so it ends with the same state and observation, bit for bit."""
+        return self.scene.init_state()
 
     def observe(self) -> dict[str, np.ndarray]:
         """The observation of the current state, as ``reset`` and ``step`` return it, without

@@ -144,6 +144,11 @@ class StackPlacementSampler(ObjectPositionSampler):
         return placements
 
 
+# robosuite controller attributes the next steps depend on that a step does not recompute
+# from the simulation: the OSC goal pose and the posture (joints, pose) kept from the reset
+CONTROLLER_STATE = ("initial_joint", "initial_ref_pos", "initial_ref_ori_mat", "goal_pos", "goal_ori")
+
+
 class HanoiTableEnv(ManipulationEnv):
     """Panda + table + five blocks + three visual areas, OSC_POSE at 20 Hz.
 
@@ -163,6 +168,7 @@ class HanoiTableEnv(ManipulationEnv):
         self.visual_mesh_faces = visual_mesh_faces
         self.fast_controller = bool(fast_controller)
         self.settle_steps = int(settle_steps)
+        self._before_last_settle: dict[str, np.ndarray] | None = None  # init_state()
         self._fast_osc: FastOSCUpdate | None = None
         self.table_full_size = TABLE_FULL_SIZE
         self.table_offset = np.array(TABLE_OFFSET)
@@ -268,18 +274,88 @@ class HanoiTableEnv(ManipulationEnv):
         return False
 
     # -- used by the Gymnasium layer --------------------------------------------------------
-    def reset_to(self, config: Configuration, rng: np.random.Generator) -> None:
-        """Reset the simulation with blocks stacked as ``config``, noise drawn from ``rng``."""
+    def reset_to(self, config: Configuration, rng: np.random.Generator,
+                 init_state: Mapping[str, np.ndarray] | None = None) -> None:
+        """Reset the simulation with blocks stacked as ``config``, noise drawn from ``rng``.
+
+        ``init_state``: a :meth:`init_state` of a reset of the same ``config``; the last
+        settling step then starts from it, so this reset ends where that one ended, bit for
+        bit (observations included), whatever ``rng`` drew."""
         self.rng = rng
         self._initial_configuration = config
         self.reset()
-        self.settle()
+        self.settle(init_state)
 
-    def settle(self) -> None:
+    def init_state(self) -> dict[str, np.ndarray]:
+        """The last reset's state one control step before it ended (:meth:`sim_state` then),
+        from which ``reset_to(..., init_state=...)`` replays that reset's last settling step."""
+        if self._before_last_settle is None:
+            raise RuntimeError("no reset yet: init_state() is the state of the last reset")
+        return {k: v.copy() for k, v in self._before_last_settle.items()}
+
+    def sim_state(self) -> dict[str, np.ndarray]:
+        """Everything the next steps depend on, as named float64 arrays: ``"mujoco"``, the
+        simulation's integration state (MuJoCo's ``mjSTATE_INTEGRATION``: time, qpos, qvel,
+        warm start, controls, applied forces, mocap, ...), and ``"controller.PART.NAME"``, the
+        robosuite controllers' goals and the nullspace posture they keep from the reset
+        (:data:`CONTROLLER_STATE`). Restored by :meth:`set_sim_state`, the same actions then
+        give the same steps, bit for bit."""
+        import mujoco
+
+        model, data = self.sim.model._model, self.sim.data._data
+        state = np.empty(mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION))
+        mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        out = {"mujoco": state}
+        for part, controller in self.robots[0].part_controllers.items():
+            for name in CONTROLLER_STATE:
+                if hasattr(controller, name):
+                    out[f"controller.{part}.{name}"] = np.array(getattr(controller, name), dtype=np.float64)
+        return out
+
+    def set_sim_state(self, state: Mapping[str, np.ndarray]) -> None:
+        """Restore a :meth:`sim_state` (``ValueError`` naming what does not fit this scene)."""
+        import mujoco
+
+        model, data = self.sim.model._model, self.sim.data._data
+        if not isinstance(state, Mapping) or "mujoco" not in state:
+            raise ValueError("an initial state is a mapping with 'mujoco' and 'controller.PART.NAME' arrays "
+                             f"(HanoiRobosuiteEnv.sim_state()), got {type(state).__name__}")
+        flat = np.asarray(state["mujoco"], dtype=np.float64)
+        size = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION)
+        if flat.shape != (size,):
+            raise ValueError(f"a simulation state of this model has {size} values (MuJoCo's integration state), "
+                             f"got shape {flat.shape}")
+        controllers = self.robots[0].part_controllers
+        expected = {f"controller.{part}.{name}" for part, c in controllers.items() for name in CONTROLLER_STATE
+                    if hasattr(c, name)}
+        if set(state) - {"mujoco"} != expected:
+            raise ValueError(f"an initial state of this scene has the controller arrays {sorted(expected)}, got "
+                             f"{sorted(set(state) - {'mujoco'})} (written by another robosuite?)")
+        mujoco.mj_setState(model, data, flat, mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(model, data)
+        for key in sorted(expected):
+            _, part, name = key.split(".")
+            current = getattr(controllers[part], name)
+            value = np.asarray(state[key], dtype=np.float64)
+            if np.shape(current) != value.shape:
+                raise ValueError(f"{key} has shape {np.shape(current)} here, got {value.shape}")
+            setattr(controllers[part], name, value.copy())
+        for controller in controllers.values():
+            controller.update(force=True)  # its readings of the restored simulation
+
+    def settle(self, init_state: Mapping[str, np.ndarray] | None = None) -> None:
         """Let the scene come to rest: ``settle_steps`` control steps of :data:`SETTLE_ACTION`.
 
         Blocks start 0.5 mm apart and the arm with robosuite's joint noise; without this
         the tower sinks by 1-4 mm during an episode's first steps.
         """
-        for _ in range(self.settle_steps):
+        for i in range(self.settle_steps):
+            if i == self.settle_steps - 1:
+                self._before_last_settle = self.sim_state()
+                if init_state is not None:
+                    self.set_sim_state(init_state)
             self.step(SETTLE_ACTION)
+        if self.settle_steps == 0:  # no settling: the start is the state itself
+            self._before_last_settle = self.sim_state()
+            if init_state is not None:
+                self.set_sim_state(init_state)

@@ -182,7 +182,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episode-range", metavar="A:B",
                    help="run only episodes A to B-1 of the setting's --episodes list (a shard, e.g. one cluster "
                         "job each); writes OUT/<agent>_<setting>_epA-B.jsonl; `report` merges the shards")
+    p.add_argument("--init-states", metavar="FILE|shipped",
+                   help="start each episode from an init-state file's simulation state (hanoi-bench init-states; "
+                        "'shipped': the file hanoi-env ships for each setting, test seeds), not from the seeded "
+                        "reset alone: the same starts with any mujoco or robosuite; recorded in the header")
     _add_run_options(p)
+
+    p = sub.add_parser("init-states", help="write a setting's episode starts as simulation states (LIBERO-style)",
+                       description="Reset each episode of a setting as `run` does and write the settled "
+                                   "simulation states; `run --init-states FILE` replays them exactly.")
+    p.add_argument("--setting", required=True, help="move, hanoi3, hanoi4 or hanoi5")
+    p.add_argument("--start", choices=["tower", "random"], default="tower")
+    p.add_argument("--episodes", type=int_at_least(1, MAX_EPISODES, EPISODES_WHY), default=50)
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed (as for run)")
+    p.add_argument("--seed-set", choices=["dev", "test"], default="test")
+    p.add_argument("--out", type=Path, required=True, help="the .npz file to write")
+    _add_protocol_option(p)
+    _add_bars_option(p)
 
     p = sub.add_parser("report", help="tables and plots from results files")
     p.add_argument("results", nargs="+", type=Path, help="results .jsonl files or folders")
@@ -336,7 +352,7 @@ def _cmd_run(args) -> int:
         ray=args.ray, ray_timeout=args.ray_timeout, video=args.video, camera_size=args.camera_size,
         max_steps=args.max_steps, max_seconds=args.max_seconds, no_progress_limit=args.no_progress_limit,
         progress=not args.no_bars, protocol=args.protocol, episode_range=shard, seed_set=args.seed_set,
-        label=args.label, allow_mixed=args.allow_mixed)) for s in settings]
+        label=args.label, allow_mixed=args.allow_mixed, init_states=args.init_states)) for s in settings]
     if args.ray:
         from hanoi_env.benchmark.parallel import check_ray_address
 
@@ -472,6 +488,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_plan_queries(args)
         if args.command == "demo":
             return _cmd_demo(args)
+        if args.command == "init-states":
+            return _cmd_init_states(args)
         return _cmd_reproduce(args, argv)
     except BenchmarkError as err:
         print(f"hanoi-bench: error: {err}", file=sys.stderr)
@@ -483,6 +501,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("hanoi-bench: interrupted; finished episodes are saved (continue with --resume)", file=sys.stderr)
         return 130
+
+
+def _cmd_init_states(args: argparse.Namespace) -> int:
+    from hanoi_env.benchmark.init_states import write_init_states
+    from hanoi_env.benchmark.settings import get_setting
+
+    get_setting(args.setting)  # an unknown name is a usage error before the simulator starts
+    path = write_init_states(args.out, args.setting, args.start, args.episodes, args.seed, args.protocol,
+                             args.seed_set, progress=not args.no_bars)
+    print(f"wrote {path} ({args.episodes} episodes)")
+    return 0
 
 
 if __name__ == "__main__":

@@ -126,7 +126,7 @@ class ProcessExecutor:
 
     def run(self, specs: Iterable[EpisodeSpec]) -> Iterator[dict[str, Any]]:
         assert self._pool is not None, "use the executor as a context manager"
-        jobs = [(self.config, spec.to_dict()) for spec in specs]
+        jobs = [(self.config, spec.to_job()) for spec in specs]
         yield from self._pool.imap_unordered(_process_job, jobs, chunksize=1)
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -253,7 +253,7 @@ class RayExecutor:
             spec = next(queue, None)
             if spec is None:
                 break
-            pending[a.run.remote(spec.to_dict())] = a
+            pending[a.run.remote(spec.to_job())] = a
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             ref = done[0]
@@ -269,7 +269,7 @@ class RayExecutor:
                 raise
             spec = next(queue, None)
             if spec is not None:
-                pending[a.run.remote(spec.to_dict())] = a
+                pending[a.run.remote(spec.to_job())] = a
             yield row
 
     def __exit__(self, exc_type, exc, tb) -> None:

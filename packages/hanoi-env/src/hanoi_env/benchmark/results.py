@@ -154,11 +154,14 @@ def make_header(*, agent: Mapping[str, Any], setting: Mapping[str, Any], key: st
                 limits: Mapping[str, Any], base_seed: int, specs: Sequence[EpisodeSpec],
                 protocol: Mapping[str, Any], episode_range: tuple[int, int] | None = None,
                 seed_set: str = DEFAULT_SEED_SET, run_label: str | None = None,
-                provenance: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                provenance: Mapping[str, Any] | None = None,
+                init_states: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The header line of a new results file (see the module docstring).
 
     ``provenance``: ``agent_code``, ``agent_config``, ``model_digest``
     (:func:`hanoi_env.benchmark.provenance.run_provenance`); None leaves them out.
+    ``init_states``: the init-state file the episodes start from (``file``, ``sha256``); None
+    (seeded resets) leaves the key out.
     """
     from hanoi_env import __version__
 
@@ -172,6 +175,7 @@ def make_header(*, agent: Mapping[str, Any], setting: Mapping[str, Any], key: st
         "limits": dict(limits), "seed_set": seed_set, "base_seed": base_seed, "episodes": len(specs),
         "seeds": [s.seed for s in specs], "specs_sha256": specs_digest(specs),
         "host": socket.gethostname(), "python": platform.python_version(),
+        **({"init_states": dict(init_states)} if init_states is not None else {}),
     }
 
 

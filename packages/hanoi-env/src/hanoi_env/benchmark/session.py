@@ -99,6 +99,9 @@ class RunOptions:
     seed_set: str = DEFAULT_SEED_SET  # ``dev`` or the reserved ``test`` seeds (``--seed-set``)
     label: str | None = None  # a configuration of the agent (``--label``): header, file name, report rows
     allow_mixed: bool = False  # ``--resume`` onto a file of another agent provenance (``--allow-mixed``)
+    # episodes start from an init-state file's states (``--init-states FILE``, or "shipped": the
+    # file of each setting shipped with hanoi-env); None: the seeded resets
+    init_states: str | Path | None = None
 
     def __post_init__(self) -> None:
         get_protocol(self.protocol)  # an unknown name fails here, before any work
@@ -267,6 +270,7 @@ def prepare_run(opts: RunOptions) -> PreparedRun:
     key = setting_key(setting.name, start)
     protocol = get_protocol(opts.protocol)
     specs = episode_specs(setting, start, opts.episodes, opts.seed, protocol, opts.seed_set)
+    specs, init_doc = _with_init_states(specs, opts, setting.name, start, protocol.name)
     shard = check_episode_range(opts.episode_range, opts.episodes)
     env_cfg = EnvConfig.for_agent(setting, req, opts.camera_size, opts.no_progress_limit, protocol)
     limits = EpisodeLimits(opts.max_steps, opts.max_seconds)
@@ -280,6 +284,7 @@ def prepare_run(opts: RunOptions) -> PreparedRun:
         setting={**setting.to_dict(), "start": start}, key=key, env=env_cfg.to_dict(),
         limits=limits.to_dict(), base_seed=opts.seed, specs=specs, protocol=protocol.to_dict(),
         episode_range=shard, seed_set=opts.seed_set, run_label=opts.label, provenance=provenance,
+        init_states=init_doc,
     )
     existing = check_results_file(path, header, resume=opts.resume, overwrite=opts.overwrite, specs=specs,
                                   allow_mixed=opts.allow_mixed)
@@ -290,6 +295,31 @@ def prepare_run(opts: RunOptions) -> PreparedRun:
     )
     return PreparedRun(opts, ref, label, key, specs, shard or (0, len(specs)), header, path, worker_cfg, existing,
                        provenance)
+
+
+def _with_init_states(specs: list[EpisodeSpec], opts: RunOptions, setting: str, start: str,
+                      protocol: str) -> tuple[list[EpisodeSpec], dict[str, str] | None]:
+    """The run's specs with ``--init-states``' states, and the header's record of the file."""
+    import hashlib
+
+    from hanoi_env.benchmark.init_states import (
+        apply_init_states,
+        read_init_states,
+        shipped_init_states,
+    )
+
+    if opts.init_states is None:
+        return specs, None
+    if str(opts.init_states) == "shipped":
+        path = shipped_init_states(setting, start, opts.seed_set)
+        if not path.exists():
+            raise UsageError(f"no init-state file ships for {setting_key(setting, start)} on the {opts.seed_set} "
+                             f"seeds ({path.name}); write one with hanoi-bench init-states")
+    else:
+        path = Path(opts.init_states)
+    init = read_init_states(path)
+    specs = apply_init_states(specs, init, setting, start, protocol, opts.seed_set, path)
+    return specs, {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()[:16]}
 
 
 def _check_row_provenance(row: dict[str, Any], prep: PreparedRun) -> None:

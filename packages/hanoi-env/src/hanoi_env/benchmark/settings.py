@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import random
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from hanoi_env.benchmark.errors import UnknownSettingError, UsageError
@@ -114,6 +114,9 @@ class EpisodeSpec:
     seed: int
     initial: Mapping[str, list[int]]
     goal: Mapping[str, list[int]]
+    # the settled simulation state to restore after the reset (an init-state file's:
+    # hanoi_env.benchmark.init_states); None: the seeded reset's own
+    init_state: Mapping[str, Any] | None = field(default=None, compare=False, repr=False)
 
     @property
     def blocks(self) -> tuple[int, ...]:
@@ -121,8 +124,11 @@ class EpisodeSpec:
         return Configuration.from_mapping(self.initial).blocks
 
     def reset_options(self) -> dict[str, Any]:
-        return {"initial": {a: list(s) for a, s in self.initial.items()},
-                "goal": {a: list(s) for a, s in self.goal.items()}}
+        options = {"initial": {a: list(s) for a, s in self.initial.items()},
+                   "goal": {a: list(s) for a, s in self.goal.items()}}
+        if self.init_state is not None:
+            options["init_state"] = self.init_state
+        return options
 
     @property
     def optimal_moves(self) -> int:
@@ -136,9 +142,14 @@ class EpisodeSpec:
     def to_dict(self) -> dict[str, Any]:
         return {"index": self.index, "seed": self.seed, "initial": dict(self.initial), "goal": dict(self.goal)}
 
+    def to_job(self) -> dict[str, Any]:
+        """:meth:`to_dict` with the ``init_state``: what a worker process is sent."""
+        return {**self.to_dict(), "init_state": self.init_state}
+
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any]) -> EpisodeSpec:
-        return cls(int(doc["index"]), int(doc["seed"]), dict(doc["initial"]), dict(doc["goal"]))
+        return cls(int(doc["index"]), int(doc["seed"]), dict(doc["initial"]), dict(doc["goal"]),
+                   doc.get("init_state"))
 
 
 def _spec(setting: Setting, start: str, index: int, seed: int, protocol: Protocol) -> EpisodeSpec:
