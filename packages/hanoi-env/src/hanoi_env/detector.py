@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hanoi_env.task import AREAS, BLOCKS, Configuration, distances_to_goal, solve
+from hanoi_env.task import AREAS, BLOCKS, Configuration, Move, distances_to_goal, solve
 
 ON_XY_MAX = 0.03
 ON_DZ_MIN = 0.001
@@ -151,14 +151,30 @@ class ProgressTracker:
         return self._command
 
     def _next_command(self) -> str | None:
+        move, placing = self._plan_move()
+        if move is None:
+            return None
+        return move.place_command() if placing else move.pick_command()
+
+    def next_move(self) -> Move | None:
+        """The move an optimal plan makes next from the tracked state: the held block's
+        progressing placement once its pick counted, else the plan's first move (None when
+        done). The dense reward shapes towards it (:mod:`hanoi_env.rewards`)."""
+        key = (self.config, self.held, self.pick_counted)
+        if getattr(self, "_move_key", None) != key:
+            self._move_key, self._move = key, self._plan_move()[0]
+        return self._move
+
+    def _plan_move(self) -> tuple[Move | None, bool]:
+        """The next move, and whether its pick is done (the next command places it)."""
         if self.held is not None and self.pick_counted:
             d = self.distance(self.config)
             for m in self.config.legal_moves():
                 if m.block == self.held and self.distance(self.config.apply(m)) == d - 1:
-                    return m.place_command()
+                    return m, True
         if self.config == self.goal:
-            return None
-        return solve(self.config, self.goal)[0].pick_command()
+            return None, False
+        return solve(self.config, self.goal)[0], False
 
     def update(self, view: WorldView) -> int:
         """Advance on one step's view; returns how many sub-tasks were newly completed."""

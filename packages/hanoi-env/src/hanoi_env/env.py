@@ -29,7 +29,11 @@ Agents are evaluated in ``"rgb"`` mode only; the privileged modes are for expert
 demonstration collection (``"rgb+state"``), RL from state and debugging.
 
 ## Rewards
-+1 for each newly completed sub-task (pick, place) of the evaluation detector.
+``reward_mode="sparse"`` (default, the paper's): +1 for each newly completed sub-task (pick,
+place) of the evaluation detector. ``"dense"``: that plus a staged shaping term in [0, 1]
+towards the move the optimal plan makes next (reach the block, grasp it, lift it clear, carry
+it over its target; 0.25 each); ``"normalized_dense"``: the dense reward / 2, in [0, 1]. Every
+term is in :mod:`hanoi_env.rewards`.
 
 ## Starting state
 ``init="tower"``: all blocks on the left area; ``init="random"``: a uniformly random valid
@@ -79,7 +83,7 @@ size ``n_blocks`` of blocks 1-4 at each reset, of 1-5 when ``n_blocks`` is 5), `
 renders, default both; ``()`` renders nothing), ``visual_mesh_faces`` (face budget of the
 robot's decimated visual meshes, None for the originals; see :mod:`hanoi_env.meshes`),
 ``goal``, ``initial`` (None, a configuration or a tower name: above), ``goal_in_obs``
-(False).
+(False), ``reward_mode`` (``"sparse"``, ``"dense"`` or ``"normalized_dense"``: Rewards).
 """
 
 from __future__ import annotations
@@ -97,6 +101,8 @@ from hanoi_env.headless import configure_headless_gl
 configure_headless_gl()
 
 from hanoi_env.rendering import CameraRenderer  # noqa: E402
+from hanoi_env.rewards import REWARD_MODES, shaping  # noqa: E402
+from hanoi_env.rewards import reward as reward_of  # noqa: E402
 from hanoi_env.task import (  # noqa: E402
     AREAS,
     BLOCKS,
@@ -161,6 +167,7 @@ class HanoiRobosuiteEnv(gym.Env):
         goal: Configuration | Mapping[str, Sequence[int]] | str | None = None,
         initial: Configuration | Mapping[str, Sequence[int]] | str | None = None,
         goal_in_obs: bool = False,
+        reward_mode: str = "sparse",
     ):
         if not isinstance(n_blocks, int | np.integer) or isinstance(n_blocks, bool) or not 1 <= n_blocks <= MAX_BLOCKS:
             raise ValueError(f"n_blocks={n_blocks!r} is not valid; choose an integer from 1 to {MAX_BLOCKS}")
@@ -207,6 +214,7 @@ class HanoiRobosuiteEnv(gym.Env):
         if not isinstance(goal_in_obs, bool):
             raise ValueError(f"goal_in_obs={goal_in_obs!r} must be True or False")
         self.goal_in_obs = goal_in_obs
+        self.reward_mode = _choice("reward_mode", reward_mode, REWARD_MODES)
         if cameras is None:
             cameras = () if self.obs_mode == "state" else tuple(CAMERA_KEYS)
         cameras = (cameras,) if isinstance(cameras, str) else tuple(cameras)
@@ -350,9 +358,12 @@ class HanoiRobosuiteEnv(gym.Env):
         sc = self.scene
         self._pad_geoms = (set(sc.finger_pad_geom_ids["left"]), set(sc.finger_pad_geom_ids["right"]))
         self._geom_to_block = {g: b for b in self._active for g in sc.block_geom_ids[b]}
-        from hanoi_env.scene import area_centre
+        from hanoi_env.scene import TABLE_TOP_Z, area_centre
 
         self._area_pos = {a: area_centre(a) for a in AREAS}
+        # where a stack's bottom block rests on each area (blocks stand on the table; the
+        # areas are visual): the dense reward's heights
+        self._rest_tops = {a: np.array([p[0], p[1], TABLE_TOP_Z]) for a, p in self._area_pos.items()}
         self.scene.reset_to(initial, np.random.default_rng(int(self.np_random.integers(2**63))),
                             (options or {}).get("init_state"))
         self._tracker = ProgressTracker(initial, goal)
@@ -389,8 +400,15 @@ class HanoiRobosuiteEnv(gym.Env):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action contains NaN or inf: {a.tolist()}")
         self.scene.step(np.clip(a, -1.0, 1.0))
-        gained = self._tracker.update(self._world_view())
+        view = self._world_view()
+        gained = self._tracker.update(view)
         info = self._tracker.info()
+        reward = float(gained)
+        if self.reward_mode != "sparse":
+            shaped = shaping(self._tracker.next_move(), self._tracker.config,
+                             self.scene.sim.data.site_xpos[self.scene.eef_site_id], view.block_pos, view.grasped,
+                             self._rest_tops)
+            reward = reward_of(self.reward_mode, gained, shaped)
         violated = info["violation"] is not None and self.illegal_move == "fail"
         terminated = bool(info["success"] or violated)
         truncated = bool(not terminated and self._tracker.steps_since_progress >= self.no_progress_limit)
@@ -398,7 +416,7 @@ class HanoiRobosuiteEnv(gym.Env):
             "success" if info["success"] else "illegal_move" if violated else "no_progress" if truncated else None
         )
         self._ended = self._ended or terminated or truncated
-        return self._observation(), float(gained), terminated, truncated, info
+        return self._observation(), reward, terminated, truncated, info
 
     def _world_view(self):
         from hanoi_env.detector import WorldView
