@@ -1,0 +1,180 @@
+"""RL from state on the Individual Move with each reward mode: does a learner get anywhere?
+
+Stable-Baselines3 SAC (or PPO) on ``HanoiRobosuite-v0`` with ``n_blocks=1, task="move",
+obs_mode="state"`` (nothing rendered; the observation flattened: proprioception and the
+block's pose), one process per reward mode, all started together and each given the same
+wall-clock budget and seed. Every ``--eval-every`` environment steps the policy plays
+``--eval-episodes`` deterministic episodes on evaluation seeds (10,000 + i, never trained on);
+their success rate (the detector's) and sparse return go to ``OUT/<mode>.jsonl`` as they
+come, with the model checkpoint beside it, so a crashed run keeps every point and
+``--resume`` continues from the last checkpoint (SAC's replay buffer included). The plot
+shows success rate against environment steps for every mode: the sparse reward, the
+paper's, is the baseline.
+
+    python bench/rl_rewards.py --minutes 30 --out outputs/rl-rewards --plot docs/RESULTS_files/rl_rewards.png --write
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import multiprocessing as mp
+import os
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+MODES = ("sparse", "dense", "normalized_dense")
+EVAL_SEED = 10_000
+EPISODE_STEPS = 400  # a 1-block move takes the scripted expert about 200 steps
+
+
+def make_env(mode: str):
+    import gymnasium as gym
+
+    import hanoi_env  # noqa: F401
+
+    env = gym.make("HanoiRobosuite-v0", n_blocks=1, task="move", obs_mode="state", reward_mode=mode,
+                   max_episode_steps=EPISODE_STEPS)
+    return gym.wrappers.FlattenObservation(env)
+
+
+def evaluate(model, env, episodes: int) -> tuple[float, float, float]:
+    """Success rate, mean sparse return (sub-tasks) and mean steps over seeded episodes."""
+    successes, subtasks, steps = 0, 0, 0
+    for i in range(episodes):
+        obs, _ = env.reset(seed=EVAL_SEED + i)
+        done, info, n = False, {}, 0
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            done, n = terminated or truncated, n + 1
+        successes += int(info["success"])
+        subtasks += info["subtasks_completed"]
+        steps += n
+    return successes / episodes, subtasks / episodes, steps / episodes
+
+
+def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval_episodes: int, out: Path,
+          resume: bool) -> None:
+    """One reward mode's run (a child process: one torch thread)."""
+    import torch
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    torch.set_num_threads(1)
+    out.mkdir(parents=True, exist_ok=True)
+    curve, ckpt = out / f"{mode}.jsonl", out / f"{mode}_model.zip"
+    buffer = out / f"{mode}_replay.pkl"
+    env, eval_env = make_env(mode), make_env("sparse")
+    cls = SAC if algo == "sac" else PPO
+    done_s = 0.0
+    if resume and ckpt.exists():
+        model = cls.load(ckpt, env=env, device="cpu")
+        if algo == "sac" and buffer.exists():
+            model.load_replay_buffer(buffer)
+        rows = [json.loads(line) for line in curve.read_text().splitlines() if line.strip()]
+        done_s = rows[-1]["train_seconds"] if rows else 0.0
+    else:
+        curve.unlink(missing_ok=True)
+        kwargs = {"learning_starts": 2_000, "batch_size": 256} if algo == "sac" else {"n_steps": 2048}
+        model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
+    env.reset(seed=seed)
+    start = time.monotonic() - done_s
+
+    class Checkpoints(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps % eval_every == 0:
+                elapsed = time.monotonic() - start
+                rate, subtasks, steps = evaluate(self.model, eval_env, eval_episodes)
+                self.model.save(ckpt)
+                if algo == "sac":
+                    self.model.save_replay_buffer(buffer)
+                with open(curve, "a") as f:
+                    f.write(json.dumps({"mode": mode, "algo": algo, "seed": seed, "timesteps": self.num_timesteps,
+                                        "train_seconds": round(elapsed, 1), "success_rate": rate,
+                                        "mean_subtasks": subtasks, "mean_steps": steps}) + "\n")
+                print(f"{mode}: {self.num_timesteps} steps, {elapsed / 60:.1f} min, success {rate:.0%}, "
+                      f"sub-tasks {subtasks:.2f}", flush=True)
+            return time.monotonic() - start < seconds
+
+    model.learn(total_timesteps=10**9, callback=Checkpoints(), reset_num_timesteps=not resume)
+    env.close()
+    eval_env.close()
+
+
+def plot(out: Path, modes: list[str], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for mode in modes:
+        rows = [json.loads(line) for line in (out / f"{mode}.jsonl").read_text().splitlines() if line.strip()]
+        ax.plot([r["timesteps"] for r in rows], [100 * r["success_rate"] for r in rows], marker="o", label=mode)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("success rate on evaluation seeds (%)")
+    ax.set_ylim(-5, 105)
+    ax.set_title(title, fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--algo", choices=("sac", "ppo"), default="sac")
+    p.add_argument("--modes", default="sparse,dense", help=f"comma-separated, from {', '.join(MODES)}")
+    p.add_argument("--minutes", type=float, default=30.0, help="wall-clock training budget per mode")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--out", type=Path, default=Path("outputs/rl-rewards"))
+    p.add_argument("--resume", action="store_true", help="continue each mode from its last checkpoint")
+    p.add_argument("--plot", type=Path, default=None, help="write the learning curves here (PNG)")
+    p.add_argument("--write", action="store_true", help="append the table to docs/BENCHMARKS.md")
+    args = p.parse_args()
+    modes = [m for m in args.modes.split(",") if m]
+    if bad := [m for m in modes if m not in MODES]:
+        p.error(f"unknown reward mode {bad[0]!r}; choose from {', '.join(MODES)}")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=train, args=(m, args.algo, 60 * args.minutes, args.seed, args.eval_every,
+                                              args.eval_episodes, args.out, args.resume)) for m in modes]
+    for proc in procs:
+        proc.start()
+    for proc in procs:
+        proc.join()
+    if any(proc.exitcode for proc in procs):
+        raise SystemExit(f"a run failed: exit codes {[proc.exitcode for proc in procs]}")
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    title = f"SB3 {args.algo.upper()}, Individual Move, 1 block, state, seed {args.seed}, {args.minutes:g} min each"
+    if args.plot:
+        plot(args.out, modes, args.plot, title)
+    lines = [f"### RL from state with each reward mode ({dt.date.today().isoformat()})", "",
+             f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU; commit {commit}. Command: "
+             f"`python bench/rl_rewards.py --algo {args.algo} --modes {args.modes} --minutes {args.minutes:g} "
+             f"--seed {args.seed} --eval-every {args.eval_every} --eval-episodes {args.eval_episodes}`: {title}; "
+             f"the modes ran side by side, one core each; evaluation on seeds {EVAL_SEED:,}+i, deterministic "
+             f"actions, episodes of at most {EPISODE_STEPS} steps.", "",
+             "| reward mode | environment steps | evaluations | best success rate | last success rate "
+             "| last mean sub-tasks (of 2) |", "|---|---|---|---|---|---|"]
+    for mode in modes:
+        rows = [json.loads(line) for line in (args.out / f"{mode}.jsonl").read_text().splitlines() if line.strip()]
+        last = rows[-1]
+        lines.append(f"| {mode} | {last['timesteps']:,} | {len(rows)} | {max(r['success_rate'] for r in rows):.0%} "
+                     f"| {last['success_rate']:.0%} | {last['mean_subtasks']:.2f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.write:
+        from _benchmarks_md import append_to_benchmarks
+
+        append_to_benchmarks(text)
+
+
+if __name__ == "__main__":
+    main()
