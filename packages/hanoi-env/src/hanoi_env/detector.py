@@ -36,7 +36,6 @@ from hanoi_env.task import AREAS, BLOCKS, Configuration, Move, distances_to_goal
 ON_XY_MAX = 0.03
 ON_DZ_MIN = 0.001
 ON_DZ_MAX = 0.055
-GRIPPER_OPEN_GAP = 0.075
 SETTLED_SPEED = 0.05
 
 
@@ -61,10 +60,6 @@ class WorldView:
     area_pos: Mapping[str, np.ndarray]
     grasped: frozenset[int]
     finger_gap: float
-
-    @property
-    def gripper_open(self) -> bool:
-        return self.finger_gap > GRIPPER_OPEN_GAP
 
 
 def supports(view: WorldView) -> dict[int, int | str | None]:

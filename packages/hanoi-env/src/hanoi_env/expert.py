@@ -139,11 +139,6 @@ class ScriptedExpert:
         assert self._obs is not None
         return np.asarray(self._obs["block_pos"][b - 1], dtype=np.float64)
 
-    def _finger_gap(self) -> float:
-        assert self._obs is not None
-        s = self._obs["state"]
-        return float(s[6] - s[7])
-
     def _orientation_action(self) -> np.ndarray:
         assert self._obs is not None and self._down is not None
         from scipy.spatial.transform import Rotation

@@ -56,7 +56,6 @@ AREA_HALF_SIZE = (0.045, 0.045, 0.0005)
 AREA_RGBA = AREA_FRAME_RGBA
 NOISE_MAX_RADIUS = 0.025  # stack position noise is truncated here (see StackPlacementSampler)
 PARKING_Y0 = 3.0  # parked blocks sit on the floor far to the side, out of view
-CAMERAS = ("agentview", "robot0_eye_in_hand")
 CONTROL_FREQ = 20
 # Control steps of SETTLE_ACTION run inside every reset, not counted as episode steps (the
 # paper's runner: 50 neutral steps). Zero arm deltas, gripper open (LIBERO's dummy action).

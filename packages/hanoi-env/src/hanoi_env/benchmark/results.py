@@ -660,7 +660,3 @@ def find_result_paths(paths: Iterable[Path | str]) -> tuple[list[Path], list[str
                 skipped.append(f"{f}: not a {FORMAT} file ({why}); skipped")
     return out, skipped
 
-
-def iter_result_paths(paths: Iterable[Path | str]) -> list[Path]:
-    """The results files of :func:`find_result_paths` (without the notes on skipped files)."""
-    return find_result_paths(paths)[0]

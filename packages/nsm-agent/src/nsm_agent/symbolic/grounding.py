@@ -153,10 +153,6 @@ class Tree:
             go_left = X[rows, feature[node]] <= threshold[node]
             node = np.where(inner, np.where(go_left, left[node], right[node]), node)
 
-    @property
-    def n_leaves(self) -> int:
-        return sum(1 for c in self.left if c == -1)
-
     def to_json(self) -> dict[str, Any]:
         return {"feature": self.feature, "threshold": self.threshold, "left": self.left, "right": self.right, "positive": self.positive}
 
