@@ -78,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "default 1, or the level a resumed collection was started at; LeRobot's own is 6")
     c.add_argument("--vcodec", type=_vcodec, default=None, metavar="CODEC",
                    help="LeRobot's encoder of video features: h264, hevc, libsvtav1 (AV1, LeRobot's default) or "
-                        "a hardware one LeRobot names. Default: h264 at crf 18 with the ultrafast preset (a twelfth "
+                        "a hardware one LeRobot names. Default: h264 at crf 18 with the ultrafast preset (a tenth "
                         "of AV1's encoding time, the same NSM perception error, twice the bytes); a codec given "
                         "alone is encoded as LeRobot encodes it (crf 30, its preset). A resumed collection keeps "
                         "the encoding it was started with")

@@ -4,7 +4,7 @@ An encoding is LeRobot's codec name, a constant rate factor (crf) and the encode
 preset. LeRobot 0.4.4 encodes every video feature at crf 30 with SVT-AV1's preset 12 (the
 encoder's own default preset for the others), GOP 2, yuv420p: :data:`LEROBOT_CRF` and a
 ``preset`` of None here. A collection's default is :data:`DEFAULT_VIDEO_ENCODING`, h264 at
-crf 18 with x264's ``ultrafast`` preset: about a twelfth of AV1's encoding CPU, higher PSNR
+crf 18 with x264's ``ultrafast`` preset: about a tenth of AV1's encoding CPU, higher PSNR
 than LeRobot's AV1 and the same NSM perception error, at about twice the bytes
 (``docs/BENCHMARKS.md``, "Video encodings"); any LeRobot reader decodes it (PyAV, torchcodec).
 """
