@@ -115,8 +115,8 @@ class ProgressTracker:
     landing: int | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
-        self._command_key: tuple | None = None
-        self._command: str | None = None
+        self._plan_key: tuple | None = None
+        self._plan: tuple[Move | None, bool] = (None, False)
         self._dist = distances_to_goal(self.goal)
         self.config = self.initial
         self.d0 = self.distance(self.initial)
@@ -140,13 +140,7 @@ class ProgressTracker:
 
     def current_command(self) -> str | None:
         """The next command of an optimal plan from the tracked state (None when done)."""
-        key = (self.config, self.held, self.pick_counted)
-        if self._command_key != key:  # recomputed only when the tracked state changes
-            self._command_key, self._command = key, self._next_command()
-        return self._command
-
-    def _next_command(self) -> str | None:
-        move, placing = self._plan_move()
+        move, placing = self._next()
         if move is None:
             return None
         return move.place_command() if placing else move.pick_command()
@@ -155,10 +149,14 @@ class ProgressTracker:
         """The move an optimal plan makes next from the tracked state: the held block's
         progressing placement once its pick counted, else the plan's first move (None when
         done). The dense reward shapes towards it (:mod:`hanoi_env.rewards`)."""
+        return self._next()[0]
+
+    def _next(self) -> tuple[Move | None, bool]:
+        """:meth:`_plan_move`, recomputed only when the tracked state changes."""
         key = (self.config, self.held, self.pick_counted)
-        if getattr(self, "_move_key", None) != key:
-            self._move_key, self._move = key, self._plan_move()[0]
-        return self._move
+        if self._plan_key != key:
+            self._plan_key, self._plan = key, self._plan_move()
+        return self._plan
 
     def _plan_move(self) -> tuple[Move | None, bool]:
         """The next move, and whether its pick is done (the next command places it)."""
