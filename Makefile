@@ -79,7 +79,7 @@ help:
 	@echo "make train          collect nsm-100 (resumable) and train the NSM model shipped in nsm-agent"
 	@echo "make train-nsm50    collect nsm-50 (resumable) and train models/nsm-50 (the paper's 50-demo budget)"
 	@echo "make train-baselines  collect vla-300 at 128x128 (resumable) and train the ACT baselines (e2e, pg; resumable)"
-	@echo "make reproduce      the full protocol (all settings, 50 episodes, all installed agents) -> docs/RESULTS.md"
+	@echo "make reproduce      the full protocol (move to 5 blocks, 50 episodes, all installed agents) -> docs/RESULTS.md"
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)

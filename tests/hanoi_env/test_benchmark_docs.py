@@ -38,7 +38,7 @@ def test_the_readme_shows_the_real_settings_output(capsys):
     real = capsys.readouterr().out.splitlines()
     (shown,) = [b for b in code_blocks(PACKAGE_README, "text") if "$ hanoi-bench settings" in b]
     lines = shown.split("$ hanoi-bench settings\n", 1)[1].splitlines()
-    assert lines == real[: len(lines)] and len(lines) == 4
+    assert lines == real[: len(lines)] and len(lines) == 7  # the unperturbed settings and the perturbed family
 
 
 def test_the_guide_covers_the_protocol_formats_and_the_two_no_progress_options():

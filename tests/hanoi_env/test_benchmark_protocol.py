@@ -242,7 +242,7 @@ def test_default_protocol_is_recorded_in_the_header_and_named_in_the_report(tmp_
     h = read_results(out / "random_move.jsonl").header
     assert h["version"] == VERSION == 2
     assert h["protocol"] == {"name": "paper", "illegal_move": "allow", "max_episode_steps": 7050,
-                             "no_progress_limit": 750, "block_pool": [1, 2, 3, 4]}
+                             "no_progress_limit": 750, "block_pool": [1, 2, 3, 4], "cap_reference_moves": 15}
     assert h["env"]["illegal_move"] == "allow" and h["env"]["max_episode_steps"] == 7050
     rep = write_report([out], tmp_path / "rep", plots=False)
     md = (tmp_path / "rep" / "table2.md").read_text()

@@ -106,10 +106,14 @@ class CrashesOnReset:
 
 def test_scripted_and_random_on_every_setting_give_results_and_reports(tmp_path):
     out = tmp_path / "results"
-    assert run("--agent", "scripted", "--setting", "all", "--episodes", 2, "--out", out, "--max-steps", 600) == 0
-    assert run("--agent", "random", "--setting", "all", "--episodes", 2, "--out", out, "--no-progress-limit", 150) == 0
+    # every unperturbed setting (the perturbed ones: test_perturbations)
+    assert run("--agent", "scripted", "--setting", "standard,large", "--episodes", 2, "--out", out,
+               "--max-steps", 600) == 0
+    assert run("--agent", "random", "--setting", "standard,large", "--episodes", 2, "--out", out,
+               "--no-progress-limit", 150) == 0
     for agent in ("scripted", "random"):
-        for setting, total in (("move", 2), ("hanoi3", 14), ("hanoi4", 30), ("hanoi5", 62)):
+        for setting, total in (("move", 2), ("hanoi3", 14), ("hanoi4", 30), ("hanoi5", 62), ("hanoi6", 126),
+                               ("hanoi7", 254)):
             rf = read_results(out / f"{agent}_{setting}.jsonl")
             assert rf.header["agent"]["name"] == agent and rf.header["setting"]["name"] == setting
             assert rf.header["seeds"] == [0, 1] and rf.complete

@@ -5,6 +5,7 @@ import pytest
 from hanoi_env.benchmark.errors import UnknownSettingError, UsageError
 from hanoi_env.benchmark.settings import (
     SETTINGS,
+    STANDARD_SETTINGS,
     EpisodeSpec,
     episode_specs,
     get_setting,
@@ -13,13 +14,15 @@ from hanoi_env.benchmark.settings import (
 from hanoi_env.task import Configuration, optimal_distance, solve_tower
 
 
-def test_settings_of_the_paper():
-    assert list(SETTINGS) == ["move", "hanoi3", "hanoi4", "hanoi5"]
-    assert [SETTINGS[s].n_blocks for s in SETTINGS] == [3, 3, 4, 5]
+def test_settings_of_the_paper_and_beyond():
+    unperturbed = [name for name, s in SETTINGS.items() if not s.perturbation]
+    assert unperturbed == ["move", "hanoi3", "hanoi4", "hanoi5", "hanoi6", "hanoi7"]
+    assert [SETTINGS[s].n_blocks for s in unperturbed] == [3, 3, 4, 5, 6, 7]
+    assert STANDARD_SETTINGS == ("move", "hanoi3", "hanoi4", "hanoi5")
 
 
 def test_tower_games_have_the_paper_subtask_counts():
-    for name, subtasks in (("hanoi3", 14), ("hanoi4", 30), ("hanoi5", 62)):
+    for name, subtasks in (("hanoi3", 14), ("hanoi4", 30), ("hanoi5", 62), ("hanoi6", 126), ("hanoi7", 254)):
         (spec,) = episode_specs(name, "tower", 1)
         assert 2 * spec.optimal_moves == subtasks
         assert spec.initial["left"] == sorted(spec.initial["left"], reverse=True)
@@ -59,8 +62,8 @@ def test_spec_roundtrip_and_reset_options():
 
 
 def test_bad_setting_start_and_counts():
-    with pytest.raises(UnknownSettingError, match=r"hanoi6.*move, hanoi3, hanoi4, hanoi5"):
-        get_setting("hanoi6")
+    with pytest.raises(UnknownSettingError, match=r"hanoi8.*move, hanoi3, hanoi4, hanoi5, hanoi6, hanoi7"):
+        get_setting("hanoi8")
     with pytest.raises(UnknownSettingError, match="tower"):
         episode_specs("hanoi3", "pyramid", 2)
     with pytest.raises(UsageError):
@@ -69,3 +72,14 @@ def test_bad_setting_start_and_counts():
         episode_specs("hanoi3", "tower", 2, base_seed=-1)
     assert setting_key("hanoi3", "tower") == "hanoi3"
     assert setting_key("hanoi3", "random") == "hanoi3-random"
+
+
+def test_setting_groups_expand_in_order_without_repeats():
+    from hanoi_env.benchmark.cli import _settings
+    from hanoi_env.benchmark.settings import SETTING_GROUPS
+
+    assert _settings("all") == list(SETTINGS) and _settings("standard") == list(STANDARD_SETTINGS)
+    assert _settings("large,hanoi6,move") == ["hanoi6", "hanoi7", "move"]
+    assert set(SETTING_GROUPS["robustness"]) == {n for n, s in SETTINGS.items() if s.perturbation}
+    with pytest.raises(UnknownSettingError, match=r"a group: standard, large, robustness, all"):
+        _settings("huge")

@@ -60,11 +60,12 @@ def test_demo_under_ten_minutes(tmp_path):
 
 @pytest.mark.slow
 def test_scripted_reference_solves_every_setting(tmp_path):
-    """The full protocol settings with the privileged expert (2 episodes each, no time limit)."""
+    """Every unperturbed setting with the privileged expert (2 episodes each, no time limit)."""
     out = tmp_path / "r"
-    assert main(["run", "--agent", "scripted", "--setting", "all", "--episodes", "2", "--out", str(out),
+    assert main(["run", "--agent", "scripted", "--setting", "standard,large", "--episodes", "2", "--out", str(out),
                  "--no-progress", "--no-energy"]) == 0
-    for setting, total in (("move", 2), ("hanoi3", 14), ("hanoi4", 30), ("hanoi5", 62)):
+    for setting, total in (("move", 2), ("hanoi3", 14), ("hanoi4", 30), ("hanoi5", 62), ("hanoi6", 126),
+                           ("hanoi7", 254)):
         rows = read_results(out / f"scripted_{setting}.jsonl").episodes
         assert [r["termination"] for r in rows] == ["success", "success"], (setting, rows)
         assert all(r["subtasks_completed"] == total for r in rows)

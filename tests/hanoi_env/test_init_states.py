@@ -53,7 +53,7 @@ def test_a_replayed_state_equals_the_seeded_reset(tmp_path):
         replayed.close()
 
 
-@pytest.mark.parametrize("setting", sorted(SETTINGS))
+@pytest.mark.parametrize("setting", sorted(n for n, s in SETTINGS.items() if not s.perturbation))
 @pytest.mark.parametrize("start", STARTS)
 def test_shipped_files_hold_this_codes_test_episodes(setting, start):
     init = read_init_states(shipped_init_states(setting, start))

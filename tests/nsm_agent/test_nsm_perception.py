@@ -23,13 +23,13 @@ from nsm_agent.perception.segmentation import hsv
 
 # rendered disc colours of hanoi-env's blocks (textures: a coloured disc on a black face)
 DISCS = {"blue": (26, 64, 230), "red": (230, 26, 26), "green": (26, 191, 38), "yellow": (242, 217, 26),
-         "purple": (140, 38, 191)}
+         "purple": (140, 38, 191), "orange": (242, 109, 12), "cyan": (12, 194, 206)}
 
 
 def _scene(discs: dict[str, tuple[int, int, int]]) -> np.ndarray:
     """A light table with a wood-coloured strip, black block faces and coloured discs."""
     img = np.full((256, 256, 3), 235, np.uint8)
-    img[:40] = (150, 110, 80)  # floor: orange-brown, low saturation
+    img[:40] = (150, 125, 105)  # floor: wood brown, low saturation (rendered floors stay under 50)
     for colour, (x, y, r) in discs.items():
         cv2.rectangle(img, (x - r - 3, y - r - 3), (x + r + 3, y + r + 3), (5, 5, 5), -1)
         cv2.circle(img, (x, y), r, DISCS[colour], -1)
@@ -38,7 +38,7 @@ def _scene(discs: dict[str, tuple[int, int, int]]) -> np.ndarray:
 
 def test_each_colour_is_found_at_its_disc():
     spots = {"blue": (40, 200, 6), "red": (90, 150, 5), "green": (140, 100, 7), "yellow": (190, 150, 6),
-             "purple": (220, 210, 5)}
+             "purple": (220, 210, 5), "orange": (60, 90, 6), "cyan": (200, 70, 6)}
     h = hsv(_scene(spots))
     for colour, (x, y, _) in spots.items():
         blob = find_blob(h, colour)
@@ -48,10 +48,31 @@ def test_each_colour_is_found_at_its_disc():
 
 def test_absent_colours_and_the_background_give_nothing():
     h = hsv(_scene({"red": (90, 150, 5)}))
-    for colour in ("blue", "green", "yellow", "purple"):
+    for colour in ("blue", "green", "yellow", "purple", "orange", "cyan"):
         assert find_blob(h, colour) is None, colour
     with pytest.raises(UnknownColourError, match="known"):
-        find_blob(h, "orange")
+        find_blob(h, "magenta")
+
+
+def test_the_seven_blocks_are_seven_hues_in_a_rendered_frame():
+    """hanoi-env's blocks 1-7 spread over the areas: each colour's blob is its own block's."""
+    gym = pytest.importorskip("gymnasium")
+    pytest.importorskip("hanoi_env")
+    env = gym.make("HanoiRobosuite-v0", n_blocks=7, obs_mode="rgb+state", max_episode_steps=-1)
+    try:
+        initial = {"left": [7, 4, 1], "middle": [6, 3], "right": [5, 2]}
+        obs, info = env.reset(seed=0, options={"initial": initial, "goal": {"right": [7, 6, 5, 4, 3, 2, 1]}})
+        h = hsv(obs["agentview_image"])
+        found = {b["id"]: find_blob(h, b["colour"]) for b in info["blocks"]}
+        assert all(blob is not None and blob.area >= 30 for blob in found.values()), found
+        # image columns follow the areas (left area on the image's left), rows the stack heights
+        xs = {area: [found[b].cx for b in stack] for area, stack in initial.items()}
+        assert max(xs["left"]) < min(xs["middle"]) and max(xs["middle"]) < min(xs["right"])
+        for stack in initial.values():
+            rows = [found[b].cy for b in stack]
+            assert rows == sorted(rows, reverse=True)  # higher in the stack, higher in the image
+    finally:
+        env.close()
 
 
 def _pinhole_samples(n: int, seed: int):

@@ -132,9 +132,10 @@ def main(argv: list[str] | None = None) -> int:
                 collect,
                 default_workers,
             )
+            from hanoi_env.task import BLOCKS
 
-            if args.n_blocks > 5:
-                raise CollectionError(f"--n-blocks must be from 1 to 5, got {args.n_blocks}")
+            if args.n_blocks > len(BLOCKS):
+                raise CollectionError(f"--n-blocks must be from 1 to {len(BLOCKS)}, got {args.n_blocks}")
             try:
                 workers = default_workers() if args.workers is None else args.workers
                 summary = collect(args.out, args.preset, args.episodes, args.seed, args.n_blocks, args.prompt,

@@ -21,9 +21,10 @@ joint positions). ``obs_mode`` says what is observed:
 | ``"state"`` | no (nothing is rendered) | yes | yes |
 | ``"rgb+state"`` | yes | yes | yes |
 
-The privileged keys are ``block_pos`` (float32 (5, 3), world frame, zeros for absent
-blocks), ``block_quat`` (float32 (5, 4), wxyz) and ``blocks_present`` (int8 (5,)), indexed
-by block id - 1. ``cameras`` picks which images an image mode renders (default both;
+The privileged keys are ``block_pos`` (float32 (K, 3), world frame, zeros for absent
+blocks), ``block_quat`` (float32 (K, 4), wxyz) and ``blocks_present`` (int8 (K,)), indexed
+by block id - 1; K is 5 up to five blocks and ``n_blocks`` for 6 or 7
+(:func:`hanoi_env.task.model_block_count`). ``cameras`` picks which images an image mode renders (default both;
 ``()`` none); ``"state"`` with cameras is a ``ValueError`` naming ``"rgb+state"``.
 Agents are evaluated in ``"rgb"`` mode only; the privileged modes are for experts,
 demonstration collection (``"rgb+state"``), RL from state and debugging.
@@ -53,7 +54,7 @@ paper's goal keeps the paper's prompt, "Play Towers of Hanoi", and so does the m
 ended (``S``: a :meth:`HanoiRobosuiteEnv.init_state` of the same initial configuration, e.g.
 from an init-state file: :mod:`hanoi_env.benchmark.init_states`): the same observation, and the
 same actions then give the same steps, bit for bit, so a start no longer depends on the
-sampling code of this mujoco and robosuite. ``goal_in_obs=True`` adds the goal to the observation: ``goal``, int8 (5,), block id - 1 ->
+sampling code of this mujoco and robosuite. ``goal_in_obs=True`` adds the goal to the observation: ``goal``, int8 (K,), block id - 1 ->
 goal area (1 left, 2 middle, 3 right; 0 absent), the whole goal since a legal stack is in
 size order. The arm starts at robosuite's Panda home pose with robosuite's default joint
 noise (Gaussian, 0.02 rad per joint). All of it is drawn from the reset seed. Before the
@@ -74,8 +75,9 @@ Reset info: the task specification a user gives an agent (``blocks``, ``initial`
 ``goal``, ``prompt``, ``task``), without detector state.
 
 ## Arguments
-``n_blocks`` (1..5, default 3), ``block_ids`` (ids, or ``"random"``: a random subset of
-size ``n_blocks`` of blocks 1-4 at each reset, of 1-5 when ``n_blocks`` is 5), ``task``
+``n_blocks`` (1..7, default 3; the paper's sizes are 3 and 4), ``block_ids`` (ids, or
+``"random"``: a random subset of size ``n_blocks`` of blocks 1-4 at each reset, all of
+blocks 1..n from five blocks up), ``task``
 (``"hanoi"`` or ``"move"``), ``init`` (``"tower"`` or ``"random"``),
 ``position_noise_std`` (0.01 m), ``camera_size`` (256), ``obs_mode`` (``"rgb"``,
 ``"state"`` or ``"rgb+state"``), ``render_mode`` (``"rgb_array"`` or None), ``no_progress_limit`` (750),
@@ -100,23 +102,26 @@ from hanoi_env.headless import configure_headless_gl
 
 configure_headless_gl()
 
+from hanoi_env.perturbations import Perturbations, parse_perturbation  # noqa: E402
 from hanoi_env.rendering import CameraRenderer  # noqa: E402
 from hanoi_env.rewards import REWARD_MODES, shaping  # noqa: E402
 from hanoi_env.rewards import reward as reward_of  # noqa: E402
 from hanoi_env.task import (  # noqa: E402
     AREAS,
+    BASE_MODEL_BLOCKS,
     BLOCKS,
     END_TO_END_PROMPT,
     Configuration,
     InvalidConfigurationError,
     goal_prompt,
+    model_block_count,
     sample_configuration,
     solve_tower,
 )
 
 __all__ = ["HanoiRobosuiteEnv"]
 
-MAX_BLOCKS = len(BLOCKS)
+MAX_BLOCKS = len(BLOCKS)  # the largest n_blocks
 TASKS = ("hanoi", "move")
 INITS = ("tower", "random")
 OBS_MODES = ("rgb", "state", "rgb+state")
@@ -128,11 +133,11 @@ TOWERS = {f"tower-{a}": a for a in AREAS}
 RESET_OPTIONS = ("initial", "goal", "move_index", "init_state")  # goal= / initial= names: every block stacked on one area
 
 
-def goal_code(goal: Configuration) -> np.ndarray:
-    """The ``goal`` observation: int8 (5,), block id - 1 -> its goal area (1 left, 2 middle,
+def goal_code(goal: Configuration, rows: int = BASE_MODEL_BLOCKS) -> np.ndarray:
+    """The ``goal`` observation: int8 (rows,), block id - 1 -> its goal area (1 left, 2 middle,
     3 right; 0 absent). A legal configuration is its blocks' areas (each stack is in size
     order), so this is the whole goal."""
-    code = np.zeros(MAX_BLOCKS, np.int8)
+    code = np.zeros(rows, np.int8)
     for i, stack in enumerate(goal.stacks):
         for b in stack:
             code[b - 1] = i + 1
@@ -168,10 +173,12 @@ class HanoiRobosuiteEnv(gym.Env):
         initial: Configuration | Mapping[str, Sequence[int]] | str | None = None,
         goal_in_obs: bool = False,
         reward_mode: str = "sparse",
+        perturbation: str | Mapping[str, float] | None = None,
     ):
         if not isinstance(n_blocks, int | np.integer) or isinstance(n_blocks, bool) or not 1 <= n_blocks <= MAX_BLOCKS:
             raise ValueError(f"n_blocks={n_blocks!r} is not valid; choose an integer from 1 to {MAX_BLOCKS}")
         self.n_blocks = int(n_blocks)
+        self.n_model_blocks = model_block_count(self.n_blocks)  # blocks in the scene, rows of the block arrays
         if block_ids is None:
             self.block_ids: tuple[int, ...] | str = tuple(range(1, self.n_blocks + 1))
         elif isinstance(block_ids, str):
@@ -180,8 +187,9 @@ class HanoiRobosuiteEnv(gym.Env):
         else:
             ids = tuple(int(b) for b in block_ids)
             for b in ids:
-                if b not in BLOCKS:
-                    raise ValueError(f"unknown block id {b}; valid ids are {sorted(BLOCKS)}")
+                if not 1 <= b <= self.n_model_blocks:
+                    raise ValueError(f"unknown block id {b} for n_blocks={self.n_blocks}; valid ids are "
+                                     f"{list(range(1, self.n_model_blocks + 1))}")
             if len(set(ids)) != len(ids) or len(ids) != self.n_blocks:
                 raise ValueError(
                     f"block_ids={list(ids)} must be {self.n_blocks} distinct ids (n_blocks={self.n_blocks})"
@@ -215,6 +223,9 @@ class HanoiRobosuiteEnv(gym.Env):
             raise ValueError(f"goal_in_obs={goal_in_obs!r} must be True or False")
         self.goal_in_obs = goal_in_obs
         self.reward_mode = _choice("reward_mode", reward_mode, REWARD_MODES)
+        self.perturbation = parse_perturbation(perturbation)  # kind -> magnitude (hanoi_env.perturbations)
+        self._perturbations = Perturbations(self.perturbation)
+        self._steps = 0
         if cameras is None:
             cameras = () if self.obs_mode == "state" else tuple(CAMERA_KEYS)
         cameras = (cameras,) if isinstance(cameras, str) else tuple(cameras)
@@ -231,11 +242,12 @@ class HanoiRobosuiteEnv(gym.Env):
         }
         obs["state"] = spaces.Box(-np.inf, np.inf, (8,), np.float32)
         if self.privileged:
-            obs["block_pos"] = spaces.Box(-np.inf, np.inf, (MAX_BLOCKS, 3), np.float32)
-            obs["block_quat"] = spaces.Box(-1.0, 1.0, (MAX_BLOCKS, 4), np.float32)
-            obs["blocks_present"] = spaces.MultiBinary(MAX_BLOCKS)
+            k = self.n_model_blocks
+            obs["block_pos"] = spaces.Box(-np.inf, np.inf, (k, 3), np.float32)
+            obs["block_quat"] = spaces.Box(-1.0, 1.0, (k, 4), np.float32)
+            obs["blocks_present"] = spaces.MultiBinary(k)
         if self.goal_in_obs:
-            obs["goal"] = spaces.Box(0, len(AREAS), (MAX_BLOCKS,), np.int8)
+            obs["goal"] = spaces.Box(0, len(AREAS), (self.n_model_blocks,), np.int8)
         self.observation_space = spaces.Dict(obs)
         self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
 
@@ -251,7 +263,7 @@ class HanoiRobosuiteEnv(gym.Env):
         self._last_frames: dict[str, np.ndarray] = {}
         self._active: tuple[int, ...] = ()
         self._task_spec: dict[str, Any] = {}
-        self._goal_code = np.zeros(MAX_BLOCKS, np.int8)
+        self._goal_code = np.zeros(self.n_model_blocks, np.int8)
 
     # -- construction --------------------------------------------------------------------------
     @property
@@ -266,7 +278,8 @@ class HanoiRobosuiteEnv(gym.Env):
             from hanoi_env.scene import HanoiTableEnv
 
             self._scene = HanoiTableEnv(
-                position_noise_std=self.position_noise_std, visual_mesh_faces=self.visual_mesh_faces
+                position_noise_std=self.position_noise_std, visual_mesh_faces=self.visual_mesh_faces,
+                n_model_blocks=self.n_model_blocks, n_distractors=self._perturbations.n_distractors,
             )
         return self._scene
 
@@ -298,7 +311,7 @@ class HanoiRobosuiteEnv(gym.Env):
 
     def _draw_block_ids(self, rng: random.Random) -> tuple[int, ...]:
         if self.block_ids == "random":
-            pool = list(range(1, 5)) if self.n_blocks <= 4 else list(range(1, MAX_BLOCKS + 1))
+            pool = list(range(1, 5)) if self.n_blocks <= 4 else list(range(1, self.n_model_blocks + 1))
             return tuple(sorted(rng.sample(pool, self.n_blocks)))
         return tuple(self.block_ids)
 
@@ -354,6 +367,10 @@ class HanoiRobosuiteEnv(gym.Env):
 
         py_rng = random.Random(int(self.np_random.integers(2**63)))
         initial, goal = self._episode_configs(options or {}, py_rng)
+        if max(initial.blocks) > self.n_model_blocks:
+            raise InvalidConfigurationError(
+                f"blocks {list(initial.blocks)} are not all in this scene: an env of n_blocks={self.n_blocks} "
+                f"holds blocks 1..{self.n_model_blocks} (block {max(initial.blocks)} needs n_blocks >= {max(initial.blocks)})")
         self._active = initial.blocks
         sc = self.scene
         self._pad_geoms = (set(sc.finger_pad_geom_ids["left"]), set(sc.finger_pad_geom_ids["right"]))
@@ -364,10 +381,17 @@ class HanoiRobosuiteEnv(gym.Env):
         # where a stack's bottom block rests on each area (blocks stand on the table; the
         # areas are visual): the dense reward's heights
         self._rest_tops = {a: np.array([p[0], p[1], TABLE_TOP_Z]) for a, p in self._area_pos.items()}
-        self.scene.reset_to(initial, np.random.default_rng(int(self.np_random.integers(2**63))),
-                            (options or {}).get("init_state"))
+        scene_seed = int(self.np_random.integers(2**63))
+        draw = None
+        placements = {}
+        if self._perturbations:  # its own stream, drawn after the unperturbed reset's
+            draw = self._perturbations.reset(sc.sim.model._model, int(self.np_random.integers(2**63)), self._active,
+                                             {b: np.array(BLOCKS[b].rgba) for b in self._active})
+            placements = self._place_distractors(draw)
+        self.scene.reset_to(initial, np.random.default_rng(scene_seed), (options or {}).get("init_state"), placements)
+        self._steps = 0
         self._tracker = ProgressTracker(initial, goal)
-        self._goal_code = goal_code(goal)
+        self._goal_code = goal_code(goal, self.n_model_blocks)
         self._task_spec = {
             "task": self.task,
             # the paper's prompt, unless a game is played towards another goal than its tower on the right
@@ -379,7 +403,25 @@ class HanoiRobosuiteEnv(gym.Env):
             "initial": initial.to_mapping(),
             "goal": goal.to_mapping(),
         }
-        return self._observation(), dict(self._task_spec)
+        info = dict(self._task_spec)
+        if draw is not None:
+            info["perturbation"] = draw.to_info()
+        return self._observation(), info
+
+    def _place_distractors(self, draw) -> dict[str, np.ndarray]:
+        """The drawn distractors' poses, their colours set in the model."""
+        from hanoi_env.scene import TABLE_OFFSET
+
+        sc = self.scene
+        model = sc.sim.model._model
+        out = {}
+        for d in draw.distractors:
+            obj = sc.distractors[d["index"]]
+            for g in obj.visual_geoms:
+                model.geom_rgba[sc.sim.model.geom_name2id(g)] = [*d["rgb"], 1.0]
+            x, y, z = d["pos"]
+            out[obj.name] = np.array([TABLE_OFFSET[0] + x, TABLE_OFFSET[1] + y, z + 0.0005, 1.0, 0.0, 0.0, 0.0])
+        return out
 
     # -- stepping ---------------------------------------------------------------------------
     def _check_open(self) -> None:
@@ -399,10 +441,23 @@ class HanoiRobosuiteEnv(gym.Env):
             raise ValueError(f"action must have shape (7,), got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action contains NaN or inf: {a.tolist()}")
-        self.scene.step(np.clip(a, -1.0, 1.0))
+        a = np.clip(a, -1.0, 1.0)
+        pushed = None
+        if self._perturbations:
+            a = self._perturbations.noisy_action(a)
+            pushed = self._perturbations.push_target(self._steps, self._tracker.config, self._grasped_blocks())
+            if pushed is not None:
+                jnt = self.scene.blocks[pushed].joints[0]
+                qvel = np.array(self.scene.sim.data.get_joint_qvel(jnt))
+                qvel[:3] += self._perturbations.push_velocity()
+                self.scene.sim.data.set_joint_qvel(jnt, qvel)
+        self.scene.step(a)
+        self._steps += 1
         view = self._world_view()
         gained = self._tracker.update(view)
         info = self._tracker.info()
+        if pushed is not None:
+            info["perturbation_event"] = {"kind": "push", "block": pushed, "step": self._steps - 1}  # 0-based
         reward = float(gained)
         if self.reward_mode != "sparse":
             shaped = shaping(self._tracker.next_move(), self._tracker.config,
@@ -474,6 +529,9 @@ class HanoiRobosuiteEnv(gym.Env):
 
     def _observation(self) -> dict[str, np.ndarray]:
         renderer = self._renderer_for_scene() if self.cameras else None
+        if renderer is not None and self._perturbations.dirty_textures:
+            renderer.upload_textures(self._perturbations.dirty_textures)
+            self._perturbations.dirty_textures.clear()
         obs: dict[str, np.ndarray] = {}
         for key in self.cameras:
             obs[key] = renderer.render(CAMERA_KEYS[key])  # type: ignore[union-attr]
@@ -483,9 +541,10 @@ class HanoiRobosuiteEnv(gym.Env):
         if self.privileged:
             sc = self.scene
             data = sc.sim.data
-            bp = np.zeros((MAX_BLOCKS, 3), np.float32)
-            bq = np.zeros((MAX_BLOCKS, 4), np.float32)
-            present = np.zeros(MAX_BLOCKS, np.int8)
+            k = self.n_model_blocks
+            bp = np.zeros((k, 3), np.float32)
+            bq = np.zeros((k, 4), np.float32)
+            present = np.zeros(k, np.int8)
             for b in self._active:
                 bp[b - 1] = data.body_xpos[sc.block_body_ids[b]]
                 bq[b - 1] = data.body_xquat[sc.block_body_ids[b]]
@@ -493,6 +552,8 @@ class HanoiRobosuiteEnv(gym.Env):
             obs.update(block_pos=bp, block_quat=bq, blocks_present=present)
         if self.goal_in_obs:
             obs["goal"] = self._goal_code.copy()
+        if self._perturbations:
+            obs = self._perturbations.noisy_observation(obs)
         return obs
 
     def sim_state(self) -> dict[str, np.ndarray]:

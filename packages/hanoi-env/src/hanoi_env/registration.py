@@ -6,6 +6,22 @@ import gymnasium as gym
 
 ENV_ID = "HanoiRobosuite-v0"
 PAPER_MAX_EPISODE_STEPS = 7050  # control steps; hanoi_env.benchmark.protocols' "paper" cap
+# the game the paper's cap was set for: 4 blocks, 15 optimal moves (470 steps per move)
+PAPER_CAP_REFERENCE_MOVES = 15
+
+
+def scaled_step_cap(n_blocks: int, cap: int = PAPER_MAX_EPISODE_STEPS,
+                    reference_moves: int = PAPER_CAP_REFERENCE_MOVES) -> int:
+    """The episode cap of an ``n_blocks`` game: ``cap`` up to ``reference_moves`` optimal moves
+    (the paper's 7050 steps up to its 4-block game), beyond that in proportion to the tower's
+    ``2**n - 1`` moves: 14,570 steps for 5 blocks, 29,610 for 6, 59,690 for 7.
+
+    ``gym.make("HanoiRobosuite-v0", n_blocks=6, max_episode_steps=scaled_step_cap(6))``
+    gives a larger game the time the registered 7050-step ``TimeLimit`` gives 4 blocks."""
+    moves = 2 ** int(n_blocks) - 1
+    if moves <= reference_moves:
+        return int(cap)
+    return -(-int(cap) * moves // reference_moves)  # ceil
 
 
 def register_envs() -> None:
@@ -24,7 +40,8 @@ def register_envs() -> None:
         entry_point="hanoi_env.env:HanoiRobosuiteEnv",
         kwargs={"n_blocks": 3},
         disable_env_checker=False,
-        # the paper protocol's episode cap (its runner's horizon): a TimeLimit truncates there;
-        # gym.make(..., max_episode_steps=N) sets another, -1 none
+        # the paper protocol's episode cap (its runner's horizon, set for 4 blocks): a TimeLimit
+        # truncates there; gym.make(..., max_episode_steps=N) sets another (scaled_step_cap(n)
+        # for 5-7 blocks), -1 none
         max_episode_steps=PAPER_MAX_EPISODE_STEPS,
     )

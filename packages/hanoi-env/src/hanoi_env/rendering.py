@@ -124,6 +124,17 @@ class CameraRenderer:
             renderer.scene.flags[flag] = 0
         return renderer.render()  # a fresh array each call
 
+    def upload_textures(self, texture_ids) -> None:
+        """Send textures changed in the model to the GL context (a renderer made later reads
+        the model's textures as they are then)."""
+        if self._renderer is None:
+            return
+        gl = getattr(self._renderer, "_gl_context", None)
+        if gl is not None:
+            gl.make_current()
+        for tid in sorted(texture_ids):
+            mujoco.mjr_uploadTexture(self.model, self._renderer._mjr_context, int(tid))
+
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()

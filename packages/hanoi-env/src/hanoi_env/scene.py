@@ -7,9 +7,9 @@ evaluation detector.
 
 Geometry (``FACTS.md``): table full size (0.8, 0.8, 0.05), top at z = 0.8; area centres in
 the table frame left (0, -0.18), middle (0, 0.02), right (0, 0.22); block half-sizes from
-:data:`hanoi_env.task.BLOCKS`. All five blocks are always in the model; blocks not in play
-in an episode are parked off the table, out of both cameras' view, so a different block
-subset needs no model rebuild.
+:data:`hanoi_env.task.BLOCKS`. The model holds blocks 1..5 (1..n for a 6- or 7-block game:
+:func:`hanoi_env.task.model_block_count`); blocks not in play in an episode are parked off the
+table, out of both cameras' view, so a different block subset needs no model rebuild.
 
 Control: robosuite's OSC_POSE loop, torques recomputed at every one of the 25 physics
 substeps of a control step (:mod:`hanoi_env.osc` computes the substeps between policy
@@ -39,7 +39,7 @@ from robosuite.utils.placement_samplers import ObjectPositionSampler
 from hanoi_env.appearance import AREA_FRAME_RGBA, AREA_FRAME_SIZE, build_area_frame, build_block
 from hanoi_env.meshes import simplify_visual_meshes
 from hanoi_env.osc import FastOSCUpdate
-from hanoi_env.task import AREAS, BLOCKS, Configuration
+from hanoi_env.task import AREAS, BASE_MODEL_BLOCKS, BLOCKS, Configuration
 
 TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
 TABLE_TOP_Z = 0.8
@@ -149,7 +149,7 @@ CONTROLLER_STATE = ("initial_joint", "initial_ref_pos", "initial_ref_ori_mat", "
 
 
 class HanoiTableEnv(ManipulationEnv):
-    """Panda + table + five blocks + three visual areas, OSC_POSE at 20 Hz.
+    """Panda + table + blocks 1..``n_model_blocks`` + three visual areas, OSC_POSE at 20 Hz.
 
     Not meant to be used directly: :class:`hanoi_env.env.HanoiRobosuiteEnv` wraps it.
     """
@@ -161,8 +161,16 @@ class HanoiTableEnv(ManipulationEnv):
         fast_controller: bool = True,
         settle_steps: int = SETTLE_STEPS,
         seed: int | None = None,
+        n_model_blocks: int = BASE_MODEL_BLOCKS,
+        n_distractors: int = 0,
         **kwargs,
     ):
+        if not BASE_MODEL_BLOCKS <= n_model_blocks <= len(BLOCKS):
+            raise ValueError(f"n_model_blocks={n_model_blocks!r} must be from {BASE_MODEL_BLOCKS} to {len(BLOCKS)}")
+        self.n_model_blocks = int(n_model_blocks)
+        self.n_distractors = int(n_distractors)  # the perturbation's extra bodies (hanoi_env.perturbations)
+        self.distractors: list = []
+        self._placements: dict[str, np.ndarray] = {}  # the next reset's extra object poses (reset_to)
         self.position_noise_std = position_noise_std
         self.visual_mesh_faces = visual_mesh_faces
         self.fast_controller = bool(fast_controller)
@@ -209,17 +217,32 @@ class HanoiTableEnv(ManipulationEnv):
             arena.worldbody.append(body)
             arena.merge_assets(frame)
             self.areas[area] = frame
-        for b in BLOCKS:
+        for b in range(1, self.n_model_blocks + 1):
             # robosuite's default density (1000 kg/m^3), as in the paper's environment
             self.blocks[b] = build_block(b, friction=[1.0, 0.005, 0.0001])
         self.placement_initializer = StackPlacementSampler(self.blocks, self.position_noise_std, self.rng)
+        self.distractors = [self._distractor(i) for i in range(self.n_distractors)]
         self.model = ManipulationTask(
             mujoco_arena=arena,
             mujoco_robots=[robot.robot_model for robot in self.robots],
-            mujoco_objects=list(self.blocks.values()),
+            mujoco_objects=list(self.blocks.values()) + self.distractors,
         )
         if self.visual_mesh_faces is not None:
             simplify_visual_meshes(self.model.asset, self.model.worldbody, self.visual_mesh_faces)
+
+    @staticmethod
+    def _distractor(i: int):
+        """Distractor body ``i`` (shape and size of its slot in :data:`hanoi_env.perturbations.DISTRACTOR_SLOTS`)."""
+        from robosuite.models.objects import CylinderObject
+
+        from hanoi_env.perturbations import DISTRACTOR_SLOTS
+
+        shape, half = DISTRACTOR_SLOTS[i]
+        if shape == "box":
+            return BoxObject(name=f"distractor{i}", size=[half] * 3, rgba=[0.5, 0.5, 0.5, 1.0],
+                             friction=[1.0, 0.005, 0.0001])
+        return CylinderObject(name=f"distractor{i}", size=[half, half], rgba=[0.5, 0.5, 0.5, 1.0],
+                              friction=[1.0, 0.005, 0.0001])
 
     def _setup_references(self) -> None:
         super()._setup_references()
@@ -245,6 +268,10 @@ class HanoiTableEnv(ManipulationEnv):
         self.placement_initializer.set_configuration(self._initial_configuration)
         for pos, quat, obj in self.placement_initializer.sample().values():
             self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([np.array(pos), np.array(quat)]))
+        for i, obj in enumerate(self.distractors):  # parked beside the blocks' parking unless placed
+            half = obj.size[0] if obj.size is not None else 0.02
+            parked = np.array([0.0, -PARKING_Y0 - 0.2 * i, half + 0.0005, 1.0, 0.0, 0.0, 0.0])
+            self.sim.data.set_joint_qpos(obj.joints[0], self._placements.get(obj.name, parked))
 
     def _pre_action(self, action, policy_step=False):
         # robosuite's control loop: torques recomputed at every 2 ms physics substep. Policy
@@ -274,14 +301,17 @@ class HanoiTableEnv(ManipulationEnv):
 
     # -- used by the Gymnasium layer --------------------------------------------------------
     def reset_to(self, config: Configuration, rng: np.random.Generator,
-                 init_state: Mapping[str, np.ndarray] | None = None) -> None:
+                 init_state: Mapping[str, np.ndarray] | None = None,
+                 placements: Mapping[str, np.ndarray] | None = None) -> None:
         """Reset the simulation with blocks stacked as ``config``, noise drawn from ``rng``.
 
         ``init_state``: a :meth:`init_state` of a reset of the same ``config``; the last
         settling step then starts from it, so this reset ends where that one ended, bit for
-        bit (observations included), whatever ``rng`` drew."""
+        bit (observations included), whatever ``rng`` drew. ``placements``: object name -> free-joint
+        pose (x, y, z, qw, qx, qy, qz) of the distractors in play; the others are parked."""
         self.rng = rng
         self._initial_configuration = config
+        self._placements = {k: np.asarray(v, dtype=np.float64) for k, v in (placements or {}).items()}
         self.reset()
         self.settle(init_state)
 

@@ -25,6 +25,7 @@ from functools import lru_cache
 
 __all__ = [
     "AREAS",
+    "BASE_MODEL_BLOCKS",
     "BLOCKS",
     "END_TO_END_PROMPT",
     "Block",
@@ -34,6 +35,7 @@ __all__ = [
     "Subtask",
     "distances_to_goal",
     "goal_prompt",
+    "model_block_count",
     "optimal_distance",
     "pick_command",
     "place_command",
@@ -62,15 +64,30 @@ class Block:
         return f"block{self.id}"
 
 
-# Half-sizes and colours of the paper (blocks 1-4); block 5 is ours, so towers of up to
-# five blocks exist.
+# Half-sizes and colours of the paper (blocks 1-4); blocks 5-7 are ours, continuing its size
+# series (+2.5 mm of half-size per block), so towers of up to seven blocks exist. Block 7
+# (7 cm) still fits the Panda's open fingers (7.9 cm between the pads). The new colours sit
+# between the paper's hues (orange between red and yellow, cyan between green and blue),
+# so each block is one hue in the images.
 BLOCKS: dict[int, Block] = {
     1: Block(1, 0.0200, "blue", (0.10, 0.25, 0.90, 1.0)),
     2: Block(2, 0.0225, "red", (0.90, 0.10, 0.10, 1.0)),
     3: Block(3, 0.0250, "green", (0.10, 0.75, 0.15, 1.0)),
     4: Block(4, 0.0275, "yellow", (0.95, 0.85, 0.10, 1.0)),
     5: Block(5, 0.0300, "purple", (0.55, 0.15, 0.75, 1.0)),
+    6: Block(6, 0.0325, "orange", (1.00, 0.45, 0.05, 1.0)),
+    7: Block(7, 0.0350, "cyan", (0.05, 0.80, 0.85, 1.0)),
 }
+#: Blocks every simulation model holds (ids 1..5): a scene of up to five blocks has them
+#: all, so block subsets need no rebuild and the observation arrays have five rows. A
+#: scene of six or seven blocks holds blocks 1..n (:func:`model_block_count`).
+BASE_MODEL_BLOCKS = 5
+
+
+def model_block_count(n_blocks: int) -> int:
+    """How many blocks (ids 1..k) the simulation of an ``n_blocks`` game holds, and the rows of
+    its per-block observation arrays: five up to five blocks, else ``n_blocks``."""
+    return max(BASE_MODEL_BLOCKS, int(n_blocks))
 
 
 class InvalidConfigurationError(ValueError):

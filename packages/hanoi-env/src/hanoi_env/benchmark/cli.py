@@ -75,13 +75,14 @@ def _agent_options(items: Sequence[str]) -> dict[str, Any]:
 
 
 def _settings(value: str) -> list[str]:
-    from hanoi_env.benchmark.settings import SETTINGS, get_setting
+    from hanoi_env.benchmark.settings import SETTING_GROUPS, get_setting
 
-    if value == "all":
-        return list(SETTINGS)
-    names = [v.strip() for v in value.split(",") if v.strip()]
-    for n in names:
-        get_setting(n)
+    names: list[str] = []
+    for v in (v.strip() for v in value.split(",")):
+        for n in SETTING_GROUPS.get(v, (v,) if v else ()):
+            get_setting(n)
+            if n not in names:
+                names.append(n)
     if not names:
         raise UsageError("--setting needs at least one setting name")
     return names
@@ -162,7 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent", required=True, help="an installed agent name, or package.module:Class")
     p.add_argument("--agent-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="keyword argument for the agent (VALUE parsed as JSON when it is JSON)")
-    p.add_argument("--setting", required=True, help="move, hanoi3, hanoi4, hanoi5, a comma list, or all")
+    p.add_argument("--setting", required=True, help="a setting (move, hanoi3 ... hanoi7, hanoi3-camera, ...), a group (standard: move to hanoi5; "
+                        "large: hanoi6, hanoi7; robustness: the perturbed games; all), or a comma list")
     p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default results/)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true",
@@ -191,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("init-states", help="write a setting's episode starts as simulation states (LIBERO-style)",
                        description="Reset each episode of a setting as `run` does and write the settled "
                                    "simulation states; `run --init-states FILE` replays them exactly.")
-    p.add_argument("--setting", required=True, help="move, hanoi3, hanoi4 or hanoi5")
+    p.add_argument("--setting", required=True, help="move, hanoi3, hanoi4, hanoi5, hanoi6 or hanoi7")
     p.add_argument("--start", choices=["tower", "random"], default="tower")
     p.add_argument("--episodes", type=int_at_least(1, MAX_EPISODES, EPISODES_WHY), default=50)
     p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed (as for run)")
@@ -263,7 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="results folder, resumed when it exists (default: results/ beside --out, so "
                         "docs/results for docs/RESULTS.md, as `make reproduce`)")
     p.add_argument("--agents", help="comma list (default: every installed agent that can run here)")
-    p.add_argument("--setting", default="all", help="comma list or all (default all)")
+    p.add_argument("--setting", default="standard",
+                   help="comma list, standard (move, hanoi3, hanoi4, hanoi5) or all (+ hanoi6, hanoi7); default standard")
     p.add_argument("--training", action="append", default=[], metavar="LABEL=FILE",
                    help="energy-meter JSON of a training run, for Table I (repeatable)")
     p.add_argument("--plans", action="append", default=[], type=Path, metavar="PLANS.jsonl",
@@ -306,13 +309,19 @@ def _cmd_agents(args) -> int:
 
 def _cmd_settings(args) -> int:
     from hanoi_env.benchmark.protocols import get_protocol
-    from hanoi_env.benchmark.settings import SETTINGS, episode_specs
+    from hanoi_env.benchmark.settings import PERTURBED_BASES, SETTINGS, episode_specs
+    from hanoi_env.perturbations import KINDS
 
     protocol = get_protocol(args.protocol)
     for s in SETTINGS.values():
+        if s.perturbation:
+            continue
         spec = episode_specs(s, "tower", 1, protocol=protocol)[0]
         print(f"{s.name:<8} {s.title:<16} {s.n_blocks} blocks, task={s.task}; tower start, episode 0: "
               f"{spec.initial} -> {spec.goal} ({spec.optimal_moves} moves, {2 * spec.optimal_moves} sub-tasks)")
+    kinds = ", ".join(k.replace("_", "-") for k in KINDS)
+    print(f"{'/'.join(PERTURBED_BASES)}-KIND: the base's episodes under one perturbation at magnitude 1, KIND one of "
+          f"{kinds} (hanoi_env.perturbations)")
     print("starts: tower (default) or random (--start random); episode i uses seed base+i")
     print(f"evaluation {protocol.describe()} (--protocol)")
     return 0

@@ -35,7 +35,8 @@ from hanoi_env.benchmark.errors import UsageError
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, get_protocol
 from hanoi_env.benchmark.settings import EpisodeSpec, episode_specs, get_setting, setting_key
 
-__all__ = ["InitStates", "apply_init_states", "read_init_states", "shipped_init_states", "write_init_states"]
+__all__ = ["InitStates", "apply_init_states", "read_init_states", "shipped_init_states", "states_setting",
+           "write_init_states"]
 
 FORMAT, VERSION = "hanoi-init-states", 1
 SHIPPED_DIR = Path(__file__).with_name("init_state_files")
@@ -61,7 +62,7 @@ def write_init_states(path: Path, setting: str, start: str = "tower", episodes: 
 
     import hanoi_env  # noqa: F401  (registers the env)
 
-    s = get_setting(setting)
+    s = get_setting(states_setting(setting))  # a perturbed setting's file is its base's
     specs = episode_specs(s, start, episodes, base_seed, protocol, seed_set)
     p = get_protocol(protocol)
     env = gym.make("HanoiRobosuite-v0", n_blocks=s.n_blocks, task=s.task, obs_mode="state",
@@ -112,7 +113,7 @@ def apply_init_states(specs: Sequence[EpisodeSpec], init: InitStates, setting: s
     """``specs`` with the file's states; ``UsageError`` if the file is of another setting,
     start, protocol or seed set, lacks an episode, or disagrees on one."""
     h = init.header
-    wanted = {"setting": get_setting(setting).name, "start": start, "protocol": get_protocol(protocol).name,
+    wanted = {"setting": states_setting(setting), "start": start, "protocol": get_protocol(protocol).name,
               "seed_set": seed_set}
     for key, value in wanted.items():
         if h.get(key) != value:
@@ -132,6 +133,20 @@ def apply_init_states(specs: Sequence[EpisodeSpec], init: InitStates, setting: s
     return out
 
 
+def states_setting(setting: str) -> str:
+    """The setting whose init-state files serve ``setting``: itself, or a perturbed setting's base
+    (its episodes and scene); ``UsageError`` for a perturbation that adds bodies to the scene."""
+    from hanoi_env.perturbations import MODEL_KINDS
+
+    s = get_setting(setting)
+    added = [k for k, _ in s.perturbation if k in MODEL_KINDS]
+    if added:
+        raise UsageError(f"{s.name} adds bodies to the scene ({', '.join(added)}): its simulation states do not fit "
+                         f"{s.base}'s init-state files; run it without --init-states")
+    return s.episodes_of
+
+
 def shipped_init_states(setting: str, start: str = "tower", seed_set: str = "test") -> Path:
-    """The shipped file of a setting and start (test seeds, the paper protocol)."""
-    return SHIPPED_DIR / f"{setting_key(get_setting(setting).name, start)}_{seed_set}.npz"
+    """The shipped file of a setting and start (test seeds, the paper protocol; a perturbed
+    setting's is its base's, :func:`states_setting`)."""
+    return SHIPPED_DIR / f"{setting_key(states_setting(setting), start)}_{seed_set}.npz"

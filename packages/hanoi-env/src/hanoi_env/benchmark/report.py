@@ -51,11 +51,13 @@ from hanoi_env.benchmark.results import (
     run_label_of,
     seed_set_of,
 )
+from hanoi_env.benchmark.robustness import robustness_markdown
 from hanoi_env.benchmark.runner import TERMINATIONS
 from hanoi_env.benchmark.settings import DEFAULT_SEED_SET, SEED_SETS, SETTINGS
 from hanoi_env.benchmark.stats import Estimate, mean_ci, rate_ci
 from hanoi_env.benchmark.supervision import supervision_markdown
 from hanoi_env.benchmark.tables import Table, to_latex, to_markdown, write_csv
+from hanoi_env.registration import PAPER_CAP_REFERENCE_MOVES, scaled_step_cap
 
 __all__ = [
     "Group",
@@ -168,6 +170,17 @@ def _setting_order(key: str) -> tuple[int, str]:
     name, _, start = key.partition("-")
     names = list(SETTINGS)
     return (names.index(name) if name in names else len(names), start)
+
+
+def protocol_cap(protocol: Mapping[str, Any], header: Mapping[str, Any]) -> int | None:
+    """The step cap ``protocol`` (a header's) gives the header's setting today: files from before
+    the scaled cap (no ``cap_reference_moves``) are judged by today's rule, so a 5-block run
+    with the old 7050-step cap shows as a deviation."""
+    cap = protocol.get("max_episode_steps")
+    n_blocks = (header.get("env") or {}).get("n_blocks") or (header.get("setting") or {}).get("n_blocks")
+    if not cap or not n_blocks:
+        return cap
+    return scaled_step_cap(int(n_blocks), int(cap), int(protocol.get("cap_reference_moves") or PAPER_CAP_REFERENCE_MOVES))
 
 
 def check_one_protocol(files: Sequence[ResultsFile]) -> None:
@@ -582,6 +595,10 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
             if h.get("env", {}).get("no_progress_limit", protocol_limit) != protocol_limit:
                 deviations.append(f"no-progress limit {h['env']['no_progress_limit']} steps "
                                   f"(the protocol's is {protocol_limit})")
+            cap, expected = h.get("env", {}).get("max_episode_steps"), protocol_cap(g.protocol, h)
+            if cap != expected:
+                deviations.append(f"step cap {cap if cap else 'none'} (the protocol's for this setting is "
+                                  f"{expected if expected else 'none'})")
             if h.get("env", {}).get("cameras") and h["env"].get("camera_size", 256) != 256:
                 deviations.append(f"{h['env']['camera_size']}x{h['env']['camera_size']} cameras (the protocol's are 256)")
             for limit, unit in (("max_steps", "steps"), ("max_seconds", "s")):
@@ -948,6 +965,11 @@ def write_report(results: Sequence[Path | str], out: Path | str, *, training: Se
     put("terminations.csv", write_csv(term_records))
     files.append(write_summary(groups, out / "summary.json"))
     sections = [t2_md, term_md]
+    rob_md, rob_records = robustness_markdown(groups)
+    if rob_md:
+        put("robustness.md", rob_md)
+        put("robustness.csv", write_csv(rob_records))
+        sections.append(rob_md)
     sup_md, sup_records = supervision_markdown(groups)
     if sup_md:
         put("supervision.md", sup_md)

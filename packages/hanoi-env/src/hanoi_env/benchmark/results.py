@@ -26,8 +26,8 @@ saying to re-run its episodes; it is never mixed with newer rows.
 | ``agent_config``, ``model_digest`` | the built agent's attributes of those names (its effective configuration, a digest of its model files), or null |
 | ``setting`` | ``name`` (``move``/``hanoi3``/``hanoi4``/``hanoi5``), ``n_blocks``, ``task``, ``title``, ``start`` (``tower``/``random``) |
 | ``key`` | ``name`` for tower starts, ``name-random`` otherwise |
-| ``protocol`` | the evaluation protocol (:mod:`hanoi_env.benchmark.protocols`): ``name`` (``paper``/``strict``), ``illegal_move`` (``allow``/``fail``), ``max_episode_steps`` (7050 or null), ``no_progress_limit`` (750), ``block_pool`` (``[1, 2, 3, 4]``: 3-block settings draw 3 per episode seed; null: blocks 1..n) |
-| ``env`` | the env's arguments: ``n_blocks``, ``task``, ``obs_mode``, ``cameras``, ``camera_size``, ``no_progress_limit``, ``illegal_move``, and the harness's ``max_episode_steps`` cap (from the protocol) |
+| ``protocol`` | the evaluation protocol (:mod:`hanoi_env.benchmark.protocols`): ``name`` (``paper``/``strict``), ``illegal_move`` (``allow``/``fail``), ``max_episode_steps`` (7050 or null), ``no_progress_limit`` (750), ``block_pool`` (``[1, 2, 3, 4]``: 3-block settings draw 3 per episode seed; null: blocks 1..n), ``cap_reference_moves`` (15: the cap scales beyond 15 optimal moves; absent in files before it) |
+| ``env`` | the env's arguments: ``n_blocks``, ``task``, ``obs_mode``, ``cameras``, ``camera_size``, ``no_progress_limit``, ``illegal_move``, and the harness's ``max_episode_steps`` cap (the protocol's for this setting: 7050 up to 4 blocks, 14,570 for 5) |
 | ``limits`` | ``max_steps``, ``max_seconds`` (null: none) |
 | ``seed_set`` | ``dev`` (the development seeds) or ``test`` (the reserved block: seeds 1,000,000 + base + i); absent in older files: ``dev`` |
 | ``base_seed``, ``episodes``, ``seeds`` | N and the reset seed of each episode index |
@@ -59,7 +59,7 @@ one run (same header but ``episode_range``) are merged by reports.
 | ``optimal_moves`` | optimal plan length; ``subtasks_total`` = 2 x that |
 | ``success`` | goal reached (detector) |
 | ``subtasks_completed``, ``subtasks_total``, ``advancement`` | detector's high-water mark, total, their ratio |
-| ``termination`` | ``success``, ``illegal_move`` (``strict`` protocol only), ``no_progress`` (750 steps without a sub-task), ``time_limit`` (the protocol's cap, ``paper``: 7050 steps, or ``--max-steps``/``--max-seconds``), ``agent_error`` |
+| ``termination`` | ``success``, ``illegal_move`` (``strict`` protocol only), ``no_progress`` (750 steps without a sub-task), ``time_limit`` (the protocol's cap, ``paper``: 7050 steps up to 4 blocks, scaled beyond, or ``--max-steps``/``--max-seconds``), ``agent_error`` |
 | ``violation`` | the detector's illegal-move message (under ``paper`` the episode went on; under ``strict`` it ended there), or null |
 | ``error`` | ``{"message", "traceback"}`` for ``agent_error``, else null |
 | ``steps``, ``sim_time_s`` | control steps and steps / 20 Hz |
@@ -402,6 +402,9 @@ def header_differences(old: Mapping[str, Any], new: Mapping[str, Any], ignore: I
     old, new = {**defaults, **old}, {**defaults, **new}
     for key in sorted((set(old) | set(new)) - _IGNORED_ON_RESUME - set(PROVENANCE_KEYS) - set(ignore)):
         a, b = old.get(key, _ABSENT), new.get(key, _ABSENT)
+        if key == "protocol" and isinstance(a, dict) and isinstance(b, dict) and "cap_reference_moves" not in a:
+            # files from before the scaled cap: what binds is env.max_episode_steps, compared on its own
+            a = {**a, "cap_reference_moves": b.get("cap_reference_moves")}
         if key == "agent" and isinstance(a, dict) and isinstance(b, dict):
             a = {k: v for k, v in a.items() if k not in _AGENT_IGNORED}
             b = {k: v for k, v in b.items() if k not in _AGENT_IGNORED}

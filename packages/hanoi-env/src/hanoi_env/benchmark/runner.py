@@ -69,7 +69,8 @@ class EnvConfig:
     camera_size: int = 256
     no_progress_limit: int = 750
     illegal_move: str = "fail"
-    max_episode_steps: int | None = None  # the protocol's episode cap (``time_limit``); None: none
+    max_episode_steps: int | None = None  # the protocol's episode cap of the setting (``time_limit``); None: none
+    perturbation: tuple[tuple[str, float], ...] = ()  # the setting's (hanoi_env.perturbations); () none
 
     @classmethod
     def for_agent(cls, setting: Setting, req: AgentRequirements, camera_size: int = 256,
@@ -86,7 +87,7 @@ class EnvConfig:
         if isinstance(no_progress_limit, bool) or not isinstance(no_progress_limit, int) or no_progress_limit < 1:
             raise UsageError(f"no-progress limit must be a positive integer, got {no_progress_limit!r}")
         return cls(setting.n_blocks, setting.task, req.obs_mode, req.cameras, camera_size, no_progress_limit,
-                   p.illegal_move, p.max_episode_steps)
+                   p.illegal_move, p.episode_cap(setting.n_blocks), setting.perturbation)
 
     def make(self, cameras: tuple[str, ...] | None = None):
         import gymnasium as gym
@@ -100,6 +101,7 @@ class EnvConfig:
             "HanoiRobosuite-v0", n_blocks=self.n_blocks, task=self.task, obs_mode=obs_mode,
             cameras=cameras, camera_size=self.camera_size,
             no_progress_limit=self.no_progress_limit, illegal_move=self.illegal_move,
+            perturbation=dict(self.perturbation) or None,
             disable_env_checker=True,
             max_episode_steps=-1,  # the protocol's cap is the runner's (EpisodeLimits), not a TimeLimit
         )
@@ -108,7 +110,8 @@ class EnvConfig:
         return {"n_blocks": self.n_blocks, "task": self.task, "obs_mode": self.obs_mode,
                 "cameras": list(self.cameras), "camera_size": self.camera_size,
                 "no_progress_limit": self.no_progress_limit, "illegal_move": self.illegal_move,
-                "max_episode_steps": self.max_episode_steps}
+                "max_episode_steps": self.max_episode_steps,
+                **({"perturbation": dict(self.perturbation)} if self.perturbation else {})}
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,16 @@ computed here, in pure Python, and recorded in every results row.
 | ``hanoi3`` | 3 | a full game to the tower on the right area |
 | ``hanoi4`` | 4 | the same with 4 blocks (not in the paper's training data) |
 | ``hanoi5`` | 5 | the same with 5 blocks (ours; the paper stops at 4) |
+| ``hanoi6`` | 6 | the same with 6 blocks (63 optimal moves) |
+| ``hanoi7`` | 7 | the same with 7 blocks (127 optimal moves) |
+| ``hanoi3-<kind>``, ``hanoi4-<kind>`` | 3, 4 | ``hanoi3``'s / ``hanoi4``'s episodes (same seeds, starts, blocks) under one perturbation of :mod:`hanoi_env.perturbations` at magnitude 1: ``camera``, ``light``, ``texture``, ``shade``, ``distractors``, ``action-noise``, ``obs-noise``, ``push`` |
+
+The ``paper`` protocol caps an episode at 7050 steps up to 4 blocks and in proportion to the
+optimal moves beyond (:mod:`hanoi_env.benchmark.protocols`).
 
 Blocks: under the ``paper`` protocol (the default) the 3-block settings use a random 3
 of blocks 1-4, drawn from the episode seed; under ``strict`` blocks 1-3. ``hanoi4`` uses
-blocks 1-4, ``hanoi5`` blocks 1-5 under both.
+blocks 1-4, ``hanoiN`` (N >= 4) blocks 1-N under both.
 
 Seeds: episode ``i`` uses ``offset + base_seed + i``, the offset being its *seed set*'s
 (:data:`SEED_SETS`): ``dev`` (the default, offset 0) holds the seeds everything is
@@ -38,9 +44,10 @@ from typing import Any
 
 from hanoi_env.benchmark.errors import UnknownSettingError, UsageError
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
+from hanoi_env.perturbations import KINDS as PERTURBATION_KINDS
 from hanoi_env.task import Configuration, optimal_distance, sample_configuration, solve, solve_tower
 
-__all__ = ["DEFAULT_SEED_SET", "SEED_SETS", "SETTINGS", "STARTS", "EpisodeSpec", "Setting", "check_seed_set",
+__all__ = ["DEFAULT_SEED_SET", "SEED_SETS", "SETTINGS", "SETTING_GROUPS", "STANDARD_SETTINGS", "STARTS", "EpisodeSpec", "Setting", "check_seed_set",
            "episode_spec", "episode_specs", "get_setting", "setting_key"]
 
 STARTS = ("tower", "random")
@@ -56,6 +63,14 @@ class Setting:
     n_blocks: int
     task: str  # the env's ``task`` ("hanoi" or "move")
     title: str  # as in the paper's tables
+    # the env's ``perturbation`` (kind -> magnitude, hanoi_env.perturbations); () unperturbed
+    perturbation: tuple[tuple[str, float], ...] = ()
+    base: str | None = None  # the unperturbed setting whose episodes this one plays
+
+    @property
+    def episodes_of(self) -> str:
+        """The setting whose episode list this one plays (itself, or its unperturbed base)."""
+        return self.base or self.name
 
     @property
     def block_ids(self) -> tuple[int, ...]:
@@ -63,17 +78,44 @@ class Setting:
         return tuple(range(1, self.n_blocks + 1))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "n_blocks": self.n_blocks, "task": self.task, "title": self.title}
+        out = {"name": self.name, "n_blocks": self.n_blocks, "task": self.task, "title": self.title}
+        if self.perturbation:
+            out.update(perturbation=dict(self.perturbation), base=self.base)
+        return out
+
+
+_UNPERTURBED = (
+    Setting("move", 3, "move", "Individual Move"),
+    Setting("hanoi3", 3, "hanoi", "3-Block Hanoi"),
+    Setting("hanoi4", 4, "hanoi", "4-Block Hanoi"),
+    Setting("hanoi5", 5, "hanoi", "5-Block Hanoi"),
+    Setting("hanoi6", 6, "hanoi", "6-Block Hanoi"),
+    Setting("hanoi7", 7, "hanoi", "7-Block Hanoi"),
+)
+#: the robustness settings' bases: each perturbation kind at magnitude 1 on these games
+PERTURBED_BASES = ("hanoi3", "hanoi4")
+
+
+def _perturbed(base: Setting, kind: str) -> Setting:
+    tag = kind.replace("_", "-")
+    return Setting(f"{base.name}-{tag}", base.n_blocks, base.task, f"{base.title}, {tag}", ((kind, 1.0),), base.name)
 
 
 SETTINGS: dict[str, Setting] = {
     s.name: s
-    for s in (
-        Setting("move", 3, "move", "Individual Move"),
-        Setting("hanoi3", 3, "hanoi", "3-Block Hanoi"),
-        Setting("hanoi4", 4, "hanoi", "4-Block Hanoi"),
-        Setting("hanoi5", 5, "hanoi", "5-Block Hanoi"),
-    )
+    for s in (*_UNPERTURBED, *(_perturbed(b, k) for b in _UNPERTURBED if b.name in PERTURBED_BASES
+                               for k in PERTURBATION_KINDS))
+}
+
+#: ``--setting standard`` and ``make reproduce``'s settings: the paper's and 5 blocks;
+#: ``large``: 6 and 7 blocks (hours per episode for a learned agent on a CPU); ``robustness``:
+#: the perturbed games; ``all``: every setting.
+STANDARD_SETTINGS: tuple[str, ...] = ("move", "hanoi3", "hanoi4", "hanoi5")
+SETTING_GROUPS: dict[str, tuple[str, ...]] = {
+    "standard": STANDARD_SETTINGS,
+    "large": ("hanoi6", "hanoi7"),
+    "robustness": tuple(name for name, s in SETTINGS.items() if s.perturbation),
+    "all": tuple(SETTINGS),
 }
 
 
@@ -83,7 +125,7 @@ def get_setting(name: str) -> Setting:
         return SETTINGS[name]
     except KeyError:
         raise UnknownSettingError(
-            f"unknown setting {name!r}; choose from {', '.join(SETTINGS)} (or 'all')"
+            f"unknown setting {name!r}; choose from {', '.join(SETTINGS)} (or a group: {', '.join(SETTING_GROUPS)})"
         ) from None
 
 
@@ -163,7 +205,7 @@ def _spec(setting: Setting, start: str, index: int, seed: int, protocol: Protoco
                 config = config.apply(m)
             move = plan[index % len(plan)]
         else:
-            config = sample_configuration(ids, random.Random(f"{setting.name}:{seed}"), exclude=[tower_goal])
+            config = sample_configuration(ids, random.Random(f"{setting.episodes_of}:{seed}"), exclude=[tower_goal])
             move = solve(config, tower_goal)[0]
         initial, goal = config, config.apply(move)
     else:
@@ -171,7 +213,7 @@ def _spec(setting: Setting, start: str, index: int, seed: int, protocol: Protoco
         if start == "tower":
             initial = Configuration.tower(ids, "left")
         else:
-            initial = sample_configuration(ids, random.Random(f"{setting.name}:{seed}"), exclude=[goal])
+            initial = sample_configuration(ids, random.Random(f"{setting.episodes_of}:{seed}"), exclude=[goal])
     return EpisodeSpec(index, seed, initial.to_mapping(), goal.to_mapping())
 
 

@@ -6,7 +6,7 @@ installed and its trained artifacts exist, else the privileged scripted referenc
 and writes the report. Fetches nothing.
 
 ``reproduce`` (``make reproduce``): the full protocol, every installed agent that can
-run here on every setting, 50 episodes each, resumable (re-running continues), then
+run here on the standard settings (``move`` to ``hanoi5``; ``hanoi6``/``hanoi7`` by name), 50 episodes each, resumable (re-running continues), then
 ``docs/RESULTS.md`` with Table II, how episodes ended, Tables I/III/IV when training
 energy or plans files are given, and the plots.
 
@@ -42,7 +42,7 @@ from hanoi_env.benchmark.session import (
 )
 from hanoi_env.benchmark.settings import (
     DEFAULT_SEED_SET,
-    SETTINGS,
+    STANDARD_SETTINGS,
     check_seed_set,
     episode_specs,
     get_setting,
@@ -163,7 +163,7 @@ def reproduce(out_md: Path, *, results_dir: Path, agents: Sequence[str] | None =
         (skipped.append(f"`{name}`: {reason}") if reason else chosen.append(name))
     if not chosen:
         raise UnknownAgentError("no agent can run here: " + "; ".join(skipped))
-    setting_names = list(settings) if settings else list(SETTINGS)
+    setting_names = list(settings) if settings else list(STANDARD_SETTINGS)
     for s in setting_names:
         get_setting(s)
     # Everything that could fail after the episodes is checked before the first one: the

@@ -11,7 +11,7 @@ import random
 from dataclasses import asdict, dataclass
 from itertools import combinations
 
-from hanoi_env.task import Configuration, Move, sample_configuration
+from hanoi_env.task import BLOCKS, Configuration, Move, sample_configuration
 
 __all__ = ["PRESETS", "EpisodeSpec", "episode_specs"]
 
@@ -38,7 +38,7 @@ class EpisodeSpec:
 def _vla_300(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
     """Half full games from the standard tower, half from random valid configurations."""
     specs = []
-    subsets = list(combinations(PAPER_BLOCKS, n_blocks)) if n_blocks <= 4 else [tuple(range(1, 6))]
+    subsets = list(combinations(PAPER_BLOCKS, n_blocks)) if n_blocks <= 4 else [tuple(range(1, n_blocks + 1))]
     for i in range(n):
         ids = tuple(rng.choice(subsets))
         goal = Configuration.tower(ids, "right")
@@ -53,7 +53,7 @@ def _vla_300(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
 def _nsm_50(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
     """Random legal single moves (Stacking tasks) from random configurations."""
     specs = []
-    subsets = list(combinations(PAPER_BLOCKS, n_blocks)) if n_blocks <= 4 else [tuple(range(1, 6))]
+    subsets = list(combinations(PAPER_BLOCKS, n_blocks)) if n_blocks <= 4 else [tuple(range(1, n_blocks + 1))]
     for i in range(n):
         ids = tuple(rng.choice(subsets))
         initial = sample_configuration(ids, rng)
@@ -98,7 +98,7 @@ def _nsm_100(n: int, rng: random.Random, n_blocks: int) -> list[EpisodeSpec]:
     block onto block 4.
     """
     specs = _nsm_50(min(n, NSM_100_BASE), rng, n_blocks)
-    subsets = [s for s in combinations(LARGE_BLOCK_POOL, n_blocks) if max(s) >= 4]
+    subsets = [s for s in combinations(LARGE_BLOCK_POOL, n_blocks) if max(s) >= 4] or [tuple(range(1, n_blocks + 1))]
     for i in range(len(specs), n):
         initial, move = _large_block_move(subsets, rng)
         specs.append(EpisodeSpec(i, "stack", initial.blocks, initial.to_mapping(), initial.apply(move).to_mapping(),
@@ -126,8 +126,8 @@ def episode_specs(preset: str, episodes: int | None = None, seed: int = 0, n_blo
     """The preset's episode list (``episodes`` overrides its size)."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-    if not 1 <= n_blocks <= 5:
-        raise ValueError(f"n_blocks={n_blocks} must be from 1 to 5")
+    if not 1 <= n_blocks <= len(BLOCKS):
+        raise ValueError(f"n_blocks={n_blocks} must be from 1 to {len(BLOCKS)}")
     n = PRESETS[preset]["episodes"] if episodes is None else episodes
     if n < 1:
         raise ValueError(f"episodes={n} must be at least 1")

@@ -58,6 +58,7 @@ from typing import TYPE_CHECKING
 from hanoi_env.collect.node_transitions import NodeTransitionBuilder
 from hanoi_env.collect.presets import PRESETS, EpisodeSpec, episode_specs
 from hanoi_env.collect.speedups import Speedups
+from hanoi_env.task import model_block_count
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -352,7 +353,7 @@ def _run_expert_episode(env, spec: EpisodeSpec, writer, prompt: str | None, comp
     if random_arm_start:
         obs = _move_arm_to_random_start(env, obs, spec.reset_seed, render=render_unrecorded)
     expert = ScriptedExpert.from_reset_info(info)
-    block_order = list(range(1, 6))
+    block_order = list(range(1, env.unwrapped.n_model_blocks + 1))
     config = Configuration.from_mapping(spec.initial)
     poses_first = {b: obs["block_pos"][b - 1].tolist() for b in config.blocks}
     limit = MAX_ATTEMPT_STEPS_PER_MOVE * max(1, len(expert.plan))
@@ -551,7 +552,7 @@ def collect(
     writer = DatasetWriter(out, repo_id, video=video, resume=resume and writer_exists,
                            labels=PRESETS[preset]["labels"], png_level=png_level, speedups=speedups,
                            vcodec=None if encoding is None else encoding.vcodec,
-                           image_size=camera_size)
+                           image_size=camera_size, block_rows=model_block_count(n_blocks))
     # Records written after the last episode the dataset really holds are dropped (a kill
     # between the record and the dataset's own files).
     records = records[: writer.num_episodes]

@@ -11,7 +11,7 @@ row per control step, fps = the control frequency, 20):
 | ``action`` | float32 | (7,) | OSC_POSE delta + gripper, as sent to the env |
 | ``subtask_index`` | int64 | (1,) | 0-based sub-task (pick, place, ...) of the expert's plan |
 | ``move_index`` | int64 | (1,) | 0-based move of the plan |
-| ``observation.symbolic_state`` | int64 | (5,) | per block id 1..5: ``area * 8 + height`` or -1 (see ``Configuration.state_vector``) |
+| ``observation.symbolic_state`` | int64 | (K,) | per block id 1..K: ``area * 8 + height`` or -1 (see ``Configuration.state_vector``) |
 | ``task`` | string | | the current sub-task command, or the single end-to-end prompt |
 
 Presets with training labels (``nsm-50``, ``nsm-100``) add ground truth for perception, one row per
@@ -21,9 +21,12 @@ and evaluation, never observations: agents must not read them at run time (they 
 
 | key | dtype | shape | meaning |
 |---|---|---|---|
-| ``label.block_pos`` | float32 | (15,) | per block id 1..5: centre x, y, z (world frame, metres); zeros for absent blocks |
-| ``label.block_present`` | int64 | (5,) | per block id 1..5: 1 if the block is in the scene |
-| ``label.block_grasped`` | int64 | (5,) | per block id 1..5: 1 if both finger pads touch it (the detector's ``grasped``) |
+| ``label.block_pos`` | float32 | (3K,) | per block id 1..K: centre x, y, z (world frame, metres); zeros for absent blocks |
+| ``label.block_present`` | int64 | (K,) | per block id 1..K: 1 if the block is in the scene |
+| ``label.block_grasped`` | int64 | (K,) | per block id 1..K: 1 if both finger pads touch it (the detector's ``grasped``) |
+
+K is 5 for collections of up to five blocks and ``n_blocks`` for 6 or 7 (the blocks of the
+scene: :func:`hanoi_env.task.model_block_count`).
 
 Sub-step boundaries for skills come from the demonstration itself: ``subtask_index``
 (pick, place) and the changes of the gripper command ``action[6]``.
@@ -78,28 +81,32 @@ import numpy as np
 from hanoi_env.collect.codecs import DEFAULT_VCODEC, LEROBOT_VCODEC, check_vcodec, quiet_encoders
 from hanoi_env.collect.speedups import Speedups
 from hanoi_env.scene import CONTROL_FREQ
+from hanoi_env.task import BASE_MODEL_BLOCKS
 
-__all__ = ["DEFAULT_PNG_LEVEL", "DEFAULT_VCODEC", "IMAGE_KEYS", "LEROBOT_PNG_LEVEL", "LEROBOT_VCODEC", "DatasetWriter",
+__all__ = ["BLOCK_ROWS", "DEFAULT_PNG_LEVEL", "DEFAULT_VCODEC", "IMAGE_KEYS", "LEROBOT_PNG_LEVEL", "LEROBOT_VCODEC", "DatasetWriter",
            "EncodedImage", "EpisodeVideo", "FrameInVideo", "Speedups", "build_frame", "check_png_level", "check_vcodec", "dataset_features", "encode_png",
-           "png_compress_level"]
+           "label_features", "png_compress_level"]
 
-MAX_BLOCKS = 5
+BLOCK_ROWS = BASE_MODEL_BLOCKS  # K of collections of up to five blocks
 ROBOT_TYPE = "panda"
 IMAGE_KEYS = ("observation.images.image", "observation.images.wrist_image")
 
 
-LABEL_FEATURES = {
-    "label.block_pos": {"dtype": "float32", "shape": (3 * MAX_BLOCKS,),
-                        "names": [f"block{i}_{ax}" for i in range(1, MAX_BLOCKS + 1) for ax in "xyz"]},
-    "label.block_present": {"dtype": "int64", "shape": (MAX_BLOCKS,),
-                            "names": [f"block{i}" for i in range(1, MAX_BLOCKS + 1)]},
-    "label.block_grasped": {"dtype": "int64", "shape": (MAX_BLOCKS,),
-                            "names": [f"block{i}" for i in range(1, MAX_BLOCKS + 1)]},
-}
+def label_features(block_rows: int = BLOCK_ROWS) -> dict:
+    """The ``label.*`` features of a collection whose scenes hold blocks 1..``block_rows``."""
+    ids = range(1, block_rows + 1)
+    return {
+        "label.block_pos": {"dtype": "float32", "shape": (3 * block_rows,),
+                            "names": [f"block{i}_{ax}" for i in ids for ax in "xyz"]},
+        "label.block_present": {"dtype": "int64", "shape": (block_rows,), "names": [f"block{i}" for i in ids]},
+        "label.block_grasped": {"dtype": "int64", "shape": (block_rows,), "names": [f"block{i}" for i in ids]},
+    }
 
 
-def dataset_features(image_size: int = 256, video: bool = True, labels: bool = False) -> dict:
-    """The dataset's feature dict (with the ``label.*`` training labels when ``labels``)."""
+def dataset_features(image_size: int = 256, video: bool = True, labels: bool = False,
+                     block_rows: int = BLOCK_ROWS) -> dict:
+    """The dataset's feature dict (with the ``label.*`` training labels when ``labels``);
+    ``block_rows``: K, the blocks of its scenes (module docstring)."""
     img = {"dtype": "video" if video else "image", "shape": (image_size, image_size, 3),
            "names": ["height", "width", "channels"]}
     features = {
@@ -110,11 +117,11 @@ def dataset_features(image_size: int = 256, video: bool = True, labels: bool = F
         "action": {"dtype": "float32", "shape": (7,), "names": ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]},
         "subtask_index": {"dtype": "int64", "shape": (1,), "names": None},
         "move_index": {"dtype": "int64", "shape": (1,), "names": None},
-        "observation.symbolic_state": {"dtype": "int64", "shape": (MAX_BLOCKS,),
-                                       "names": [f"block{i}" for i in range(1, MAX_BLOCKS + 1)]},
+        "observation.symbolic_state": {"dtype": "int64", "shape": (block_rows,),
+                                       "names": [f"block{i}" for i in range(1, block_rows + 1)]},
     }
     if labels:
-        features.update({k: dict(v) for k, v in LABEL_FEATURES.items()})
+        features.update(label_features(block_rows))
     return features
 
 
@@ -122,7 +129,7 @@ def build_frame(obs: Mapping[str, np.ndarray], action: np.ndarray, task: str, su
                 move_index: int, symbolic_state: list[int], grasped: frozenset[int] | set[int] = frozenset(),
                 labels: bool = False) -> dict:
     """One dataset row: ``obs`` is a state-mode observation with both images (its privileged
-    block poses become the ``label.*`` columns when ``labels``)."""
+    block poses become the ``label.*`` columns when ``labels``, one row per block of the scene)."""
     frame = {
         "observation.images.image": obs["agentview_image"],
         "observation.images.wrist_image": obs["wrist_image"],
@@ -134,10 +141,10 @@ def build_frame(obs: Mapping[str, np.ndarray], action: np.ndarray, task: str, su
         "task": task,
     }
     if labels:
-        frame["label.block_pos"] = np.asarray(obs["block_pos"], dtype=np.float32).reshape(3 * MAX_BLOCKS)
+        rows = len(obs["blocks_present"])
+        frame["label.block_pos"] = np.asarray(obs["block_pos"], dtype=np.float32).reshape(3 * rows)
         frame["label.block_present"] = np.asarray(obs["blocks_present"], dtype=np.int64)
-        frame["label.block_grasped"] = np.array(
-            [int(b in grasped) for b in range(1, MAX_BLOCKS + 1)], dtype=np.int64)
+        frame["label.block_grasped"] = np.array([int(b in grasped) for b in range(1, rows + 1)], dtype=np.int64)
     return frame
 
 
@@ -295,7 +302,7 @@ class DatasetWriter:
 
     def __init__(self, root: Path, repo_id: str, image_size: int = 256, video: bool = True, resume: bool = False,
                  labels: bool = False, png_level: int | None = None, speedups: Speedups | None = None,
-                 vcodec: str | None = None):
+                 vcodec: str | None = None, block_rows: int = BLOCK_ROWS):
         try:
             from lerobot.datasets.lerobot_dataset import LeRobotDataset
         except ImportError as e:
@@ -325,7 +332,7 @@ class DatasetWriter:
             self.dataset = LeRobotDataset.create(
                 repo_id=repo_id,
                 fps=CONTROL_FREQ,
-                features=dataset_features(image_size, video, labels),
+                features=dataset_features(image_size, video, labels, block_rows),
                 root=self.root,
                 robot_type=ROBOT_TYPE,
                 use_videos=video,

@@ -9,10 +9,11 @@ collection then runs as::
         --env.task=hanoi3 --policy.path=OUT/checkpoints/last/pretrained_model \\
         --eval.n_episodes=10 --eval.batch_size=1 --seed=1000000 --output_dir=outputs/eval
 
-``--env.task`` is a ``hanoi-bench`` setting (``move``, ``hanoi3``, ``hanoi4``, ``hanoi5``);
+``--env.task`` is a ``hanoi-bench`` setting (``move``, ``hanoi3`` ... ``hanoi7``);
 ``--env.start`` ``tower`` or ``random``; ``--env.protocol`` ``paper`` (default: a random 3 of
 blocks 1-4 per episode seed, illegal moves recorded and played on, 750 steps without
-progress, 7050 steps at most) or ``strict``; ``--env.observation_size`` the cameras' side
+progress, 7050 steps at most up to 4 blocks, scaled beyond) or ``strict``;
+``--env.episode_length`` another step cap; ``--env.observation_size`` the cameras' side
 (the collection's ``--camera-size``). Episode ``i`` of ``lerobot-eval --seed S`` is the
 harness's episode of reset seed ``S + i`` (index ``S + i`` within its seed set), so
 ``--seed 1000000`` plays ``hanoi-bench run --seed-set test``'s episodes and ``--seed 0`` the
@@ -32,8 +33,6 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from hanoi_env.registration import PAPER_MAX_EPISODE_STEPS
-
 __all__ = ["GYM_ID", "HanoiEnv"]
 
 GYM_ID = "HanoiLeRobot-v0"
@@ -50,13 +49,15 @@ class HanoiEnv(EnvConfig):
     start: str = "tower"
     protocol: str = "paper"
     observation_size: int = 256
-    episode_length: int = PAPER_MAX_EPISODE_STEPS  # steps lerobot-eval runs at most (the paper's cap)
+    episode_length: int | None = None  # steps lerobot-eval runs at most; None: the protocol's cap of the setting
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from hanoi_env.lerobot_plugin.env import check_arguments
+        from hanoi_env.lerobot_plugin.env import check_arguments, default_episode_length
 
+        if self.episode_length is None:
+            self.episode_length = default_episode_length(self.task, self.protocol)
         check_arguments(self.task, self.start, self.protocol, self.observation_size, self.episode_length)
         size = (self.observation_size, self.observation_size, 3)
         self.features = {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(7,)),

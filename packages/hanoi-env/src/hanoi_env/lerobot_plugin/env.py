@@ -43,6 +43,18 @@ def check_arguments(setting: object, start: object, protocol: object, camera_siz
         raise ValueError(f"--env.episode_length={episode_length!r} must be a positive integer")
 
 
+def default_episode_length(setting: object, protocol: object) -> int:
+    """The protocol's step cap of the setting (7050 up to 4 blocks, scaled beyond); 7050 when
+    either name is unknown (:func:`check_arguments` then names the valid ones)."""
+    from hanoi_env.benchmark.protocols import PROTOCOLS
+    from hanoi_env.benchmark.settings import SETTINGS
+    from hanoi_env.registration import PAPER_MAX_EPISODE_STEPS
+
+    if setting not in SETTINGS or protocol not in PROTOCOLS:
+        return PAPER_MAX_EPISODE_STEPS
+    return PROTOCOLS[protocol].episode_cap(SETTINGS[setting].n_blocks) or PAPER_MAX_EPISODE_STEPS
+
+
 def make_env(setting: str = "hanoi3", start: str = "tower", protocol: str = "paper", camera_size: int = 256,
              episode_length: int | None = None, render_mode: str = "rgb_array") -> LeRobotHanoiEnv:
     """``HanoiLeRobot-v0``'s entry point."""
@@ -59,17 +71,17 @@ class LeRobotHanoiEnv(gym.Env):
         from hanoi_env.benchmark.protocols import get_protocol
         from hanoi_env.benchmark.settings import get_setting
         from hanoi_env.env import HanoiRobosuiteEnv
-        from hanoi_env.registration import PAPER_MAX_EPISODE_STEPS
 
         p = get_protocol(protocol)
         if episode_length is None:
-            episode_length = p.max_episode_steps or PAPER_MAX_EPISODE_STEPS
+            episode_length = default_episode_length(setting, protocol)
         check_arguments(setting, start, protocol, camera_size, episode_length)
         self.setting, self.start, self.protocol = get_setting(setting), start, p
         self._max_episode_steps = int(episode_length)
         self.env = HanoiRobosuiteEnv(n_blocks=self.setting.n_blocks, task=self.setting.task, obs_mode="rgb",
                                      camera_size=camera_size, render_mode=render_mode,
-                                     no_progress_limit=p.no_progress_limit, illegal_move=p.illegal_move)
+                                     no_progress_limit=p.no_progress_limit, illegal_move=p.illegal_move,
+                                     perturbation=dict(self.setting.perturbation) or None)
         self.render_mode = render_mode
         image = spaces.Box(0, 255, (camera_size, camera_size, 3), np.uint8)
         self.observation_space = spaces.Dict({"pixels": spaces.Dict({key: image for key in IMAGES}),

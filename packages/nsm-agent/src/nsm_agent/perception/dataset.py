@@ -4,8 +4,8 @@ Read with pyarrow and PyAV directly rather than through ``lerobot``: nsm-agent m
 depend on hanoi-env, LeRobot pins an older torch, and decoding each episode's video once,
 in order, is far faster than LeRobot's per-item seeking for a pass over every frame.
 Layout (``hanoi_env/collect/writer.py``'s docstring): ``data/*/*.parquet`` rows with
-``observation.state``, ``label.block_pos`` (15,), ``label.block_present`` (5,),
-``label.block_grasped`` (5,); camera frames either as lossless PNG images in the parquet
+``observation.state``, ``label.block_pos`` (3K,), ``label.block_present`` (K,),
+``label.block_grasped`` (K,), K the scene's blocks (5 up to five blocks, else n); camera frames either as lossless PNG images in the parquet
 rows (``image`` features: the nsm-50 default, what perception should train on, since the
 agent sees raw renders) or as ``videos/<key>/chunk-*/file-*.mp4`` located per episode by
 ``meta/episodes`` (``video`` features: lossy AV1, readable but a worse training source);
@@ -38,9 +38,9 @@ class EpisodeFrames:
     agentview: np.ndarray
     wrist: np.ndarray
     state: np.ndarray
-    block_pos: np.ndarray  # (T, 5, 3)
-    present: np.ndarray  # (T, 5)
-    grasped: np.ndarray  # (T, 5)
+    block_pos: np.ndarray  # (T, K, 3)
+    present: np.ndarray  # (T, K)
+    grasped: np.ndarray  # (T, K)
 
 
 class NSMDataset:
@@ -132,7 +132,7 @@ class NSMDataset:
             agentview=views["agentview"][:n],
             wrist=views["wrist"][:n],
             state=np.stack(rows["observation.state"].to_numpy()).astype(np.float64),
-            block_pos=np.stack(rows["label.block_pos"].to_numpy()).reshape(n, 5, 3).astype(np.float64),
+            block_pos=np.stack(rows["label.block_pos"].to_numpy()).reshape(n, -1, 3).astype(np.float64),
             present=np.stack(rows["label.block_present"].to_numpy()).astype(bool),
             grasped=np.stack(rows["label.block_grasped"].to_numpy()).astype(bool),
         )

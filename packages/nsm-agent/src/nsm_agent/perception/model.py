@@ -63,7 +63,7 @@ def _frame_blobs(agent_rgb: np.ndarray, wrist_rgb: np.ndarray, colours: Iterable
 def episode_samples(ep: EpisodeFrames, blocks: Mapping[int, Mapping[str, Any]], size: int = 256):
     """Features, targets and (block id, grasped, frame) of every present block in every frame."""
     X, Y, meta = [], [], []
-    ids = [b for b in range(1, 6) if ep.present[0, b - 1]]
+    ids = [b for b in range(1, ep.present.shape[1] + 1) if ep.present[0, b - 1]]
     colours = [blocks[b]["colour"] for b in ids]
     halves = {b: float(blocks[b]["half_size"]) for b in ids}
     for t in range(len(ep.state)):

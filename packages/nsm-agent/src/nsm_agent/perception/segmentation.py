@@ -5,7 +5,7 @@ block shows in an image as a saturated, bright blob of one hue. Thresholds in Op
 (hue 0-180): saturation >= 110 and value >= 60 keep the discs and drop the robot, the
 table, the area frames, the black faces and the wood floor (saturation <= 50 in agentview
 frames of the nsm-50 collection). Hue windows per colour name below; red wraps around 0.
-A learned detector (the paper used YOLO) buys nothing here: five known, flat colours.
+A learned detector (the paper used YOLO) buys nothing here: seven known, flat colours.
 """
 
 from __future__ import annotations
@@ -20,8 +20,10 @@ __all__ = ["COLOUR_HUES", "Blob", "UnknownColourError", "find_blob", "hsv"]
 # colour name -> list of (low, high) OpenCV hue windows
 COLOUR_HUES: dict[str, list[tuple[int, int]]] = {
     "red": [(0, 8), (172, 180)],
+    "orange": [(10, 16)],  # block 6, rendered at hue 12-13
     "yellow": [(18, 34)],
     "green": [(50, 78)],
+    "cyan": [(82, 97)],  # block 7, rendered at hue 90
     "blue": [(100, 126)],
     "purple": [(130, 162)],
 }

@@ -172,8 +172,8 @@ def load_demonstrations(root: str | Path, learned, planner: str = "auto",
         state = np.stack(rows["observation.state"].to_numpy()).astype(np.float64)
         action = np.stack(rows["action"].to_numpy()).astype(np.float64)
         subtask = np.array([int(np.ravel(s)[0]) for s in rows["subtask_index"]])
-        pos = np.stack(rows["label.block_pos"].to_numpy()).reshape(len(rows), 5, 3).astype(np.float64)
-        present = [b for b in range(1, 6) if np.ravel(rows["label.block_present"].iloc[0])[b - 1]]
+        pos = np.stack(rows["label.block_pos"].to_numpy()).reshape(len(rows), -1, 3).astype(np.float64)
+        present = [b for b in range(1, pos.shape[1] + 1) if np.ravel(rows["label.block_present"].iloc[0])[b - 1]]
         runs = segment_boundaries(subtask, action[:, 6])
         if tuple(k for k, _, _ in runs) != _EXPECTED:
             out.skipped.append(f"episode {ep}: sub-steps {[k for k, _, _ in runs]}, expected {list(_EXPECTED)}")

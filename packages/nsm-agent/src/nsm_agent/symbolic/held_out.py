@@ -23,7 +23,7 @@ from pathlib import Path
 from nsm_agent.symbolic.bisimulation import minimal_bisimulation
 from nsm_agent.symbolic.graph import TransitionGraph, read_node_transitions
 
-COLLECT_BLOCKS = range(1, 6)  # what `hanoi-env collect --n-blocks` accepts
+COLLECT_BLOCKS = range(1, 8)  # what `hanoi-env collect --n-blocks` accepts
 
 
 class HeldOutError(RuntimeError):
@@ -66,7 +66,7 @@ def collect(n_blocks: int, seed: int = 0, timeout: float = 600.0) -> list[HeldOu
     a temporary directory, removed afterwards; only its ``node_transitions.json`` is read.
     """
     if n_blocks not in COLLECT_BLOCKS:
-        raise HeldOutError(f"hanoi-env collects 1 to 5 blocks, not {n_blocks}")
+        raise HeldOutError(f"hanoi-env collects {COLLECT_BLOCKS[0]} to {COLLECT_BLOCKS[-1]} blocks, not {n_blocks}")
     exe = _collector()
     if exe is None:
         raise HeldOutError(
