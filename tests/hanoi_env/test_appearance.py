@@ -96,11 +96,13 @@ def test_areas_have_a_hole_where_the_blocks_stand(scene):
         for g in _area_geoms(m, area):
             local = d.geom_xmat[g].reshape(3, 3).T @ (np.array([c[0], c[1], TABLE_TOP_Z + 0.01]) - d.geom_xpos[g])
             assert np.any(np.abs(local) > m.geom_size[g]), f"{area}: a wall covers the area's centre"
-        # the largest block, 2.5 cm off centre (the noise bound), still fits inside the rim
+        # the paper's frame: block 5, 2.5 cm off centre (the noise bound), still fits inside the rim;
+        # blocks 6 and 7 fit centred (at the noise bound they may touch the visual-only rim)
         inner = [np.abs(d.geom_xpos[g][1] - c[1]) - m.geom_size[g][1] for g in _area_geoms(m, area)
                  if m.geom_size[g][0] > m.geom_size[g][1]]
         assert inner, f"{area}: no long walls"
-        assert min(inner) > max(s.half_size for s in BLOCKS.values()) + 0.025
+        assert min(inner) > BLOCKS[5].half_size + 0.025
+        assert min(inner) > max(s.half_size for s in BLOCKS.values()) + 0.02
 
 
 def test_agentview_shows_the_table_through_the_empty_areas_and_the_frames(scene):

@@ -158,7 +158,7 @@ def test_move_task_takes_one_move_of_the_solution():
     "kwargs, match",
     [
         ({"n_blocks": 0}, "n_blocks=0"),
-        ({"n_blocks": 6}, "n_blocks=6"),
+        ({"n_blocks": 8}, "n_blocks=8.*from 1 to 7"),
         ({"n_blocks": 2, "block_ids": [1, 7]}, "unknown block id 7"),
         ({"task": "stack"}, "task='stack'.*hanoi"),
         ({"obs_mode": "depth"}, "obs_mode"),

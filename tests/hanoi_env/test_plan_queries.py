@@ -53,7 +53,7 @@ def test_random_sets_are_seeded():
 @pytest.mark.parametrize(("argv", "message"), [
     (["--n-blocks", "4"], "--n-blocks only go with --set random"),
     (["--set", "random", "--pairs", "2"], "--pairs only go with --set paper"),
-    (["--set", "random", "--n-blocks", "6"], "--n-blocks must be 1..5"),
+    (["--set", "random", "--n-blocks", "8"], "--n-blocks must be 1..7"),
 ])
 def test_plan_queries_usage_errors(tmp_path, capsys, argv, message):
     assert main(["plan-queries", "--out", str(tmp_path / "q"), *argv]) == 2
@@ -72,7 +72,7 @@ def test_render_a_small_set_and_read_the_manifest_back(tmp_path, capsys):
     specs = query_specs("random", n_blocks=3, queries=2, seed=7)
     assert doc["queries"] == [s.to_dict() for s in specs]
     assert doc["camera"] == "agentview" and doc["image_size"] == [64, 64] and doc["orientation"] == "upright"
-    assert [p["colour"] for p in doc["palette"]] == ["blue", "red", "green", "yellow", "purple"]
+    assert [p["colour"] for p in doc["palette"]] == ["blue", "red", "green", "yellow", "purple", "orange", "cyan"]
     import cv2
 
     frames = {}

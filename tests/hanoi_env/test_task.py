@@ -66,8 +66,8 @@ def test_distance_field_covers_all_states():
 def test_larger_on_smaller_is_rejected_with_a_clear_message():
     with pytest.raises(InvalidConfigurationError, match="larger than block 1"):
         Configuration.from_mapping({"left": [1, 2], "middle": [], "right": []})
-    with pytest.raises(ValueError, match="unknown block id 7"):
-        Configuration.from_mapping({"left": [7]})
+    with pytest.raises(ValueError, match="unknown block id 8"):
+        Configuration.from_mapping({"left": [8]})
     with pytest.raises(ValueError, match="unknown area"):
         Configuration.from_mapping({"top": [1]})
 

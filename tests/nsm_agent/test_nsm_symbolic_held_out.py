@@ -92,8 +92,8 @@ def test_without_hanoi_env_or_a_file_the_error_says_what_to_do(
     assert code == 2
     err = capsys.readouterr().err
     assert err.startswith("nsm-agent: error: a complete 4-block graph is not in the learning file")
-    with pytest.raises(HeldOutError, match="1 to 5 blocks"):
-        held_out.collect(6)
+    with pytest.raises(HeldOutError, match="1 to 7 blocks"):
+        held_out.collect(8)
 
 
 @pytest.mark.slow
