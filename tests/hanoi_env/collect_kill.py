@@ -34,4 +34,7 @@ def kill_after_first_episode_then_resume(out: Path, args: list[str], episodes: i
     r = subprocess.run(cli(*args, "--resume"), capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     summary = json.loads(r.stdout.strip().splitlines()[-1])
-    assert summary["skipped_existing"] == saved and summary["saved"] == episodes - saved
+    # the record is written inside its episode's save checkpoint: a kill after the record but
+    # before the checkpoint is dropped rolls that episode back, and the resume collects it again
+    assert summary["skipped_existing"] in (saved, saved - 1), (summary, saved)
+    assert summary["skipped_existing"] + summary["saved"] == episodes, summary
