@@ -185,7 +185,7 @@ class Perturbations:
         return d
 
     def _save_or_restore(self, model) -> None:
-        keys = ("cam_pos", "cam_quat", "light_dir", "light_diffuse", "mat_rgba", "geom_rgba", "tex_data")
+        keys = ("cam_pos", "cam_quat", "light_dir", "light_diffuse", "geom_rgba", "tex_data")  # what draws change
         if self._saved is None:
             self._saved = {k: np.array(getattr(model, k)).copy() for k in keys}
         else:
