@@ -189,3 +189,29 @@ def test_the_report_compares_each_perturbed_run_with_its_unperturbed_base(tmp_pa
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[:5] == ["scripted (privileged)", "hanoi3-light", "light x1", "dev", "2"] and cells[7] == "+0.0"
     assert any("Robustness" in s for s in rep.sections)
+
+
+def test_the_knock_opens_the_gripper_on_the_held_block_once_and_is_logged():
+    from hanoi_env.expert import ScriptedExpert
+
+    env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="state", max_episode_steps=-1, illegal_move="allow",
+                   perturbation="knock")
+    try:
+        obs, info = env.reset(seed=3, options=OPTIONS)
+        knock_step = info["perturbation"]["knock_step"]
+        assert 100 <= knock_step <= 1000
+        expert, base = ScriptedExpert.from_reset_info(info), env.unwrapped
+        events, held_before = [], None
+        for i in range(knock_step + 400):
+            held = base.grasped_blocks()
+            obs, _, _, _, step_info = env.step(expert.act(obs))
+            if "perturbation_event" in step_info:
+                events.append(step_info["perturbation_event"])
+                held_before, at = held, i
+            if events and i == at + 15:
+                assert events[0]["block"] not in base.grasped_blocks()  # out of the gripper
+                break
+        assert len(events) == 1 and events[0]["kind"] == "knock"
+        assert events[0]["step"] == at >= knock_step and events[0]["block"] in held_before
+    finally:
+        env.close()

@@ -442,22 +442,27 @@ class HanoiRobosuiteEnv(gym.Env):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action contains NaN or inf: {a.tolist()}")
         a = np.clip(a, -1.0, 1.0)
-        pushed = None
+        event = None
         if self._perturbations:
-            a = self._perturbations.noisy_action(a)
-            pushed = self._perturbations.push_target(self._steps, self._tracker.config, self._grasped_blocks())
+            p = self._perturbations
+            a = p.noisy_action(a)
+            grasped = self._grasped_blocks()
+            pushed = p.push_target(self._steps, self._tracker.config, grasped)
             if pushed is not None:
-                jnt = self.scene.blocks[pushed].joints[0]
-                qvel = np.array(self.scene.sim.data.get_joint_qvel(jnt))
-                qvel[:3] += self._perturbations.push_velocity()
-                self.scene.sim.data.set_joint_qvel(jnt, qvel)
+                self._add_block_velocity(pushed, p.push_velocity())
+                event = {"kind": "push", "block": pushed, "step": self._steps}  # 0-based
+            knocked = p.knock_target(self._steps, grasped)
+            if knocked is not None:
+                self._add_block_velocity(knocked, p.knock_velocity())
+                event = {"kind": "knock", "block": knocked, "step": self._steps}
+            a = p.knocked_action(self._steps, a)
         self.scene.step(a)
         self._steps += 1
         view = self._world_view()
         gained = self._tracker.update(view)
         info = self._tracker.info()
-        if pushed is not None:
-            info["perturbation_event"] = {"kind": "push", "block": pushed, "step": self._steps - 1}  # 0-based
+        if event is not None:
+            info["perturbation_event"] = event
         reward = float(gained)
         if self.reward_mode != "sparse":
             shaped = shaping(self._tracker.next_move(), self._tracker.config,
@@ -495,6 +500,12 @@ class HanoiRobosuiteEnv(gym.Env):
     def grasped_blocks(self) -> set[int]:
         """Blocks touched by both finger pads now (privileged: for experts and training labels)."""
         return self._grasped_blocks()
+
+    def _add_block_velocity(self, block: int, velocity: np.ndarray) -> None:
+        jnt = self.scene.blocks[block].joints[0]
+        qvel = np.array(self.scene.sim.data.get_joint_qvel(jnt))
+        qvel[:3] += velocity
+        self.scene.sim.data.set_joint_qvel(jnt, qvel)
 
     def _grasped_blocks(self) -> set[int]:
         """Blocks touched by both finger pads (one pass over the contact list)."""

@@ -1,12 +1,12 @@
-"""Perturbations: the same games under shifted cameras, light, textures, distractors and pushes.
+"""Perturbations: the same games under shifted cameras, light, textures, distractors, pushes and knocks.
 
 ``gym.make("HanoiRobosuite-v0", perturbation="camera")`` (or a mapping kind -> magnitude,
 ``{"camera": 1.0, "light": 0.5}``) perturbs every episode; magnitude 1.0 is the unit below,
 0 is off. Each reset draws the perturbation from its own generator, seeded from the reset
 seed after everything the unperturbed reset draws, so the unperturbed env is unchanged bit
 for bit and a perturbed episode is the unperturbed one plus the perturbation. What was drawn
-is in the reset info (``info["perturbation"]``); a push is also in the info of its step
-(``info["perturbation_event"]``).
+is in the reset info (``info["perturbation"]``); a push or a knock is also in the info of its
+step (``info["perturbation_event"]``).
 
 | kind | magnitude 1.0 |
 |---|---|
@@ -18,6 +18,7 @@ is in the reset info (``info["perturbation"]``); a push is also in the info of i
 | ``action_noise`` | Gaussian noise of std 0.05 (action units) on each arm delta; the gripper command untouched |
 | ``obs_noise`` | Gaussian noise of std 4 (of 255) on every image pixel, 1 mm on the eef position, 0.01 rad on its axis-angle |
 | ``push`` | once, at a step drawn from 100-1000, the top block of a random stack (never a held one) gets a horizontal velocity of 1 m/s |
+| ``knock`` | once, at the first step from a step drawn from 100-1000 on at which a block is held, the gripper is forced open for 10 steps (0.5 s; the agent's gripper command is overridden) and the held block gets a horizontal velocity of 0.3 m/s |
 
 Magnitudes scale the unit linearly (a count, for ``distractors``, is rounded). Model
 changes (cameras, lights, materials, textures) are undone at the next reset, so one env
@@ -35,7 +36,7 @@ import numpy as np
 
 __all__ = ["KINDS", "MODEL_KINDS", "PerturbationDraw", "Perturbations", "parse_perturbation"]
 
-KINDS = ("camera", "light", "texture", "shade", "distractors", "action_noise", "obs_noise", "push")
+KINDS = ("camera", "light", "texture", "shade", "distractors", "action_noise", "obs_noise", "push", "knock")
 MODEL_KINDS = ("distractors",)  # kinds that add bodies to the simulation model
 MAX_MAGNITUDE = 3.0
 
@@ -51,6 +52,7 @@ DISTRACTOR_SLOTS = (("box", 0.0125), ("cylinder", 0.01), ("box", 0.0085), ("cyli
 ACTION_NOISE_STD = 0.05
 PIXEL_NOISE_STD, EEF_NOISE_STD, ORI_NOISE_STD = 4.0, 0.001, 0.01
 PUSH_STEPS, PUSH_SPEED = (100, 1000), 1.0  # step range, m/s
+KNOCK_STEPS, KNOCK_SPEED, KNOCK_OPEN_STEPS = (100, 1000), 0.3, 10  # step range, m/s, steps the gripper is held open
 
 
 def parse_perturbation(value: str | Mapping[str, float] | None) -> dict[str, float]:
@@ -106,6 +108,7 @@ class PerturbationDraw:
     shade: dict[int, dict[str, float]] = field(default_factory=dict)  # block -> hue turn, saturation factor
     distractors: list[dict[str, Any]] = field(default_factory=list)
     push_step: int | None = None
+    knock_step: int | None = None  # the knock hits the first held block from this step on
     seed: int | None = None
 
     def to_info(self) -> dict[str, Any]:
@@ -117,6 +120,8 @@ class PerturbationDraw:
             out["shade"] = {str(b): v for b, v in self.shade.items()}
         if self.push_step is not None:
             out["push_step"] = self.push_step
+        if self.knock_step is not None:
+            out["knock_step"] = self.knock_step
         return out
 
 
@@ -129,6 +134,7 @@ class Perturbations:
         self.draw: PerturbationDraw | None = None
         self._rng: np.random.Generator | None = None
         self._pushed = False
+        self._knock_until: int | None = None  # the gripper is forced open before this step
         self.dirty_textures: set[int] = set()  # changed in the model since the renderer last uploaded them
         self._changed_textures: set[int] = set()  # differ from the model's originals
 
@@ -149,6 +155,7 @@ class Perturbations:
         rng = np.random.default_rng(seed)
         self._rng = np.random.default_rng(rng.integers(2**63))  # the per-step noise stream
         self._pushed = False
+        self._knock_until = None
         d = PerturbationDraw(dict(self.magnitudes), seed=int(seed))
         m = self.magnitudes
         if "camera" in m:
@@ -180,6 +187,8 @@ class Perturbations:
                 d.distractors.append(self._draw_distractor(rng, i, block_colours))
         if "push" in m:
             d.push_step = int(rng.integers(PUSH_STEPS[0], PUSH_STEPS[1] + 1))
+        if "knock" in m:
+            d.knock_step = int(rng.integers(KNOCK_STEPS[0], KNOCK_STEPS[1] + 1))
         self.draw = d
         self._apply_model(model, d, block_colours)
         return d
@@ -321,3 +330,27 @@ class Perturbations:
         angle = self._rng.uniform(0, 2 * np.pi)
         speed = PUSH_SPEED * self.magnitudes.get("push", 0.0)
         return np.array([np.cos(angle) * speed, np.sin(angle) * speed, 0.0])
+
+    def knock_target(self, step: int, grasped: set[int]) -> int | None:
+        """The held block to knock out of the gripper before ``step``, or None: once per episode,
+        at the first step from the drawn one on at which a block is held."""
+        d = self.draw
+        if d is None or d.knock_step is None or self._knock_until is not None or step < d.knock_step or not grasped:
+            return None
+        self._knock_until = step + KNOCK_OPEN_STEPS
+        return min(grasped)
+
+    def knock_velocity(self) -> np.ndarray:
+        """A horizontal velocity of ``KNOCK_SPEED`` x magnitude in a random direction."""
+        assert self._rng is not None
+        angle = self._rng.uniform(0, 2 * np.pi)
+        speed = KNOCK_SPEED * self.magnitudes.get("knock", 0.0)
+        return np.array([np.cos(angle) * speed, np.sin(angle) * speed, 0.0])
+
+    def knocked_action(self, step: int, action: np.ndarray) -> np.ndarray:
+        """``action`` with the gripper forced open while a knock lasts."""
+        if self._knock_until is None or step >= self._knock_until:
+            return action
+        out = np.array(action, dtype=np.float64)
+        out[6] = -1.0
+        return out

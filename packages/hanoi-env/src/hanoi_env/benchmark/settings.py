@@ -16,7 +16,7 @@ computed here, in pure Python, and recorded in every results row.
 | ``hanoi5`` | 5 | the same with 5 blocks (ours; the paper stops at 4) |
 | ``hanoi6`` | 6 | the same with 6 blocks (63 optimal moves) |
 | ``hanoi7`` | 7 | the same with 7 blocks (127 optimal moves) |
-| ``hanoi3-<kind>``, ``hanoi4-<kind>`` | 3, 4 | ``hanoi3``'s / ``hanoi4``'s episodes (same seeds, starts, blocks) under one perturbation of :mod:`hanoi_env.perturbations` at magnitude 1: ``camera``, ``light``, ``texture``, ``shade``, ``distractors``, ``action-noise``, ``obs-noise``, ``push`` |
+| ``hanoi3-<kind>``, ``hanoi4-<kind>`` | 3, 4 | ``hanoi3``'s / ``hanoi4``'s episodes (same seeds, starts, blocks) under one perturbation of :mod:`hanoi_env.perturbations` at magnitude 1: ``camera``, ``light``, ``texture``, ``shade``, ``distractors``, ``action-noise``, ``obs-noise``, ``push``, ``knock`` |
 
 The ``paper`` protocol caps an episode at 7050 steps up to 4 blocks and in proportion to the
 optimal moves beyond (:mod:`hanoi_env.benchmark.protocols`).
