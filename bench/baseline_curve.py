@@ -51,7 +51,9 @@ def checkpoint_success(results: Path) -> dict[str, dict[str, dict[int, tuple[int
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--run", type=_run, action="append", required=True, help="LABEL=DIR of a `vla-agent finetune` output")
+    p.add_argument(
+        "--run", type=_run, action="append", required=True, help="LABEL=DIR of a `vla-agent finetune` output"
+    )
     p.add_argument("--results", type=Path, default=None, help="results of exported checkpoints (--label LABEL-step-N)")
     p.add_argument("--plot", type=Path, required=True, help="the PNG to write")
     args = p.parse_args()

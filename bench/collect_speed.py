@@ -13,8 +13,9 @@ workers simulate, render and PNG-encode in their own processes, unprofiled).
 
 Part 2 (baseline in the same run): the same episodes collected ``--repeats`` times each,
 alternating, as ``before`` (the collection's earlier defaults, which are LeRobot's: PNG
-level 6, or AV1 video (``libsvtav1``) for a video preset, LeRobot's episode statistics, a full reopen after every episode, every step
-rendered; one process) and ``now`` (``hanoi-env collect``'s defaults: PNG level 1 or h264 video,
+level 6, or AV1 video (``libsvtav1``) for a video preset, LeRobot's episode statistics, a full
+reopen after every episode, every step rendered; one process) and ``now``
+(``hanoi-env collect``'s defaults: PNG level 1 or h264 video,
 :class:`~hanoi_env.collect.speedups.Speedups` on) with ``--workers 1`` and ``N``;
 frames/s from each collection's own clock, and whether the ``now`` datasets are
 byte-identical (written to the same path, one after the other). With ``--baseline-tree

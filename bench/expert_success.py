@@ -89,7 +89,8 @@ def main() -> None:
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU (shared with other work during the run). "
         f"Command: `python bench/expert_success.py --episodes {args.episodes} --workers {args.workers} --write` "
-        f"({elapsed / 60:.1f} min for the episodes run in this invocation). position_noise_std = 0.01 m, seeds 0..{args.episodes - 1}; "
+        f"({elapsed / 60:.1f} min for the episodes run in this invocation). "
+        f"position_noise_std = 0.01 m, seeds 0..{args.episodes - 1}; "
         "a row with fewer episodes than that was cut short by the session's time.",
         "",
         "| blocks | start | episodes | success | mean steps per move | failures (termination) |",

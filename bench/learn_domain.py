@@ -47,9 +47,12 @@ def default_graph() -> tuple[Path, str]:
 def abstract_first_model(graph: TransitionGraph, hyper: Hyperparameters, limit: float, threads: int) -> str:
     """Time to the first model of the abstract-object encoding at fixed hyperparameters."""
     bindings = facts.Bindings(hyper.objects, range(hyper.action_arity + 1))
-    text = "\n".join([facts.graph_facts(graph, hyper.objects), bindings.facts(), facts.candidate_facts(graph, None, bindings, None)])
+    text = "\n".join(
+        [facts.graph_facts(graph, hyper.objects), bindings.facts(), facts.candidate_facts(graph, None, bindings, None)]
+    )
     consts = {"nf": hyper.fluents, "ns": hyper.statics, "ka": hyper.action_arity, "pa": 2}
-    out = solve(["schema.lp", "transitions.lp", "distinct.lp", "symmetry.lp"], text, consts, time_limit=limit, threads=threads)
+    programs = ["schema.lp", "transitions.lp", "distinct.lp", "symmetry.lp"]
+    out = solve(programs, text, consts, time_limit=limit, threads=threads)
     return f"{out.status} after {out.seconds:.1f} s"
 
 

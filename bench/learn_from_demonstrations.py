@@ -34,7 +34,10 @@ from nsm_agent.symbolic.learner.search import LearnerConfig
 from nsm_agent.symbolic.learner.solver import available_threads
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULTS = (ROOT / "data" / "nsm-50" / "node_transitions.json", ROOT / "tests" / "fixtures" / "nsm-50" / "node_transitions.json")
+DEFAULTS = (
+    ROOT / "data" / "nsm-50" / "node_transitions.json",
+    ROOT / "tests" / "fixtures" / "nsm-50" / "node_transitions.json",
+)
 
 
 def _cell(c) -> str:
@@ -66,7 +69,8 @@ def main() -> None:
     extra = held_out.graphs_up_to(5, have, args.verify_graphs)
     config = LearnerConfig(threads=args.threads)
     lines = [
-        f"Command: `python bench/learn_from_demonstrations.py --demonstrations {' '.join(map(str, args.demonstrations))}"
+        "Command: `python bench/learn_from_demonstrations.py"
+        f" --demonstrations {' '.join(map(str, args.demonstrations))}"
         f" --variants {' '.join(args.variants)}"
         f"{' --verify-graphs ...' if args.verify_graphs else ''} --threads {args.threads}`; "
         f"{datetime.date.today().isoformat()}; machine: {platform.machine()}, {os.cpu_count()} CPUs, "
@@ -74,7 +78,8 @@ def main() -> None:
         f"Graph file `{args.graph.relative_to(ROOT) if args.graph.is_relative_to(ROOT) else args.graph}`; "
         "4- and 5-block graphs: " + ", ".join(f"`{h.graph.name}` from {h.origin}" for h in extra) + ".",
         "",
-        "| learned from | biases | training graph (nodes, edges) | learning s | learned action | 3 blocks | 4 blocks | 5 blocks |",
+        "| learned from | biases | training graph (nodes, edges) | learning s | learned action"
+        " | 3 blocks | 4 blocks | 5 blocks |",
         "|---|---|---|---|---|---|---|---|",
     ]
     biases = {v: () if v == "none" else tuple(v.split("+")) for v in args.variants}
@@ -95,11 +100,15 @@ def main() -> None:
         cells.update({c.blocks: _cell(c) for c in r.held_out if c.blocks >= 3})
         learn_s = sum(v for key, v in r.timings.items() if key.startswith("learn_seconds"))
         lines.append(
-            f"| {label} | {variant} | {r.training_size[0]}, {r.training_size[1]} | {learn_s:.1f} | `{_pddl_action(learned)}` | "
+            f"| {label} | {variant} | {r.training_size[0]}, {r.training_size[1]} | {learn_s:.1f}"
+            f" | `{_pddl_action(learned)}` | "
             + " | ".join(cells.get(n, "-") for n in (3, 4, 5)) + " |"
         )
         print(lines[-1], flush=True)
-        details.append(f"- {label}, {variant}: " + "; ".join(r.meanings) + f" ({r.equally_simple} equally simple, canonical: {r.canonical})")
+        details.append(
+            f"- {label}, {variant}: " + "; ".join(r.meanings)
+            + f" ({r.equally_simple} equally simple, canonical: {r.canonical})"
+        )
     text = "\n".join([*lines, "", "Meanings on the training graph:", "", *details]) + "\n"
     print(text)
     if args.write:

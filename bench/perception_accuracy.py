@@ -56,7 +56,9 @@ def main() -> None:
         part = parts["test" if i in test else "train"]
         part[0].append(X), part[1].append(Y), part[2].extend(meta)
         if i in test and len(frames) < 200:
-            frames.extend((ep.agentview[t], ep.wrist[t], ep.state[t], ep.present[t]) for t in range(0, len(ep.state), 5))
+            frames.extend(
+                (ep.agentview[t], ep.wrist[t], ep.state[t], ep.present[t]) for t in range(0, len(ep.state), 5)
+            )
     prep_s = time.perf_counter() - t0
     Xtr, Ytr = np.concatenate(parts["train"][0]), np.concatenate(parts["train"][1])
     Xte, Yte = np.concatenate(parts["test"][0]), np.concatenate(parts["test"][1])
@@ -88,7 +90,8 @@ def main() -> None:
     text = (
         f"### NSM perception accuracy ({dt.date.today().isoformat()})\n\n"
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU; load average at the start {load:.1f}. "
-        f"Command: `python bench/perception_accuracy.py --dataset {args.dataset} --test-episodes {args.test_episodes} --write`. "
+        f"Command: `python bench/perception_accuracy.py --dataset {args.dataset}"
+        f" --test-episodes {args.test_episodes} --write`. "
         f"Trained on episodes 0-{n - args.test_episodes - 1} of `{args.dataset}` ({len(Xtr)} block-frames), "
         f"tested on episodes {n - args.test_episodes}-{n - 1} ({len(Xte)} block-frames; frames where neither camera "
         f"shows a block are left out: the perception reports those blocks missing). Decode + segmentation "
@@ -98,8 +101,11 @@ def main() -> None:
         f"median {np.median(times_ms):.1f} ms, 95th percentile {np.percentile(times_ms, 95):.1f} ms.\n"
     )
     print(text)
-    print(json.dumps({"rest_median_mm": float(np.median(err[~held])), "rest_p95_mm": float(np.percentile(err[~held], 95)),
-                      "held_median_mm": float(np.median(err[held])) if held.any() else None}))
+    print(json.dumps({
+        "rest_median_mm": float(np.median(err[~held])),
+        "rest_p95_mm": float(np.percentile(err[~held], 95)),
+        "held_median_mm": float(np.median(err[held])) if held.any() else None,
+    }))
     if args.write:
         append_to_benchmarks(text)
 

@@ -1,13 +1,12 @@
 """NSM perception error against how far a start stack lies off its area's centre (diagnostic).
 
-The acceptance games that failed on perception (4-Block Hanoi seed 14, 5-Block Hanoi seed 10)
-had blocks 20-23 mm off their area's centre (seed 10: the start tower, along x, the agentview
-camera's depth axis; seed 14: block 4 dragged along y by a grasp of the block on it) perceived
-24-28 mm off. This bench measures that on seeded random starts: for every block agentview
-sees, the 3-D error of a model's perception (the trees' estimate) and of its camera prior
-alone (``nsm_agent.perception.geometry``), binned by the block's xy distance from its area's
-centre. Position noise is the environment's (Gaussian per stack, truncated at 2.5 cm);
-``--noise 0.015`` puts more stacks far off than the protocol's 0.01.
+Blocks 20-23 mm off their area's centre (a start tower off along x, the agentview camera's
+depth axis, or a block dragged along y by a grasp of the block on it) can be perceived
+24-28 mm off, enough to fail a game. This bench measures that on seeded random starts: for
+every block agentview sees, the 3-D error of a model's perception (the trees' estimate) and of
+its camera prior alone (``nsm_agent.perception.geometry``), binned by the block's xy distance
+from its area's centre. Position noise is the environment's (Gaussian per stack, truncated at
+2.5 cm); ``--noise 0.015`` puts more stacks far off than the protocol's 0.01.
 
     MUJOCO_GL=egl python bench/perception_offcentre.py [--model DIR] --states 40 --noise 0.015 --write
 """

@@ -82,7 +82,10 @@ def build_policy(model: str, out: Path, device: str) -> Path:
     ident = {k: {"mean": np.zeros(n), "std": np.ones(n), "min": -np.ones(n), "max": np.ones(n)}
              for k, n in (("observation.state", 8), ("action", 7))}
     for k in ("observation.images.image", "observation.images.wrist_image"):
-        ident[k] = {"mean": np.zeros((3, 1, 1)), "std": np.ones((3, 1, 1)), "min": np.zeros((3, 1, 1)), "max": np.ones((3, 1, 1))}
+        ident[k] = {
+            "mean": np.zeros((3, 1, 1)), "std": np.ones((3, 1, 1)),
+            "min": np.zeros((3, 1, 1)), "max": np.ones((3, 1, 1)),
+        }
     pre, post = make_pre_post_processors(config, dataset_stats=ident)
     pre.save_pretrained(out)
     post.save_pretrained(out)
@@ -96,7 +99,9 @@ def _observation(rng: np.random.Generator) -> dict:
             "state": rng.normal(0, 0.1, 8)}
 
 
-def time_backend(backend, requests: list[dict], warmup: int, meter, window: str, budget_s: float) -> tuple[list[float], object]:
+def time_backend(
+    backend, requests: list[dict], warmup: int, meter, window: str, budget_s: float
+) -> tuple[list[float], object]:
     """Seconds per timed request (at least 3, then until ``budget_s`` is spent) and the energy window."""
     for r in requests[:warmup]:
         backend.infer(r)
@@ -180,7 +185,10 @@ def main() -> None:
                 seconds, energy = time_backend(b, requests, args.warmup, meter, f"{model}-{name}", args.budget)
                 e_req, e_step = _energy_cell(energy, len(seconds))
                 med = statistics.median(seconds)
-                rows.append((model, name, params, len(seconds), 1000 * med, 1000 * max(seconds), 1000 * med / HORIZON, e_req, e_step))
+                rows.append((
+                    model, name, params, len(seconds), 1000 * med, 1000 * max(seconds), 1000 * med / HORIZON,
+                    e_req, e_step,
+                ))
                 print(f"{model:14s} {name:18s} {params / 1e6:8.2f} M params  median {1000 * med:9.1f} ms/request  "
                       f"{1000 * med / HORIZON:7.2f} ms/step  energy {e_req} J/request")
             if server is not None:
@@ -198,10 +206,14 @@ def main() -> None:
             f"{f' --threads {args.threads}' if args.threads else ''}`. Random weights built from "
             f"configuration, chunks of {HORIZON} actions (the agent asks once per {HORIZON} control steps); "
             "energy gross (idle included), (est.) = estimated from CPU utilisation.\n\n"
-            "| model | backend | parameters | requests | median per request (ms) | max (ms) | amortised per control step (ms) | energy per request (J) | energy per control step (mJ) |\n"
+            "| model | backend | parameters | requests | median per request (ms) | max (ms)"
+            " | amortised per control step (ms) | energy per request (J) | energy per control step (mJ) |\n"
             "|---|---|---:|---:|---:|---:|---:|---:|---:|\n")
     for model, name, params, n, med, mx, step, e_req, e_step in rows:
-        text += f"| {model} | {name} | {params / 1e6:.2f} M | {n} | {med:.1f} | {mx:.1f} | {step:.2f} | {e_req} | {e_step} |\n"
+        text += (
+            f"| {model} | {name} | {params / 1e6:.2f} M | {n} | {med:.1f} | {mx:.1f} | {step:.2f}"
+            f" | {e_req} | {e_step} |\n"
+        )
     print()
     print(text)
     if args.write:

@@ -1,7 +1,12 @@
-"""nsm-agent: the neuro-symbolic agent's symbolic layer.
+"""nsm-agent: the neuro-symbolic agent of the benchmark.
 
-Learn a PDDL domain from demonstration node transitions (clingo), ground it in object
-poses (scikit-learn), plan (Fast Downward, pyperplan, Metric-FF). The public API::
+It learns a PDDL domain from demonstration node transitions (clingo), grounds it in object
+poses (scikit-learn) and plans (Fast Downward, pyperplan, Metric-FF) (:mod:`.symbolic`);
+perceives 3-D block positions from the two cameras (:mod:`.perception`); runs each learned
+operator as four diffusion sub-policies with learned terminations (:mod:`.skills`); and
+puts them together as the harness's agent :class:`~nsm_agent.agent.NSMAgent`
+(:mod:`.agent`), trained from one NSM collection by ``nsm-agent train`` (:mod:`.training`).
+The names exported here are the symbolic API::
 
     from nsm_agent import learn_domain, LearnedDomain, plan
 

@@ -95,7 +95,8 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("planners", help="list the planners installed here and their searches")
 
     t = sub.add_parser("train", help="train a complete NSM model (domain, perception, skills) from an NSM collection")
-    t.add_argument("--dataset", required=True, type=_path, help="a hanoi-env NSM collection directory (preset nsm-50 or nsm-100)")
+    t.add_argument("--dataset", required=True, type=_path,
+                   help="a hanoi-env NSM collection directory (preset nsm-50 or nsm-100)")
     t.add_argument("--out", required=True, type=_path, help="model directory to write")
     mode = t.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true", help="continue an interrupted training in --out")
@@ -111,14 +112,16 @@ def _parser() -> argparse.ArgumentParser:
                                             "for `hanoi-bench plans`")
     q.add_argument("--queries", required=True, type=_path, help="query folder (its manifest.json)")
     q.add_argument("--out", required=True, type=_path, help="plans JSONL to write (replaced)")
-    q.add_argument("--model", type=_path, default=None, help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
+    q.add_argument("--model", type=_path, default=None,
+                   help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
     q.add_argument("--planner", default="auto", choices=["auto", *PLANNERS])
     q.add_argument("--search", default=None, help="planner-specific search (see `nsm-agent planners`)")
     q.add_argument("--timeout", type=float, default=60.0, help="seconds per plan (default 60)")
     q.add_argument("--name", default="nsm", help="the planner's name in the tables (default nsm)")
 
     r = sub.add_parser("run", help="quick check: run the NSM agent through hanoi-bench (needs hanoi-env)")
-    r.add_argument("--model", type=_path, default=None, help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
+    r.add_argument("--model", type=_path, default=None,
+                   help="model directory (default: $NSM_AGENT_MODEL or the shipped one)")
     r.add_argument("--setting", default="hanoi3", help="move, hanoi3, hanoi4, hanoi5 or a comma list (default hanoi3)")
     r.add_argument("--episodes", type=_positive, default=3)
     r.add_argument("--seed", type=_non_negative, default=0)
@@ -202,14 +205,17 @@ def _learn(args: argparse.Namespace) -> int:
                            biases=args.bias)
     r = learned.report
     print(f"learned {learned.domain.summary()}")
-    print(f"on {r.training_graph} ({r.training_size[0]} nodes, {r.training_size[1]} edges) in {r.timings['total_seconds']:.1f} s"
-          + (f" (canonical among {r.equally_simple} equally simple)" if r.canonical else " (not all equally simple domains enumerated)"))
+    canonical = (f" (canonical among {r.equally_simple} equally simple)" if r.canonical
+                 else " (not all equally simple domains enumerated)")
+    print(f"on {r.training_graph} ({r.training_size[0]} nodes, {r.training_size[1]} edges)"
+          f" in {r.timings['total_seconds']:.1f} s{canonical}")
     for m in r.meanings:
         print(f"  {m}")
     print(f"verified on {len(r.checks)} graphs")
     for c in r.held_out:
         verdict = "isomorphic" if c.isomorphic else f"NOT isomorphic ({c.reason})"
-        print(f"held out: {c.name} ({c.blocks} blocks, {c.nodes} nodes, {c.edges} edges): {verdict} in {c.seconds:.2f} s")
+        print(f"held out: {c.name} ({c.blocks} blocks, {c.nodes} nodes, {c.edges} edges):"
+              f" {verdict} in {c.seconds:.2f} s")
     print(f"wrote {', '.join(sorted(p.name for p in args.out.iterdir()))} to {args.out}")
     return 0
 

@@ -57,8 +57,8 @@ def read_manifest(directory: Path) -> dict[str, Any]:
 
     path = directory / MANIFEST
     if not directory.is_dir():
-        raise ModelError(f"no NSM model at {directory}: train one with `nsm-agent train --dataset DIR --out {directory}`"
-                         " (or `make train`)")
+        raise ModelError(f"no NSM model at {directory}: train one with"
+                         f" `nsm-agent train --dataset DIR --out {directory}` (or `make train`)")
     if not path.is_file():
         raise ModelError(f"{directory} is not an NSM model directory (no {MANIFEST}); train it with `nsm-agent train`")
     try:

@@ -57,8 +57,7 @@ class TrainConfig:
     domain_threads: int = 1
     # what the skills' features are computed from: "labels" (the collection's true block
     # positions, noised) or "crossfit" (2-fold cross-fitted perception estimates through the
-    # agent's median filter). Measured on Individual Move, seeds 0..49: labels 39/50,
-    # crossfit 30/50 (docs/BENCHMARKS.md), so labels is the default.
+    # agent's median filter); labels by default: 39/50 against 30/50 on Individual Move (docs/BENCHMARKS.md)
     skill_inputs: str = "labels"
 
     def __post_init__(self) -> None:
@@ -143,7 +142,8 @@ def _start_manifest(dataset: Path, out: Path, config: TrainConfig, resume: bool,
             return manifest
     out.mkdir(parents=True, exist_ok=True)
     return {
-        "format": MODEL_FORMAT, "version": MODEL_VERSION, "created_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "format": MODEL_FORMAT, "version": MODEL_VERSION,
+        "created_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "dataset": {"path": str(dataset.resolve()), "sha256": digest}, "config": config.to_dict(),
         "versions": _versions(), "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
         "sessions": 1, "stages": {}, "skills": {},

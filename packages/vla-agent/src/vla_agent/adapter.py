@@ -6,10 +6,12 @@ LeRobot backend:
 
 | key | value |
 |---|---|
-| ``observation/image`` | agentview image, oriented by the ``image`` convention, resized with padding to ``image_size`` (uint8 HxWx3) |
-| ``observation/wrist_image`` | the wrist image, the same way |
+| ``observation/image`` | the agentview image (uint8 HxWx3) |
+| ``observation/wrist_image`` | the wrist image (uint8 HxWx3) |
 | ``observation/state`` | the env's ``state`` (float32, 8) |
 | ``prompt`` | the end-to-end prompt, or the current sub-task command in the checkpoint's command style |
+
+Both images are oriented by the ``image`` convention and resized with padding to ``image_size``.
 
 A response holds ``actions``: a chunk of shape (H, 7) in the env's action space (policy
 normalisation already undone). :class:`ActionChunker` executes ``replan_interval`` of them
@@ -39,7 +41,8 @@ __all__ = [
     "to_env_action",
 ]
 
-IMAGE_KEY, WRIST_KEY, STATE_KEY, PROMPT_KEY = "observation/image", "observation/wrist_image", "observation/state", "prompt"
+IMAGE_KEY, WRIST_KEY = "observation/image", "observation/wrist_image"
+STATE_KEY, PROMPT_KEY = "observation/state", "prompt"
 _ENV_IMAGES = {IMAGE_KEY: "agentview_image", WRIST_KEY: "wrist_image"}
 
 

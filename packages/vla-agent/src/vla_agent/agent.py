@@ -125,9 +125,12 @@ class VLAAgent:
             except ValueError as err:
                 return str(err)
             reason = probe(host, port, 2.0)
-            return None if reason is None else f"no policy server at {host}:{port} ({reason}); start one with `vla-agent serve`"
+            if reason is None:
+                return None
+            return f"no policy server at {host}:{port} ({reason}); start one with `vla-agent serve`"
         if policy is None:
-            return (f"no checkpoint and no server: pass --agent-opt policy=DIR (a `vla-agent finetune` output's policy/) "
+            return ("no checkpoint and no server: pass --agent-opt policy=DIR"
+                    " (a `vla-agent finetune` output's policy/) "
                     f"or --agent-opt server=HOST:PORT (or set ${POLICY_ENV} / ${SERVER_ENV})")
         from vla_agent.checkpoint import CheckpointError, inspect_checkpoint
 

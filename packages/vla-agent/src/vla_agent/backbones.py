@@ -28,7 +28,9 @@ TASK_VOCABULARY = (
     "Play Towers of Hanoi . Pick Place the block in on top of area "
     + " ".join(COLOURS) + " " + " ".join(AREAS)
 )
-SPECIAL = ("<pad>", "<unk>", "<|im_start|>", "<end_of_utterance>", "<fake_token_around_image>", "<image>", "<global-img>")
+SPECIAL = (
+    "<pad>", "<unk>", "<|im_start|>", "<end_of_utterance>", "<fake_token_around_image>", "<image>", "<global-img>"
+)
 
 PRESETS: dict[str, dict[str, Any]] = {
     "tiny": {
@@ -65,7 +67,8 @@ def build_tokenizer() -> Any:
     tok.pre_tokenizer = pre_tokenizers.Whitespace()
     tok.train_from_iterator([TASK_VOCABULARY], trainers.WordLevelTrainer(special_tokens=[*SPECIAL, *rows]))
     return PreTrainedTokenizerFast(
-        tokenizer_object=tok, pad_token="<pad>", unk_token="<unk>", bos_token="<|im_start|>", eos_token="<end_of_utterance>",
+        tokenizer_object=tok,
+        pad_token="<pad>", unk_token="<unk>", bos_token="<|im_start|>", eos_token="<end_of_utterance>",
         extra_special_tokens={"fake_image_token": "<fake_token_around_image>", "image_token": "<image>",
                               "global_image_token": "<global-img>", "end_of_utterance_token": "<end_of_utterance>"},
     )
@@ -82,7 +85,9 @@ def build_backbone(out: str | Path, preset: str = "tiny") -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tokenizer = build_tokenizer()
-    text = {**spec["text"], "vocab_size": max(spec["text"]["vocab_size"], len(tokenizer)), "max_position_embeddings": 8192}
+    text = {
+        **spec["text"], "vocab_size": max(spec["text"]["vocab_size"], len(tokenizer)), "max_position_embeddings": 8192
+    }
     image_token = tokenizer.convert_tokens_to_ids("<image>")
     config = SmolVLMConfig(vision_config=dict(spec["vision"]), text_config=text, scale_factor=spec["scale_factor"],
                            image_token_id=image_token, vocab_size=text["vocab_size"])

@@ -6,11 +6,13 @@ directory plus a ``vla_conventions.json`` is one too):
 | file | |
 |---|---|
 | ``config.json`` | LeRobot's policy config (``type``, ``input_features``, ``output_features``, ``use_peft``) |
-| ``model.safetensors`` | the weights, or with ``use_peft``: ``adapter_model.safetensors`` + ``adapter_config.json`` (the LoRA adapter) |
-| ``policy_preprocessor.json``, ``policy_postprocessor.json`` (+ their ``*.safetensors``) | LeRobot's processor pipelines (normalisation statistics, tokenizer) |
+| ``model.safetensors`` | the weights (with ``use_peft``: the LoRA adapter instead, next row) |
+| ``adapter_model.safetensors`` + ``adapter_config.json`` | with ``use_peft``: the LoRA adapter |
+| ``policy_preprocessor.json`` (+ its ``*.safetensors``) | LeRobot's input pipeline (normalisation stats, tokenizer) |
+| ``policy_postprocessor.json`` (+ its ``*.safetensors``) | LeRobot's output pipeline (action unnormalisation) |
 | ``vla_conventions.json`` | the conventions it was trained with (:mod:`vla_agent.conventions`) |
-| ``base/`` | with ``use_peft``: the base policy the adapter applies to (else ``adapter_config.json``'s ``base_model_name_or_path``) |
-| ``vlm/`` | SmolVLA with a local vision-language backbone: its config and processor (tokenizer), so the directory can move |
+| ``base/`` | with ``use_peft``: the base policy (else ``adapter_config.json``'s ``base_model_name_or_path`` names it) |
+| ``vlm/`` | SmolVLA with a local vision-language backbone: its config and processor (tokenizer), so the folder moves |
 
 :func:`inspect_checkpoint` raises :class:`CheckpointError` naming the first problem: a
 missing or unreadable file, an unsupported policy type, an action or state dimension that
@@ -41,7 +43,9 @@ PI0_FAMILY = ("pi0", "pi05", "pi0_fast")
 LANGUAGE_FREE = ("act", "diffusion")
 SUPPORTED_TYPES = ("smolvla", *PI0_FAMILY, *LANGUAGE_FREE)
 # Request image key -> LeRobot feature of this project's datasets.
-IMAGE_FEATURES = {"observation/image": "observation.images.image", "observation/wrist_image": "observation.images.wrist_image"}
+IMAGE_FEATURES = {
+    "observation/image": "observation.images.image", "observation/wrist_image": "observation.images.wrist_image"
+}
 STATE_FEATURE, ACTION_FEATURE = "observation.state", "action"
 WEIGHTS, ADAPTER_WEIGHTS, ADAPTER_CONFIG = "model.safetensors", "adapter_model.safetensors", "adapter_config.json"
 PROCESSORS = ("policy_preprocessor.json", "policy_postprocessor.json")
@@ -135,7 +139,9 @@ def inspect_checkpoint(directory: str | Path) -> CheckpointInfo:
     """Check a policy directory's files (module docstring); raises :class:`CheckpointError`."""
     root = Path(directory).expanduser()
     if not root.is_dir():
-        raise CheckpointError(f"policy directory {root} does not exist (a `vla-agent finetune --out OUT` writes OUT/policy)")
+        raise CheckpointError(
+            f"policy directory {root} does not exist (a `vla-agent finetune --out OUT` writes OUT/policy)"
+        )
     config = _read_json(root / "config.json", "LeRobot's policy config")
     ptype = config.get("type")
     if ptype not in SUPPORTED_TYPES:
@@ -164,7 +170,9 @@ def inspect_checkpoint(directory: str | Path) -> CheckpointInfo:
             base = Path(named)
         base_config = _read_json(base / "config.json", "the base policy's config")
         if base_config.get("type") != ptype:
-            raise CheckpointError(f"{root}: the adapter is for a {ptype!r} policy but its base {base} is {base_config.get('type')!r}")
+            raise CheckpointError(
+                f"{root}: the adapter is for a {ptype!r} policy but its base {base} is {base_config.get('type')!r}"
+            )
         if not (base / WEIGHTS).is_file():
             raise CheckpointError(f"{base / WEIGHTS} is missing (the base policy's weights)")
     else:

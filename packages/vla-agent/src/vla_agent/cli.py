@@ -51,15 +51,19 @@ def _key_value(item: str) -> tuple[str, str]:
 def _parser() -> argparse.ArgumentParser:
     from vla_agent.finetune import PAPER, POLICIES
 
-    p = argparse.ArgumentParser(prog="vla-agent", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="vla-agent", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
-    f = sub.add_parser("finetune", help="fine-tune a policy on a hanoi-env collection with LeRobot (LoRA where supported)",
-                       description="Fine-tune through lerobot-train. Defaults follow the paper's pi0 fine-tuning: "
-                                   f"{PAPER['steps']} steps, batch {PAPER['batch_size']}, cosine schedule with "
-                                   f"{PAPER['warmup_steps']} warm-up steps, peak LR {PAPER['lr']}, action horizon "
-                                   f"{PAPER['action_horizon']}, LoRA rank 16 (SmolVLA, pi0, pi05). Writes OUT/policy "
-                                   "(the agent's and `serve`'s input) and, under energy-meter, OUT/training_energy.json.")
+    f = sub.add_parser(
+        "finetune", help="fine-tune a policy on a hanoi-env collection with LeRobot (LoRA where supported)",
+        description="Fine-tune through lerobot-train. Defaults follow the paper's pi0 fine-tuning: "
+                    f"{PAPER['steps']} steps, batch {PAPER['batch_size']}, cosine schedule with "
+                    f"{PAPER['warmup_steps']} warm-up steps, peak LR {PAPER['lr']}, action horizon "
+                    f"{PAPER['action_horizon']}, LoRA rank 16 (SmolVLA, pi0, pi05). Writes OUT/policy "
+                    "(the agent's and `serve`'s input) and, under energy-meter, OUT/training_energy.json.",
+    )
     f.add_argument("--dataset", type=Path, required=True, help="a `hanoi-env collect` output (LeRobot v3.0)")
     f.add_argument("--policy", choices=POLICIES, default="smolvla")
     f.add_argument("--mode", choices=MODES, default="e2e", help="e2e: the constant prompt; pg: the sub-task commands")
@@ -69,7 +73,8 @@ def _parser() -> argparse.ArgumentParser:
     lora.add_argument("--full", action="store_true", help="full fine-tuning instead of LoRA")
     f.add_argument("--steps", type=_positive, default=PAPER["steps"], help=f"training steps (default {PAPER['steps']})")
     f.add_argument("--batch-size", type=_positive, default=PAPER["batch_size"], help=f"(default {PAPER['batch_size']})")
-    f.add_argument("--lr", type=float, default=PAPER["lr"], help=f"peak learning rate of the cosine schedule (default {PAPER['lr']})")
+    f.add_argument("--lr", type=float, default=PAPER["lr"],
+                   help=f"peak learning rate of the cosine schedule (default {PAPER['lr']})")
     f.add_argument("--warmup-steps", type=int, default=PAPER["warmup_steps"], help=f"(default {PAPER['warmup_steps']})")
     f.add_argument("--action-horizon", type=_positive, default=PAPER["action_horizon"],
                    help=f"actions per chunk (default {PAPER['action_horizon']})")
@@ -78,20 +83,24 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     f.add_argument("--num-workers", type=int, default=0, help="data loader workers (default 0)")
-    f.add_argument("--base", default=None, help="pretrained policy to fine-tune (directory or Hub id, e.g. lerobot/smolvla_base)")
+    f.add_argument("--base", default=None,
+                   help="pretrained policy to fine-tune (directory or Hub id, e.g. lerobot/smolvla_base)")
     f.add_argument("--rename-map", type=_camera_map, default=None, metavar="JSON",
                    help="--base: our camera features onto the base's, e.g. '{\"observation.images.image\": "
                         "\"observation.images.camera1\", \"observation.images.wrist_image\": "
                         "\"observation.images.camera2\"}' (default: ours in order onto the base's cameras)")
-    f.add_argument("--vlm", default=None, help="SmolVLA without --base: the VLM backbone (Hub id, or a `vla-agent backbone` directory)")
+    f.add_argument("--vlm", default=None,
+                   help="SmolVLA without --base: the VLM backbone (Hub id, or a `vla-agent backbone` directory)")
     f.add_argument("--prompt", default=E2E_PROMPT, help=f"the e2e prompt (default {E2E_PROMPT!r}, the env's)")
-    f.add_argument("--command-style", choices=COMMAND_STYLES, default=None, help="pg: restyle the commands (default: the dataset's)")
+    f.add_argument("--command-style", choices=COMMAND_STYLES, default=None,
+                   help="pg: restyle the commands (default: the dataset's)")
     f.add_argument("--image-convention", choices=IMAGE_CONVENTIONS, default=None,
                    help="the dataset's image convention (required for datasets not from hanoi-env collect)")
     f.add_argument("--policy-opt", action="append", type=_key_value, default=[], metavar="KEY=VALUE",
                    help="a LeRobot policy config field (repeatable), e.g. num_steps=10")
     f.add_argument("--resume", action="store_true", help="continue the training in OUT from its last checkpoint")
-    f.add_argument("--no-energy", action="store_true", help="do not measure energy (default: under `energy-meter run` when installed)")
+    f.add_argument("--no-energy", action="store_true",
+                   help="do not measure energy (default: under `energy-meter run` when installed)")
 
     s = sub.add_parser("serve", help="serve a policy directory over openpi's websocket policy protocol")
     s.add_argument("--policy", type=Path, required=True, help="a policy directory (OUT/policy of `finetune`)")
@@ -181,8 +190,10 @@ def _plan_parser(sub) -> None:
                         "Ollama: http://localhost:11434/v1)")
     o.add_argument("--api-key-env", default="OPENAI_API_KEY", metavar="VAR",
                    help="environment variable holding the API key (default %(default)s; optional for local servers)")
-    o.add_argument("--timeout", type=_non_negative_float, default=300.0, help="seconds per request (default %(default)g)")
-    o.add_argument("--retries", type=int, default=4, help="retries after 429/5xx/failed connections (default %(default)s)")
+    o.add_argument("--timeout", type=_non_negative_float, default=300.0,
+                   help="seconds per request (default %(default)g)")
+    o.add_argument("--retries", type=int, default=4,
+                   help="retries after 429/5xx/failed connections (default %(default)s)")
     o.add_argument("--backoff", type=_non_negative_float, default=2.0,
                    help="first retry wait in seconds, doubled each retry, unless the server sends Retry-After "
                         "(default %(default)g)")
@@ -371,7 +382,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(export_checkpoint(args.run, args.step, args.out))
             return 0
         return _info(args)
-    except (CheckpointError, ConventionError, FinetuneError, PlannerError, OSError, ValueError) as err:  # ConventionError is a ValueError; named for readers
+    except (CheckpointError, ConventionError, FinetuneError, PlannerError, OSError, ValueError) as err:
+        # ConventionError is a ValueError; it is named for readers
         print(f"vla-agent: error: {err}", file=sys.stderr)
         return 2
 

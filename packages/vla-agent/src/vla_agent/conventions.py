@@ -7,15 +7,25 @@ project's environment, each a field of :class:`Conventions`:
 | field | values | meaning |
 |---|---|---|
 | ``mode`` | ``e2e``, ``pg`` | end-to-end (one constant ``prompt``) or planner-guided (one sub-task command at a time) |
-| ``image`` | ``upright``, ``openpi`` | ``upright``: the env's images as they are. ``openpi``: mirrored left-right, which is the raw OpenGL frame flipped on both axes (``raw[::-1, ::-1]``), the LIBERO/openpi convention the paper's runner fed its pi0 (our upright image is ``raw[::-1]``) |
-| ``command_style`` | ``paper``, ``released`` | ``paper``: "Place the X block on the Y block." (the paper's text, the env's commands). ``released``: "... on top of the Y block." (the paper's released dataset) |
+| ``image`` | ``upright``, ``openpi`` | how the images are oriented (below) |
+| ``command_style`` | ``paper``, ``released`` | how a sub-task command is worded (below) |
 | ``image_size`` | int | square side the client resizes both images to, with padding (224, as pi0) |
 | ``replan_interval`` | int | actions executed from each chunk before the policy is asked again (50, the paper's) |
-| ``zero_rotation`` | bool | zero the three rotation components of every action before ``env.step`` (the paper's runner does) |
-| ``gripper`` | ``close_positive``, ``close_negative`` | the sign of the policy's gripper action that closes the gripper; the env closes on +1 |
+| ``zero_rotation`` | bool | zero every action's three rotation components before ``env.step`` (as the paper's runner) |
+| ``gripper`` | ``close_positive``, ``close_negative`` | the sign of the policy's gripper action that closes (env: +1) |
 | ``prompt`` | str | the end-to-end prompt (the env's reset info ``prompt``) |
 | ``action_dim``, ``state_dim`` | int | 7 and 8: the env's action and ``state`` |
-| ``command_input`` | ``text``, ``vector`` | how a ``pg`` policy reads its command: as text (a VLA), or, for ACT and Diffusion (no language input), as the vector of :mod:`vla_agent.command_input` |
+| ``command_input`` | ``text``, ``vector`` | how a ``pg`` policy reads its command (below) |
+
+``image``: ``upright`` is the env's images as they are; ``openpi`` mirrors them left-right,
+which is the raw OpenGL frame flipped on both axes (``raw[::-1, ::-1]``), the LIBERO/openpi
+convention the paper's runner fed its pi0 (our upright image is ``raw[::-1]``).
+
+``command_style``: ``paper`` is "Place the X block on the Y block." (the paper's text, the
+env's commands); ``released`` is "... on top of the Y block." (the paper's released dataset).
+
+``command_input``: ``text`` for a VLA; ``vector`` (the vector of :mod:`vla_agent.command_input`)
+for ACT and Diffusion, which have no language input.
 
 :func:`Conventions.save` writes them as ``vla_conventions.json`` next to the checkpoint's own
 files; ``vla-agent finetune`` records those of its training data, and every backend checks
@@ -111,7 +121,9 @@ class Conventions:
         data = dict(data)
         version = data.pop("format", FORMAT_VERSION)
         if version != FORMAT_VERSION:
-            raise ConventionError(f"conventions format {version!r} is not supported (this vla-agent reads {FORMAT_VERSION})")
+            raise ConventionError(
+                f"conventions format {version!r} is not supported (this vla-agent reads {FORMAT_VERSION})"
+            )
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -157,12 +169,14 @@ class Conventions:
                 if value != getattr(self, key):
                     raise ConventionError(
                         f"the checkpoint was trained with {trained[key]} {getattr(self, key)!r}, "
-                        f"but {value!r} was requested; use a checkpoint trained that way or request {getattr(self, key)!r}"
+                        f"but {value!r} was requested; use a checkpoint trained that way"
+                        f" or request {getattr(self, key)!r}"
                     )
             elif key in ("replan_interval", "zero_rotation"):
                 overrides[key] = value
             else:
-                raise ConventionError(f"{key!r} cannot be requested at run time; valid: {sorted([*trained, 'replan_interval', 'zero_rotation'])}")
+                valid = sorted([*trained, "replan_interval", "zero_rotation"])
+                raise ConventionError(f"{key!r} cannot be requested at run time; valid: {valid}")
         return replace(self, **overrides)
 
 
@@ -204,7 +218,10 @@ def infer_gripper_convention(actions: np.ndarray, states: np.ndarray, min_frames
     equal openings).
     """
     actions, states = np.asarray(actions, float), np.asarray(states, float)
-    if actions.ndim != 2 or actions.shape[1] < 7 or states.ndim != 2 or states.shape[1] < 8 or len(actions) != len(states):
+    if (
+        actions.ndim != 2 or actions.shape[1] < 7 or states.ndim != 2 or states.shape[1] < 8
+        or len(actions) != len(states)
+    ):
         raise ConventionError(f"need N x 7 actions and N x 8 states, got {actions.shape} and {states.shape}")
     opening = states[:, 6] - states[:, 7]
     pos, neg = actions[:, 6] > 0, actions[:, 6] < 0

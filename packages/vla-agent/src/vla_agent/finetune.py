@@ -118,7 +118,9 @@ class FinetuneConfig:
         if self.mode not in MODES:
             raise FinetuneError(f"--mode must be one of {list(MODES)}, got {self.mode!r}")
         if self.lora_r is not None and self.policy not in LORA_POLICIES:
-            raise FinetuneError(f"--lora-r: LoRA applies to {list(LORA_POLICIES)}; {self.policy} trains fully (pass --full)")
+            raise FinetuneError(
+                f"--lora-r: LoRA applies to {list(LORA_POLICIES)}; {self.policy} trains fully (pass --full)"
+            )
         for name in ("steps", "batch_size", "action_horizon", "save_freq", "log_freq"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -130,7 +132,9 @@ class FinetuneConfig:
         if self.rename_map is not None and self.base is None:
             raise FinetuneError("--rename-map maps our cameras onto a pretrained --base's; there is no --base")
         if self.image_convention is not None and self.image_convention not in IMAGE_CONVENTIONS:
-            raise FinetuneError(f"--image-convention must be one of {list(IMAGE_CONVENTIONS)}, got {self.image_convention!r}")
+            raise FinetuneError(
+                f"--image-convention must be one of {list(IMAGE_CONVENTIONS)}, got {self.image_convention!r}"
+            )
 
 
 # -- the dataset -------------------------------------------------------------------------------
@@ -145,7 +149,9 @@ def _frame_size(info: dict[str, Any]) -> int:
 def _read_info(dataset: Path) -> dict[str, Any]:
     info_path = dataset / "meta" / "info.json"
     if not info_path.is_file():
-        raise FinetuneError(f"{dataset} is not a LeRobot dataset ({info_path} is missing); make one with `hanoi-env collect`")
+        raise FinetuneError(
+            f"{dataset} is not a LeRobot dataset ({info_path} is missing); make one with `hanoi-env collect`"
+        )
     info = json.loads(info_path.read_text())
     feats = info.get("features", {})
     want = {"observation.state": [8], "action": [7]}
@@ -174,7 +180,8 @@ def dataset_conventions(dataset: Path, image_convention: str | None, command_sty
     if image_convention is None or command_style is None:
         raise FinetuneError(
             f"{dataset} is not a hanoi-env collection, so its image convention and command style are unknown: "
-            f"pass --image-convention {{{','.join(IMAGE_CONVENTIONS)}}} and --command-style {{{','.join(COMMAND_STYLES)}}}"
+            f"pass --image-convention {{{','.join(IMAGE_CONVENTIONS)}}}"
+            f" and --command-style {{{','.join(COMMAND_STYLES)}}}"
         )
     return image_convention, command_style
 
@@ -274,7 +281,9 @@ def _gripper_convention(dataset: Path) -> str:
     if not files:
         raise FinetuneError(f"{dataset}/data holds no parquet files")
     frames = pd.concat([pd.read_parquet(f, columns=["observation.state", "action"]) for f in files])
-    return infer_gripper_convention(np.stack(frames["action"].to_numpy()), np.stack(frames["observation.state"].to_numpy()))
+    return infer_gripper_convention(
+        np.stack(frames["action"].to_numpy()), np.stack(frames["observation.state"].to_numpy())
+    )
 
 
 # -- the base policy ---------------------------------------------------------------------------
@@ -358,7 +367,8 @@ def lerobot_train_args(cfg: FinetuneConfig, view: Path, base: Path, train_dir: P
             f"--policy.device={cfg.device}",
             "--use_policy_training_preset=false", "--optimizer.type=adamw", f"--optimizer.lr={cfg.lr}",
             f"--optimizer.betas=[{PAPER['betas'][0]},{PAPER['betas'][1]}]",
-            f"--optimizer.weight_decay={PAPER['weight_decay']}", f"--optimizer.grad_clip_norm={PAPER['grad_clip_norm']}",
+            f"--optimizer.weight_decay={PAPER['weight_decay']}",
+            f"--optimizer.grad_clip_norm={PAPER['grad_clip_norm']}",
             "--scheduler.type=cosine_decay_with_warmup", f"--scheduler.peak_lr={cfg.lr}",
             f"--scheduler.decay_lr={cfg.lr / 10}", f"--scheduler.num_warmup_steps={cfg.warmup_steps}",
             f"--scheduler.num_decay_steps={cfg.steps}"]
@@ -536,10 +546,15 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
                       f"--lr {cfg.lr:g}; pass a --warmup-steps below --steps", stacklevel=2)
     if resume:
         if not (train_dir / "checkpoints" / "last").exists():
-            raise FinetuneError(f"--resume: {train_dir / 'checkpoints' / 'last'} does not exist; start without --resume")
+            raise FinetuneError(
+                f"--resume: {train_dir / 'checkpoints' / 'last'} does not exist; start without --resume"
+            )
         manifest = json.loads(manifest_path.read_text())
         if manifest["config"]["policy"] != cfg.policy or manifest["config"]["mode"] != cfg.mode:
-            raise FinetuneError(f"--resume: {out} trains {manifest['config']['policy']} in {manifest['config']['mode']} mode, not {cfg.policy}/{cfg.mode}")
+            raise FinetuneError(
+                f"--resume: {out} trains {manifest['config']['policy']} in {manifest['config']['mode']} mode,"
+                f" not {cfg.policy}/{cfg.mode}"
+            )
     elif out.exists() and any(out.iterdir()) and not restarted:  # a restart keeps the failed start's log and energy
         raise FinetuneError(f"{out} is not empty; pass --resume to continue its training or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
@@ -554,7 +569,9 @@ def finetune(cfg: FinetuneConfig, resume: bool = False) -> Path:
         except ValueError as err:
             raise FinetuneError(f"{err}; openpi's own `scripts/train.py` fine-tunes pi0 with LoRA") from err
         if cfg.base is None:
-            raise FinetuneError(f"--policy {cfg.policy} fine-tunes a pretrained policy: pass --base (e.g. lerobot/{cfg.policy}_base)")
+            raise FinetuneError(
+                f"--policy {cfg.policy} fine-tunes a pretrained policy: pass --base (e.g. lerobot/{cfg.policy}_base)"
+            )
     gripper = _gripper_convention(dataset)
     if cfg.mode == "e2e":
         view = make_view(dataset, out / "dataset_view", lambda _task: cfg.prompt)

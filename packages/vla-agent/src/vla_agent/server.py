@@ -2,8 +2,9 @@
 
 So a GPU machine runs the policy while another simulates, as the paper did with openpi's
 ``WebsocketPolicyServer``; the same protocol, so openpi's client and
-:class:`~vla_agent.backends.openpi.OpenpiBackend` both talk to it (serialisation: :mod:`vla_agent.protocol`, byte-compatible with
-``openpi_client.msgpack_numpy``, which this machine may not be able to install):
+:class:`~vla_agent.backends.openpi.OpenpiBackend` both talk to it (serialisation:
+:mod:`vla_agent.protocol`, byte-compatible with ``openpi_client.msgpack_numpy``, which this
+machine may not be able to install):
 
 1. on connect the server sends its metadata: the backend's (policy type, parameters,
    chunk size, device) with the checkpoint's ``vla_conventions``;
@@ -68,7 +69,8 @@ class PolicyServer:
                     self.requests += 1
                 infer_ms = 1000 * (time.perf_counter() - t0)
                 log.info("request %d from %s: %.0f ms", self.requests, _peer(conn), infer_ms)
-                conn.send(packer.pack({"actions": np.asarray(actions, np.float32), "server_timing": {"infer_ms": infer_ms}}))
+                answer = {"actions": np.asarray(actions, np.float32), "server_timing": {"infer_ms": infer_ms}}
+                conn.send(packer.pack(answer))
             except ConnectionClosed:
                 return
             except Exception:

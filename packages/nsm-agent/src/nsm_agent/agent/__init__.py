@@ -4,7 +4,7 @@
 |---|---|
 | :mod:`~nsm_agent.agent.config` | :class:`NSMAgentConfig`: every runtime constant and option, validated |
 | :mod:`~nsm_agent.agent.groups` | its groups, one per concern, and their validation |
-| :mod:`~nsm_agent.agent.tracker` | block estimates from perception: median windows, occlusion, anchors, the held block |
+| :mod:`~nsm_agent.agent.tracker` | block estimates from perception: median windows, occlusion, anchors, held block |
 | :mod:`~nsm_agent.agent.executor` | one operator's sub-policies; stall, timeout and empty-grasp checks |
 | :mod:`~nsm_agent.agent.recovery` | the agent's modes and their one transition function; the back-off |
 | :mod:`~nsm_agent.agent.planning` | problems from what is seen, the nearest legal configuration, strays |

@@ -133,7 +133,8 @@ class NSMAgentConfig:
         handover = dict(nested["handover"])
         handover["stall_done_probability"] = SubstepProbabilities(**handover["stall_done_probability"])
         return cls(
-            preset=nested["preset"], seed=nested["seed"], tracking=TrackingConfig(**nested["tracking"]), handover=HandoverConfig(**handover),
+            preset=nested["preset"], seed=nested["seed"],
+            tracking=TrackingConfig(**nested["tracking"]), handover=HandoverConfig(**handover),
             grasp_search=GraspSearchConfig(**nested["grasp_search"]), recovery=RecoveryConfig(**nested["recovery"]),
             timeouts=TimeoutConfig(**nested["timeouts"]), planning=PlanningConfig(**nested["planning"]),
         )

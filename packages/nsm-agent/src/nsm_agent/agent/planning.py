@@ -91,7 +91,9 @@ class PlanFinder:
     def nearest(self, positions: Mapping[int, np.ndarray]) -> dict[str, list[int]]:
         """The legal configuration nearest to ``positions`` (stacks ordered by the learned rule)."""
         facts = self.domain.ground_state(object_poses(positions, self.half, self.areas))
-        return nearest_configuration(positions, self.half, self.areas, order=lambda ids: self.stacking.order(facts, ids))
+        return nearest_configuration(
+            positions, self.half, self.areas, order=lambda ids: self.stacking.order(facts, ids)
+        )
 
     def problem(self, positions: Mapping[int, np.ndarray], nearest: bool = False) -> str:
         """The planning problem from ``positions``, or (``nearest``) from their nearest configuration."""

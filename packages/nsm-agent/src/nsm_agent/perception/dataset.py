@@ -5,11 +5,12 @@ depend on hanoi-env, LeRobot pins an older torch, and decoding each episode's vi
 in order, is far faster than LeRobot's per-item seeking for a pass over every frame.
 Layout (``hanoi_env/collect/writer.py``'s docstring): ``data/*/*.parquet`` rows with
 ``observation.state``, ``label.block_pos`` (3K,), ``label.block_present`` (K,),
-``label.block_grasped`` (K,), K the scene's blocks (5 up to five blocks, else n); camera frames either as lossless PNG images in the parquet
-rows (``image`` features: the nsm-50 default, what perception should train on, since the
-agent sees raw renders) or as ``videos/<key>/chunk-*/file-*.mp4`` located per episode by
-``meta/episodes`` (``video`` features: lossy AV1, readable but a worse training source);
-the block catalogue in ``hanoi_collection.json``.
+``label.block_grasped`` (K,), K the scene's blocks (5 up to five blocks, else n); camera
+frames either as lossless PNG images in the parquet rows (``image`` features: the nsm-50
+default, what perception should train on, since the agent sees raw renders) or as
+``videos/<key>/chunk-*/file-*.mp4`` located per episode by ``meta/episodes`` (``video``
+features: lossy AV1, readable but a worse training source); the block catalogue in
+``hanoi_collection.json``.
 """
 
 from __future__ import annotations
@@ -65,7 +66,9 @@ class NSMDataset:
         for key in IMAGE_KEYS.values():
             dtype = self.info["features"].get(key, {}).get("dtype")
             if dtype not in ("video", "image"):
-                raise DatasetError(f"{self.root}: camera stream {key} missing (dtype {dtype!r}; expected image or video)")
+                raise DatasetError(
+                    f"{self.root}: camera stream {key} missing (dtype {dtype!r}; expected image or video)"
+                )
             self.storage[key] = dtype
         self.manifest = json.loads(manifest.read_text()) if manifest.exists() else {}
         if "blocks" not in self.manifest:

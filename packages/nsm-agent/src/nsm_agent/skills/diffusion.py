@@ -7,10 +7,10 @@ executed. Two noise predictors: ``"transformer"`` (the research config: 4 layers
 256 dimensions over the noisy action tokens, conditioned on observation tokens and the
 diffusion step) and ``"mlp"`` (residual MLP on the flattened noisy chunk, observation
 history and step embedding), the default here: on low-dimensional features it reaches the
-same loss about 7x faster on a 2-core CPU (0.77 s against 0.1 s per batch of 128 for a
-4x256 transformer against a 2x128 one, measured while writing this; the MLP is faster
-still), which is what keeps the whole NSM training under 15 minutes without a GPU. The schedulers are diffusers' (``DDPMScheduler`` for training, ``DDIMScheduler`` for
-sampling), not rewritten here. Observations and actions are normalised to [-1, 1] with
+same loss about 7x faster on a 2-core CPU (per batch of 128: 0.77 s for a 4x256 transformer,
+0.1 s for a 2x128 one, less for the MLP), which keeps the whole NSM training under 15 minutes
+without a GPU. The schedulers are diffusers' (``DDPMScheduler`` for training,
+``DDIMScheduler`` for sampling), not rewritten here. Observations and actions are normalised to [-1, 1] with
 ranges fitted on the training data and stored with the weights.
 """
 
@@ -43,17 +43,14 @@ class DiffusionConfig:
     beta_schedule: str = "squaredcos_cap_v2"
     backbone: str = "transformer"
     prediction: str = "epsilon"  # what the network predicts: "epsilon" (the noise) or "sample" (the clean chunk)
-    # Observation columns also fed at fine resolution, clip(x / fine_scale, -1, 1): relative
-    # positions span tens of centimetres, so the min-max scaling leaves the last few
-    # millimetres of a reach a few hundredths of the unit range; these copies spread the
-    # range where the demonstrator's commands are not saturated over the whole unit range.
+    # Observation columns also fed at fine resolution, clip(x / fine_scale, -1, 1): min-max scaling
+    # over tens of centimetres squeezes a reach's last millimetres (where the demonstrator's
+    # commands are not saturated) into a few hundredths of the unit range; these copies fill it.
     fine_features: tuple[int, ...] = ()
     fine_scale: float = 0.03
     # Smallest span of an observation column's normalisation range (in its units: metres,
-    # rotation-matrix entries): a column nearly constant in the demonstrations (the open
-    # fingers' aperture, 80 mm within 1 mm in every reach-pick frame) would otherwise be
-    # stretched so that 1 mm fills the unit range, and the policy read a game's 79 mm after a
-    # release as a state it had never seen (it descended 40 cm from the block).
+    # rotation-matrix entries): a column nearly constant in the demonstrations (the open aperture,
+    # 80 mm within 1 mm) must not be stretched so far that a 1 mm change reads as an unseen state.
     min_obs_span: float = 0.1
 
     def __post_init__(self) -> None:
@@ -130,10 +127,13 @@ class MLPNoisePredictor(nn.Module):
         w = cfg.width
         self.cfg = cfg
         self.step = _StepEmbedding(w)
-        self.cond = nn.Sequential(nn.Linear(cfg.n_obs_steps * cfg.input_dim + w, 2 * w), nn.SiLU(), nn.Linear(2 * w, 2 * w))
+        self.cond = nn.Sequential(
+            nn.Linear(cfg.n_obs_steps * cfg.input_dim + w, 2 * w), nn.SiLU(), nn.Linear(2 * w, 2 * w)
+        )
         self.inp = nn.Linear(cfg.horizon * cfg.action_dim, w)
         self.blocks = nn.ModuleList(
-            nn.Sequential(nn.LayerNorm(w), nn.Linear(w, 2 * w), nn.SiLU(), nn.Linear(2 * w, w)) for _ in range(cfg.layers)
+            nn.Sequential(nn.LayerNorm(w), nn.Linear(w, 2 * w), nn.SiLU(), nn.Linear(2 * w, w))
+            for _ in range(cfg.layers)
         )
         self.films = nn.ModuleList(nn.Linear(2 * w, 2 * w) for _ in range(cfg.layers))
         self.out = nn.Sequential(nn.LayerNorm(w), nn.Linear(w, cfg.horizon * cfg.action_dim))

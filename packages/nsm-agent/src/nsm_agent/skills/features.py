@@ -9,7 +9,7 @@ onto, plus proprioception, so one set of skills serves 3, 4 and 5 blocks:
 | ``moved_dx/dy/dz`` | moved block centre minus the grip site (world frame, metres) |
 | ``onto_dx/dy/dz`` | top centre of what it goes onto (a block's top face, an area's surface) minus the grip site |
 | ``moved_half`` | half size of the moved block (metres) |
-| ``clearance`` | grip site height above the highest other block top (or the table): how high the arm is over everything it could hit in transit |
+| ``clearance`` | grip site height above the highest other block top (or the table): its margin over what it can hit |
 | ``aperture`` | finger opening, ``state[6] - state[7]`` |
 | ``r00 ... r21`` | first two columns of the hand's rotation matrix (continuous, unlike axis-angle near pi) |
 
@@ -17,13 +17,11 @@ The clearance is a maximum over all blocks, not a parameter: it has the same mea
 for any number of blocks, and it is what the demonstrator's transit height depends on.
 
 No feature is an absolute height: lifting the whole scene (a taller stack under the
-parameter objects) leaves every feature unchanged (the clearance over a bare table aside), so a pick from the top of a 4-high
-tower looks like one from the top of a 3-high tower. An earlier set had the grip site's
-height above the table; reach-pick learned it as a shortcut for where the block is (in
-3-block demonstrations the two go together). Probed at the first pick of a 4-block game
-(the arm 4 cm above block 1, 15+ cm away), its vertical command was -0.26: +0.03 with
-that height set to 0.165 m, -0.30 at 0.21 m, and within 0.007 of -0.26 for any
-``moved_dz`` from -3 to -10 cm, so it descended into the tower it was to pick from.
+parameter objects) leaves every feature unchanged (the clearance over a bare table aside),
+so a pick from the top of a 4-high tower looks like one from the top of a 3-high tower.
+The grip site's height above the table would be a shortcut for where the block is (in
+3-block demonstrations the two go together): a reach-pick that learns it ignores
+``moved_dz`` and descends into a taller tower.
 
 The clearance saturates below at :data:`CLEARANCE_FLOOR_M`: how far the grip site is
 below the highest other top does not change what to do there (descend to the block, lift
@@ -37,19 +35,18 @@ target 40 cm away asks for the same motion as one 15 cm away, which the demonstr
 show often. A game's pick often starts 40 cm from its block (over the area of the last
 place), where the collection's arm starts give only the tail of their distribution.
 
-Each sub-step sees the parameter objects it acts on (:data:`SUBSTEP_FEATURES`): reaching
-for and grasping the moved block do not depend on where it will go, so ``onto_*`` is left
-out of those two; placing and releasing see both (the held block's offset and the
-support). With 50 demonstrations, a reach-pick policy that also saw ``onto_*`` descended
-in place when a game's arm start met a support it had seen only from elsewhere.
-Release does not see the clearance: in 3-block demonstrations the retract after a place
-on the table always ends 16 cm over it, where the clearance is also 5-10 cm, so either
-feature explains the end; the release policy learned the height over the support, its
-termination the clearance, and in 4-block games (a 3-high stack beside the place) the arm
-stopped 16 cm over the table with a 1 cm clearance and the termination never fired.
-Reaching for a block does not depend on its size either (the demonstrator aims at its
-centre), so reach-pick does not see ``moved_half``: 45 of nsm-50's 50 demonstrations move
-block 1 or 2, and a size it has rarely seen should not change how the arm reaches.
+Each sub-step sees only the features its motion depends on (:data:`SUBSTEP_FEATURES`), so
+that nothing else can become a shortcut:
+
+- reach-pick and grasp do not see ``onto_*`` (where the block will go does not matter yet;
+  a reach-pick that saw it descended in place at supports seen only from elsewhere);
+- reach-place and release see both the held block's offset and the support;
+- release does not see the clearance: in 3-block demonstrations the retract after a table
+  place ends 16 cm over it with a 5-10 cm clearance, so either explains the end; beside a
+  3-high stack a policy and a termination that picked different ones disagree (the arm
+  stops where the policy ends, and the termination never fires);
+- reach-pick does not see ``moved_half`` (the demonstrator aims at the centre, and 45 of
+  nsm-50's 50 demonstrations move block 1 or 2, so a rarely seen size must not matter).
 """
 
 from __future__ import annotations
@@ -58,9 +55,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["CLEARANCE_FLOOR_M", "FEATURE_NAMES", "FINE_FEATURES", "HORIZONTAL_NAMES", "HORIZONTAL_RANGE_M", "POSITION_NAMES",
-           "SUBSTEP_FEATURES", "SUBSTEP_TARGET", "feature_columns", "saturate_features", "skill_features",
-           "skill_features_batch"]
+__all__ = ["CLEARANCE_FLOOR_M", "FEATURE_NAMES", "FINE_FEATURES", "HORIZONTAL_NAMES", "HORIZONTAL_RANGE_M",
+           "POSITION_NAMES", "SUBSTEP_FEATURES", "SUBSTEP_TARGET", "feature_columns", "saturate_features",
+           "skill_features", "skill_features_batch"]
 
 FEATURE_NAMES: tuple[str, ...] = (
     "moved_dx", "moved_dy", "moved_dz", "onto_dx", "onto_dy", "onto_dz", "moved_half",

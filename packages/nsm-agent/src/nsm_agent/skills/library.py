@@ -122,7 +122,9 @@ class SkillLibrary:
             policies[name] = read_model_file(d / f"{name}.safetensors", policy_of, f"the {name} policy (safetensors)")
         terminations = read_model_file(d / TERMINATIONS, joblib.load, "the termination classifiers (joblib)")
         if not isinstance(terminations, dict) or sorted(terminations) != sorted(SUBSTEPS):
-            raise SkillFileError(f"{d / TERMINATIONS}: classifiers for {sorted(terminations)}, expected {list(SUBSTEPS)}")
+            raise SkillFileError(
+                f"{d / TERMINATIONS}: classifiers for {sorted(terminations)}, expected {list(SUBSTEPS)}"
+            )
         return cls(policies, terminations, meta.get("summary", {}))
 
 

@@ -56,24 +56,20 @@ class SkillTrainingConfig:
     termination_positives: int = 3
     termination_noise_copies: int = 3
     # Positives (hand-over frames) are copied with this much position noise, wider than the
-    # perception's: the demonstrator hands over within its 4 mm tolerance, a learned policy
-    # arrives a few millimetres further off, and the next sub-step (closing fingers around a
-    # 4-7 cm block, opening above a support) copes with that; with the perception's 1.5 mm
-    # the classifier never fired 5 mm from the demonstrator's hand-over point.
+    # perception's: a learned policy arrives a few millimetres further off than the demonstrator
+    # (4 mm tolerance), which the next sub-step copes with, so the classifier must fire there too.
     termination_positive_noise_m: float = 0.004
     termination_displaced_copies: int = 5
     termination_displacement_m: tuple[float, float] = (0.03, 0.40)
-    # the clean chunk is predicted ("sample"): on these near-deterministic demonstrations it
-    # reached a third of the epsilon model's action error in the same 800 iterations
-    # One observation frame, not the research config's history of 4: the demonstrator is a
-    # function of the current features (a clipped proportional controller towards waypoints
-    # of the block and its support), and a history only lets a policy copy the arm's recent
-    # motion instead of reading the state (the "copycat" problem of behaviour cloning, Wen
-    # et al., NeurIPS 2020).
+    # The clean chunk is predicted ("sample"): on these near-deterministic demonstrations it reaches
+    # a third of the epsilon model's action error in as many iterations.
+    # One observation frame, not the research config's 4: the demonstrator is a function of the
+    # current features, and a history lets a policy copy the arm's recent motion instead of
+    # reading the state (the "copycat" problem of behaviour cloning, Wen et al., NeurIPS 2020).
     diffusion: dict[str, Any] = field(default_factory=lambda: {"backbone": "mlp", "width": 128, "layers": 3,
                                                               "prediction": "sample", "n_obs_steps": 1})
-    # one intra-op thread: with another process on a 2-core machine two threads fell from 95
-    # to 4-6 iterations per second (spinning on each other); one alone runs about 75
+    # one intra-op thread: beside another process on 2 cores, two threads spin on each other
+    # (4-6 iterations per second against about 75 for one)
     threads: int = 1
     # also learn from every demonstration mirrored across y = 0 (demonstrations.mirrored)
     mirror: bool = True
@@ -84,7 +80,9 @@ class SkillTrainingConfig:
         return d
 
 
-def policy_samples(demos: DemonstrationSet, substep: str, n_obs_steps: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+def policy_samples(
+    demos: DemonstrationSet, substep: str, n_obs_steps: int, horizon: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Observation histories (N, n_obs_steps, F) and action chunks (N, horizon, 7) of one sub-step
     (F: the sub-step's columns, :func:`~nsm_agent.skills.features.feature_columns`)."""
     cols = feature_columns(substep)

@@ -101,7 +101,10 @@ def describe(predicate: Predicate, samples: Sequence[tuple[Poses, frozenset[Fact
 def _negate(phrase: str) -> str:
     if phrase.startswith("nothing rests on "):
         return "something rests on " + phrase.removeprefix("nothing rests on ")
-    for a, b in ((" is a ", " is not a "), (" rests ", " does not rest "), (" = ", " != "), (" is smaller", " is not smaller")):
+    negations = (
+        (" is a ", " is not a "), (" rests ", " does not rest "), (" = ", " != "), (" is smaller", " is not smaller")
+    )
+    for a, b in negations:
         if a in phrase:
             return phrase.replace(a, b, 1)
     return "not " + phrase

@@ -95,7 +95,9 @@ def atom_features(poses: Poses, args: Sequence[str]) -> list[float]:
     return pair_features(x, y, args[0] == args[1]) + unary_features(x) + unary_features(y)
 
 
-def context_features(predicates: Sequence[Predicate], truth: set[Fact], objects: Sequence[str], args: Sequence[str]) -> list[float]:
+def context_features(
+    predicates: Sequence[Predicate], truth: set[Fact], objects: Sequence[str], args: Sequence[str]
+) -> list[float]:
     """Stage-two context: counts of other objects related to each argument by each predicate."""
     out: list[float] = []
     others = [z for z in objects if z not in args]
@@ -154,11 +156,17 @@ class Tree:
             node = np.where(inner, np.where(go_left, left[node], right[node]), node)
 
     def to_json(self) -> dict[str, Any]:
-        return {"feature": self.feature, "threshold": self.threshold, "left": self.left, "right": self.right, "positive": self.positive}
+        return {
+            "feature": self.feature, "threshold": self.threshold, "left": self.left, "right": self.right,
+            "positive": self.positive,
+        }
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> Tree:
-        return cls(list(data["feature"]), list(data["threshold"]), list(data["left"]), list(data["right"]), list(data["positive"]))
+        return cls(
+            list(data["feature"]), list(data["threshold"]), list(data["left"]), list(data["right"]),
+            list(data["positive"]),
+        )
 
 
 @dataclass
@@ -190,7 +198,8 @@ class Grounder:
         atoms = {p.name: list(itertools.product(names, repeat=p.arity)) for p in self.domain.predicates}
         for p in self.domain.predicates:
             X = np.array([atom_features(poses, a) for a in atoms[p.name]], dtype=float).reshape(len(atoms[p.name]), -1)
-            first |= {(p.name, *a) for a, v in zip(atoms[p.name], self.models[p.name].first.predict(X), strict=True) if v}
+            predicted = self.models[p.name].first.predict(X)
+            first |= {(p.name, *a) for a, v in zip(atoms[p.name], predicted, strict=True) if v}
         out: set[Fact] = set()
         for p in self.domain.predicates:
             model = self.models[p.name]
@@ -198,7 +207,10 @@ class Grounder:
                 out |= {f for f in first if f[0] == p.name}
                 continue
             X = np.array(
-                [atom_features(poses, a) + context_features(self.domain.predicates, first, names, a) for a in atoms[p.name]],
+                [
+                    atom_features(poses, a) + context_features(self.domain.predicates, first, names, a)
+                    for a in atoms[p.name]
+                ],
                 dtype=float,
             )
             out |= {(p.name, *a) for a, v in zip(atoms[p.name], model.second.predict(X), strict=True) if v}

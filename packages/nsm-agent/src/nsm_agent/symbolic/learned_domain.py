@@ -197,7 +197,9 @@ class LearnedDomain:
             self.ground_state(init_objects), self.ground_goal(goal_objects), sorted(init_objects), name
         )
 
-    def plan(self, problem: str | Path, planner: str = "auto", search: str | None = None, timeout: float = 60.0) -> Plan:
+    def plan(
+        self, problem: str | Path, planner: str = "auto", search: str | None = None, timeout: float = 60.0
+    ) -> Plan:
         return run_planner(self.domain_pddl, problem, planner=planner, search=search, timeout=timeout)
 
     def step_objects(self, step: PlanStep | Sequence[str]) -> StepObjects:
@@ -384,7 +386,9 @@ def _learn_open_world(
     t0 = time.monotonic()
     domain = infer_roles(model.domain, demo, model.valuation)
     v = find_valuation(domain, demo, partial=True, time_limit=verify_time_limit)
-    report.checks = [GraphCheck(demo.name, len(demo.nodes), len(demo.edges), len(demo.objects), time.monotonic() - t0, True)]
+    report.checks = [
+        GraphCheck(demo.name, len(demo.nodes), len(demo.edges), len(demo.objects), time.monotonic() - t0, True)
+    ]
     report.timings[f"verify_seconds[{demo.name}]"] = time.monotonic() - t0
     _record_model(report, demo, model)
     return domain, _graph_samples(v, demo)
@@ -409,7 +413,9 @@ def check_held_out(domain: Domain, grounder: Grounder, held: HeldOutGraph, time_
     """
     g = held.graph
     t0 = time.monotonic()
-    check = GraphCheck(g.name, len(g.nodes), len(g.edges), len(g.objects), 0.0, False, blocks=block_count(g), origin=held.origin)
+    check = GraphCheck(
+        g.name, len(g.nodes), len(g.edges), len(g.objects), 0.0, False, blocks=block_count(g), origin=held.origin
+    )
     cap = 20 * len(g.nodes)
     try:
         v = find_valuation(domain, g, time_limit=time_limit)
@@ -452,7 +458,8 @@ def _read_graphs(
     if not feasible and need_feasible:
         kinds = sorted({g.kind for g in data.graphs})
         raise GraphFormatError(
-            f"{graph_file}: no 'feasible' graph (a complete state space), which the learner needs; kinds present: {kinds}"
+            f"{graph_file}: no 'feasible' graph (a complete state space), which the learner needs;"
+            f" kinds present: {kinds}"
         )
     return feasible, demos
 
@@ -473,7 +480,8 @@ def _learn_and_verify(
             model = learn_schema(training, config, deadline=deadline, name=DOMAIN_NAME)
         except NoModelError as exc:
             attempts += exc.attempts
-            report.fallbacks.append(f"{training}: {exc.reason or 'no model within the limits'} ({len(exc.attempts)} attempts)")
+            reason = exc.reason or "no model within the limits"
+            report.fallbacks.append(f"{training}: {reason} ({len(exc.attempts)} attempts)")
             if exc.reason == TIME_OUT:
                 break
             continue
@@ -599,7 +607,8 @@ def render_report(learned: LearnedDomain) -> str:
             "",
             "## Held-out complete graphs (verified after learning, never used to choose the domain)",
             "",
-            "| graph | blocks | nodes | edges | reproduced | isomorphic | reached from the start (states, transitions) | seconds | from |",
+            "| graph | blocks | nodes | edges | reproduced | isomorphic"
+            " | reached from the start (states, transitions) | seconds | from |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for c in r.held_out:
@@ -630,5 +639,8 @@ def _provenance(r: LearningReport) -> str:
     if r.canonical:
         what += f" {r.equally_simple} equally simple domain(s) found; the canonical one was taken (reproducible)."
     else:
-        what += " Not all equally simple domains were enumerated in the time given: another run may spell it differently."
+        what += (
+            " Not all equally simple domains were enumerated in the time given:"
+            " another run may spell it differently."
+        )
     return what

@@ -86,7 +86,10 @@ def _tensors_equal(expected: dict[str, Any], actual: dict[str, Any], what: str, 
     for name, tensor in expected.items():
         got = actual[name].detach().to("cpu")
         if got.shape != tensor.shape or not torch.equal(got.to(tensor.dtype), tensor):
-            raise CheckpointError(f"{where}: tensor {name!r} of {what} did not load (shape {tuple(got.shape)} vs {tuple(tensor.shape)})")
+            raise CheckpointError(
+                f"{where}: tensor {name!r} of {what} did not load"
+                f" (shape {tuple(got.shape)} vs {tuple(tensor.shape)})"
+            )
 
 
 def verify_weights(loaded: LoadedPolicy) -> dict[str, int]:
@@ -162,7 +165,9 @@ def load_policy(directory: str | Path, device: str = "cpu") -> LoadedPolicy:
     try:
         policy = policy_cls.from_pretrained(str(weights_dir), config=config)
     except (OSError, ValueError, RuntimeError) as err:
-        raise CheckpointError(f"{weights_dir}: cannot build the {info.policy_type} policy: {type(err).__name__}: {err}") from err
+        raise CheckpointError(
+            f"{weights_dir}: cannot build the {info.policy_type} policy: {type(err).__name__}: {err}"
+        ) from err
     if info.peft:
         from peft import PeftConfig, PeftModel
 
@@ -170,9 +175,10 @@ def load_policy(directory: str | Path, device: str = "cpu") -> LoadedPolicy:
         policy = PeftModel.from_pretrained(policy, str(info.directory), config=peft_config)
     policy.to(device)
     policy.eval()
+    post_device = _has_step(info.directory, "policy_postprocessor.json", "device_processor")
     pre, post = make_pre_post_processors(
         config, pretrained_path=str(info.directory), preprocessor_overrides=overrides,
-        postprocessor_overrides={"device_processor": {"device": "cpu"}} if _has_step(info.directory, "policy_postprocessor.json", "device_processor") else {},
+        postprocessor_overrides={"device_processor": {"device": "cpu"}} if post_device else {},
     )
     loaded = LoadedPolicy(info, policy, pre, post, device)
     verify_weights(loaded)
@@ -255,7 +261,9 @@ class LeRobotBackend:
         if self._language or self._command_vector:
             prompt = request.get(PROMPT_KEY)
             if not isinstance(prompt, str) or not prompt:
-                raise ValueError(f"request needs a non-empty {PROMPT_KEY!r} string for a {self.loaded.info.policy_type} policy")
+                raise ValueError(
+                    f"request needs a non-empty {PROMPT_KEY!r} string for a {self.loaded.info.policy_type} policy"
+                )
             if self._language:
                 batch["task"] = prompt
             else:

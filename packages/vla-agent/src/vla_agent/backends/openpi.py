@@ -63,7 +63,9 @@ class OpenpiBackend:
 
     def __init__(self, address: str, timeout_s: float = 10.0, retries: int = 3, retry_delay_s: float = 1.0):
         if timeout_s <= 0 or retries < 1 or retry_delay_s < 0:
-            raise ValueError(f"need timeout_s > 0, retries >= 1, retry_delay_s >= 0; got {timeout_s}, {retries}, {retry_delay_s}")
+            raise ValueError(
+                f"need timeout_s > 0, retries >= 1, retry_delay_s >= 0; got {timeout_s}, {retries}, {retry_delay_s}"
+            )
         from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
         self.host, self.port = parse_address(address)
@@ -101,10 +103,13 @@ class OpenpiBackend:
         except RuntimeError:
             raise
         except Exception as err:  # the connection dropped mid-episode
-            raise ServerUnreachableError(f"the openpi policy server at ws://{self.host}:{self.port} went away: {type(err).__name__}: {err}") from err
+            raise ServerUnreachableError(
+                f"the openpi policy server at ws://{self.host}:{self.port} went away: {type(err).__name__}: {err}"
+            ) from err
         self.last_infer_seconds = time.perf_counter() - t0
         if not isinstance(result, dict) or "actions" not in result:
-            raise ValueError(f"the server's answer has no 'actions': {type(result).__name__} {sorted(result) if isinstance(result, dict) else ''}")
+            keys = sorted(result) if isinstance(result, dict) else ""
+            raise ValueError(f"the server's answer has no 'actions': {type(result).__name__} {keys}")
         timing = result.get("server_timing") or {}
         self.last_server_ms = timing.get("infer_ms") if isinstance(timing, dict) else None
         return np.asarray(result["actions"])

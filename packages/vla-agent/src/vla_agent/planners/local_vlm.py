@@ -82,7 +82,8 @@ class LocalVLMBackend:
 
     def describe(self) -> dict[str, Any]:
         cfg = self.model.config
-        return {"backend": "transformers", "model_dir": str(self.model_dir), "model_type": getattr(cfg, "model_type", None),
+        return {"backend": "transformers", "model_dir": str(self.model_dir),
+                "model_type": getattr(cfg, "model_type", None),
                 "architectures": getattr(cfg, "architectures", None), "device": self.device,
                 "dtype": str(next(self.model.parameters()).dtype).removeprefix("torch."),
                 "parameters": sum(p.numel() for p in self.model.parameters()), "max_new_tokens": self.max_new_tokens,

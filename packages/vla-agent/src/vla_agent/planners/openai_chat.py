@@ -159,9 +159,10 @@ class OpenAIChatBackend:
         self.api_key_env = api_key_env
         self.api_key = os.environ.get(api_key_env) or None
         if self.api_key is None and url.hostname == "api.openai.com":
-            raise BackendConfigError(f"${api_key_env} is not set: the OpenAI API needs a key (export {api_key_env}=...; "
-                                     "a local server needs none: give its --base-url)")
-        self.timeout, self.retries, self.backoff, self.max_wait = float(timeout), int(retries), float(backoff), float(max_wait)
+            raise BackendConfigError(f"${api_key_env} is not set: the OpenAI API needs a key"
+                                     f" (export {api_key_env}=...; a local server needs none: give its --base-url)")
+        self.timeout, self.retries = float(timeout), int(retries)
+        self.backoff, self.max_wait = float(backoff), float(max_wait)
         reserved = {"model", "messages"} & set(extra_body or {})
         if reserved:
             raise BackendConfigError(f"--extra-body may not set {sorted(reserved)} (the backend sends them)")

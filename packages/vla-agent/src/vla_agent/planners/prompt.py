@@ -79,7 +79,9 @@ def build_prompt(block_ids: Sequence[int], version: str = PROMPT_VERSION,
         raise ValueError(f"block ids must be 1..{len(colours)} (one per colour), got {list(block_ids)}")
     p = PROMPTS[version]
     named = list(colours[:max(4, ids[-1])])
-    order = "".join(f"The {a} {p['thing']} is smaller than the {b} {p['thing']}. " for a, b in itertools.pairwise(named))
+    order = "".join(
+        f"The {a} {p['thing']} is smaller than the {b} {p['thing']}. " for a, b in itertools.pairwise(named)
+    )
     present = ""
     if len(ids) < len(named):
         k, m = _count(len(ids)), _count(len(named))

@@ -88,9 +88,12 @@ def load_queries(directory: Path | str) -> QuerySet:
     except (OSError, json.JSONDecodeError) as err:
         raise QuerySetError(f"cannot read {path}: {err}") from err
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise QuerySetError(f"{path}: not a {FORMAT} manifest (format {manifest.get('format') if isinstance(manifest, dict) else None!r})")
+        found = manifest.get("format") if isinstance(manifest, dict) else None
+        raise QuerySetError(f"{path}: not a {FORMAT} manifest (format {found!r})")
     if manifest.get("version") != VERSION:
-        raise QuerySetError(f"{path}: format version {manifest.get('version')!r}; this vla-agent reads version {VERSION}")
+        raise QuerySetError(
+            f"{path}: format version {manifest.get('version')!r}; this vla-agent reads version {VERSION}"
+        )
     items = manifest.get("queries")
     if not isinstance(items, list) or not items:
         raise QuerySetError(f"{path}: 'queries' must be a non-empty list")

@@ -73,7 +73,9 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
         try:
             row = json.loads(line)
         except json.JSONDecodeError as err:
-            raise PlannerError(f"{path}:{n}: not valid JSON ({err.msg}); fix or remove the line, or give another --out") from None
+            raise PlannerError(
+                f"{path}:{n}: not valid JSON ({err.msg}); fix or remove the line, or give another --out"
+            ) from None
         if not isinstance(row, dict):
             raise PlannerError(f"{path}:{n}: expected a JSON object")
         rows.append(row)
@@ -90,8 +92,8 @@ def _existing(out: Path, planner: str, prompt_version: str, retry_errors: bool) 
     mine = [r for r in rows if r.get("planner") == planner]
     other = sorted({str(r.get("prompt_version")) for r in mine} - {prompt_version})
     if other:
-        raise PlannerError(f"{out} holds answers of planner {planner!r} to prompt {other[0]!r}, not {prompt_version!r}; "
-                           "give another --planner name or --out")
+        raise PlannerError(f"{out} holds answers of planner {planner!r} to prompt {other[0]!r},"
+                           f" not {prompt_version!r}; give another --planner name or --out")
     keep = [r for r in rows if not (retry_errors and r.get("planner") == planner and r.get("error"))]
     done = {str(r.get("id")) for r in keep if r.get("planner") == planner}
     return done, (keep if len(keep) != len(rows) else None)

@@ -116,7 +116,11 @@ def _predicate_renamings(domain: Domain) -> Iterator[dict[str, tuple[str, bool]]
         k += len(group)
     binary = [p.name for p in domain.predicates if p.arity == 2]
     for orders in itertools.product(*(itertools.permutations(g) for g in groups)):
-        base = {p.name: new for order, slot in zip(orders, slots, strict=True) for p, new in zip(order, slot, strict=True)}
+        base = {
+            p.name: new
+            for order, slot in zip(orders, slots, strict=True)
+            for p, new in zip(order, slot, strict=True)
+        }
         for flips in itertools.product((False, True), repeat=len(binary)):
             swapped = dict(zip(binary, flips, strict=True))
             yield {old: (new, swapped.get(old, False)) for old, new in base.items()}

@@ -63,12 +63,12 @@ def solve(
     ``time_limit`` bounds the time to the first model (grounding of these small
     programs is not interruptible and is counted in it). Stops at the first model
     unless ``optimise``; then keeps improving for at most ``optimise_time`` more seconds.
-    ``seed`` fixes clingo's random choices; ``options`` are further clingo options. With ``project`` (predicate signatures such
-    as ``"pre/4"``) and ``optimise``, the run goes on after the optimum is proven and
-    collects every optimal model projected onto those predicates (``optimal_models``),
-    within the same ``optimise_time``; ``enumerated`` says whether it got all of them, so
-    a caller can choose among equally good models by a rule of its own instead of
-    taking whichever a thread found first.
+    ``seed`` fixes clingo's random choices; ``options`` are further clingo options. With
+    ``project`` (predicate signatures such as ``"pre/4"``) and ``optimise``, the run goes on
+    after the optimum is proven and collects every optimal model projected onto those
+    predicates (``optimal_models``), within the same ``optimise_time``; ``enumerated`` says
+    whether it got all of them, so a caller can choose among equally good models by a rule
+    of its own instead of taking whichever a thread found first.
     """
     start = time.monotonic()
     threads = threads or available_threads()

@@ -115,7 +115,8 @@ def _solve(
     if outcome.status == "unsat":
         what = "distinct nodes that get distinct valuations" if "distinct.lp" in encodings else ""
         raise VerificationError(
-            graph.name, f"no valuation of its {len(graph.nodes)} nodes reproduces its {len(graph.edges)} edges {what}".rstrip()
+            graph.name,
+            f"no valuation of its {len(graph.nodes)} nodes reproduces its {len(graph.edges)} edges {what}".rstrip(),
         )
     if not outcome.has_model:
         raise VerificationError(graph.name, f"no valuation found within {time_limit:.0f} s")
@@ -160,7 +161,8 @@ def decode_valuation(
         bound = args.get(k, {})
         actions.append((facts.action_name(e.label), tuple(bound[i] for i in sorted(bound))))
     return Valuation(
-        graph.name, list(objs), [frozenset(f) for f in fluents], frozenset(statics), actions, [n.id for n in graph.nodes]
+        graph.name, list(objs), [frozenset(f) for f in fluents], frozenset(statics), actions,
+        [n.id for n in graph.nodes],
     )
 
 

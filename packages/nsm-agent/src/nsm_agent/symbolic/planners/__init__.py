@@ -145,9 +145,14 @@ def _auto(domain_file: Path, problem_file: Path, timeout: float, search: str | N
         share = min(OPTIMAL_SHARE * timeout, OPTIMAL_BUDGET)
         result = planner.solve(domain_file, problem_file, share, optimal)
         if not isinstance(result, Timeout):
-            return result.with_notes(chosen, f"optimal {optimal} search finished") if isinstance(result, Plan) else result
+            if isinstance(result, Plan):
+                return result.with_notes(chosen, f"optimal {optimal} search finished")
+            return result
         left = timeout - (time.monotonic() - start)
         result = planner.solve(domain_file, problem_file, max(left, 0.01), satisficing)
-        note = f"optimal {optimal} search did not finish in its {share:.3g} s share (large state space): {satisficing} took over"
+        note = (
+            f"optimal {optimal} search did not finish in its {share:.3g} s share (large state space):"
+            f" {satisficing} took over"
+        )
         return result.with_notes(chosen, note) if isinstance(result, Plan) else result
     raise PlannerNotFoundError("no planner is installed: pip install pyperplan or 'nsm-agent[fast-downward]'")

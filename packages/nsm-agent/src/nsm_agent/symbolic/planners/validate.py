@@ -137,7 +137,9 @@ def _check_names(domain, problem, sim: Simulator) -> None:
             raise PDDLError(f"{where}: predicate {pred!r} is not declared in the domain (it declares "
                             f"{', '.join(sorted(arity)) or 'none'})")
         if len(terms) != arity[pred]:
-            raise PDDLError(f"{where}: ({pred} {' '.join(terms)}) has {len(terms)} arguments; {pred} takes {arity[pred]}")
+            raise PDDLError(
+                f"{where}: ({pred} {' '.join(terms)}) has {len(terms)} arguments; {pred} takes {arity[pred]}"
+            )
         unknown = [t for t in terms if objects is not None and t not in objects]
         if unknown:
             raise PDDLError(f"{where}: ({pred} {' '.join(terms)}) uses undeclared object {unknown[0]!r} "
