@@ -94,6 +94,11 @@ $(VENV)/.installed: $(BIN)/python $(PYPROJECTS)
 	# and it needs system FFmpeg libraries. pip never removes what an older extra installed,
 	# so a venv made before that change loses it here.
 	if $(BIN)/pip show --quiet torchcodec 2>/dev/null; then $(BIN)/pip uninstall --quiet --yes torchcodec; fi
+	# Nor opencv-python-headless (an older `datasets` extra listed it): both wheels write cv2/,
+	# so removing one breaks the other until it is reinstalled.
+	if $(BIN)/pip show --quiet opencv-python-headless 2>/dev/null; then \
+	  $(BIN)/pip uninstall --quiet --yes opencv-python-headless && \
+	  $(BIN)/pip install --quiet --force-reinstall --no-deps "opencv-python>=4.9,<4.13"; fi
 	touch $@
 
 setup: $(VENV)/.installed

@@ -34,7 +34,8 @@ def _mj(scene):
 
 def _area_geoms(m, area):
     prefix = f"area_{area}"
-    return [g for g in range(m.ngeom) if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]).startswith(prefix)]
+    return [g for g in range(m.ngeom)
+            if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]).startswith(prefix)]
 
 
 def _aabb(m, d, geoms):

@@ -109,6 +109,7 @@ def test_report_and_plans_reject_other_files(tmp_path, capsys):
 
 
 def test_run_prints_table_rows(tmp_path, capsys):
-    assert main(["run", "--agent", "random", "--setting", "move", "--episodes", "1", "--out", str(tmp_path), *QUICK]) == 0
+    assert main(["run", "--agent", "random", "--setting", "move", "--episodes", "1", "--out", str(tmp_path),
+                 *QUICK]) == 0
     out = capsys.readouterr().out
     assert "| Individual Move | Episodes | 1 |" in out and "| Success (%) | 0.0 [0.0, 79.3] |" in out

@@ -58,6 +58,7 @@ def test_no_bars_is_not_the_no_progress_rule(tmp_path, capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["run", "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "--no-bars, --no-progress no progress bars" in text and "--no-progress-limit STEPS the no-progress rule" in text
+    assert ("--no-bars, --no-progress no progress bars" in text
+            and "--no-progress-limit STEPS the no-progress rule" in text)
     args = build_parser().parse_args(["run", "--agent", "a", "--setting", "move", "--no-progress"])
     assert args.no_bars and args.no_progress_limit is None  # the old name of --no-bars still works

@@ -173,7 +173,8 @@ def row(i, **changes):
     ({"wall_time_s": "3 s"}, "field 'wall_time_s' must be a number"),
     ({"steps": 1.5}, "field 'steps' must be an integer"),
     ({"termination": "crashed"}, "field 'termination' must be one of"),
-    ({"energy": {"totals": {"all": {"energy_j": {"value": float("nan")}}}}}, "'energy.totals.all.energy_j.value' is NaN"),
+    ({"energy": {"totals": {"all": {"energy_j": {"value": float("nan")}}}}},
+     "'energy.totals.all.energy_j.value' is NaN"),
 ])
 def test_hand_edited_results_rows_are_validated_on_read(tmp_path, capsys, changes, field):
     path = results_file(tmp_path / "random_move.jsonl", [row(0), row(1, **changes)])

@@ -114,7 +114,8 @@ def plans_file(path, records):
 def test_plans_command_prints_tables_iii_and_iv(tmp_path, capsys):
     records = []
     for i in range(5):
-        records.append({"planner": "good", "id": i, "initial": TOWER2, "goal": GOAL2, "plan": OPTIMAL2, "latency_s": 2.0 + i})
+        records.append({"planner": "good", "id": i, "initial": TOWER2, "goal": GOAL2, "plan": OPTIMAL2,
+                        "latency_s": 2.0 + i})
     records.append({"planner": "good", "initial": TOWER2, "goal": GOAL2, "plan": SUBOPTIMAL2, "latency_s": 4.0})
     for _ in range(3):
         records.append({"planner": "bad", "initial": TOWER3, "goal": GOAL3, "plan": "Stack them all on the right.",

@@ -34,7 +34,8 @@ def test_report_of_a_folder_skips_other_jsonl_files_with_a_note(tmp_path, capsys
     out = tmp_path / "r"
     assert main(["run", "--agent", "random", "--setting", "move", "--out", str(out), *QUICK]) == 0
     plans = tmp_path / "plans.jsonl"
-    plans.write_text(json.dumps({"planner": "p", "initial": TOWER2, "goal": GOAL2, "plan": "Pick the red block."}) + "\n")
+    plans.write_text(json.dumps({"planner": "p", "initial": TOWER2, "goal": GOAL2,
+                                 "plan": "Pick the red block."}) + "\n")
     assert main(["plans", str(plans), "--out", str(out)]) == 0  # writes out/plan_verdicts.jsonl
     (out / "notes.jsonl").write_text("not json\n")
     capsys.readouterr()
@@ -93,7 +94,8 @@ def test_a_third_party_agent_named_like_a_builtin_does_not_replace_it(monkeypatc
 
 
 def test_two_packages_claiming_one_new_name_must_be_qualified(monkeypatch):
-    fake_entry_points(monkeypatch, ("nsm-x", f"{__name__}:Impostor", "pkg-a"), ("nsm-x", f"{__name__}:Impostor", "pkg-b"))
+    fake_entry_points(monkeypatch, ("nsm-x", f"{__name__}:Impostor", "pkg-a"),
+                      ("nsm-x", f"{__name__}:Impostor", "pkg-b"))
     agents = installed_agents()
     assert "nsm-x" not in agents and {"pkg-a/nsm-x", "pkg-b/nsm-x"} <= set(agents)
     with pytest.raises(UnknownAgentError, match=r"registered by several packages.*pkg-a/nsm-x, pkg-b/nsm-x"):

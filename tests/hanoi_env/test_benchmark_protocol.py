@@ -35,7 +35,8 @@ from hanoi_env.task import BLOCKS, Configuration, solve_tower
 HALF = {b: s.half_size for b, s in BLOCKS.items()}
 QUICK = ["--no-progress", "--no-energy", "--idle-seconds", "0"]
 # block 2 (middle) onto block 1 (top of the left stack): an illegal move, early in the episode
-ILLEGAL_SPEC = EpisodeSpec(0, 0, {"left": [3, 1], "middle": [2], "right": []}, {"left": [], "middle": [], "right": [3, 2, 1]})
+ILLEGAL_SPEC = EpisodeSpec(0, 0, {"left": [3, 1], "middle": [2], "right": []},
+                           {"left": [], "middle": [], "right": [3, 2, 1]})
 
 
 # -- agents used by these tests (loaded as test_benchmark_protocol:Name) ----------------------
@@ -141,7 +142,8 @@ def test_three_block_settings_draw_three_of_the_four_paper_blocks_per_seed():
             assert {s.blocks for s in specs} == subsets  # varies with the seed, every subset used
             assert [s.blocks for s in specs] == [PROTOCOLS["paper"].block_ids(3, s.seed) for s in specs]
     # drawn from the seed alone: the same blocks for the same seed in every 3-block setting
-    assert [s.blocks for s in episode_specs("move", "tower", 20)] == [s.blocks for s in episode_specs("hanoi3", "random", 20)]
+    assert ([s.blocks for s in episode_specs("move", "tower", 20)]
+            == [s.blocks for s in episode_specs("hanoi3", "random", 20)])
     assert {s.blocks for s in episode_specs("hanoi4", "tower", 10)} == {(1, 2, 3, 4)}
     assert {s.blocks for s in episode_specs("hanoi5", "random", 10)} == {(1, 2, 3, 4, 5)}
     for setting, ids in (("move", (1, 2, 3)), ("hanoi3", (1, 2, 3)), ("hanoi4", (1, 2, 3, 4))):
@@ -163,7 +165,8 @@ def test_the_draw_is_identical_in_another_process():
             "print(json.dumps([s.to_dict() for s in episode_specs('hanoi3', 'random', 12, 3)]))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env={**os.environ, "PYTHONHASHSEED": "12345"}, check=True)
-    assert json.loads(out.stdout) == json.loads(json.dumps([s.to_dict() for s in episode_specs("hanoi3", "random", 12, 3)]))
+    assert json.loads(out.stdout) == json.loads(
+        json.dumps([s.to_dict() for s in episode_specs("hanoi3", "random", 12, 3)]))
 
 
 def test_harness_resets_the_env_with_the_drawn_blocks(tmp_path):

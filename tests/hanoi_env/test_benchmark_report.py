@@ -40,7 +40,8 @@ def energy(total_j, duration, gpu_w=None):
 def row(i, success, completed, total=14, wall=10.0, e=None, termination=None):
     return {"type": "episode", "episode": i, "seed": i, "success": success, "subtasks_completed": completed,
             "subtasks_total": total, "advancement": completed / total, "steps": 200 * (i + 1),
-            "sim_time_s": 10.0 * (i + 1), "wall_time_s": wall, "termination": termination or ("success" if success else "no_progress"),
+            "sim_time_s": 10.0 * (i + 1), "wall_time_s": wall,
+            "termination": termination or ("success" if success else "no_progress"),
             "energy": e or {"available": False, "reason": "energy-meter is not installed"}, "video": None}
 
 
@@ -90,7 +91,8 @@ def test_table2_cells(tmp_path):
     adv = mean_ci([1.0] * 8 + [4 / 14] * 2, 0.0, 1.0)
     assert f"| Advancement (%) | {adv.value * 100:.1f} [{adv.low * 100:.1f}, {adv.high * 100:.1f}] |" in md
     assert "| Episode energy (kJ) | 1.450 [" in md and "(est.)" in md
-    assert "| GPU power (W) | n/a |" in md and "GPU power of nsm on hanoi3 unavailable: no gpu device measured here" in md
+    assert ("| GPU power (W) | n/a |" in md
+            and "GPU power of nsm on hanoi3 unavailable: no gpu device measured here" in md)
     rec = next(r for r in records if r["metric"] == "success_rate")
     assert rec["value"] == 0.8 and round(rec["ci_low"], 3) == 0.490 and rec["n"] == 10
     assert next(r for r in records if r["metric"] == "termination_no_progress")["value"] == 2
@@ -108,7 +110,8 @@ def test_gpu_power_counter_and_paper_columns(tmp_path):
 
 def test_concurrent_runs_report_a_run_share(tmp_path):
     seg = {"type": "segment", "status": "completed", "mode": "processes", "workers": 2, "episodes": [0, 1, 2, 3],
-           "wall_time_s": 20.0, "energy": energy(4000.0, 20.0), "power_trace": {"cpu:all": {"t": [0, 1], "power_w": [5, 6]}}}
+           "wall_time_s": 20.0, "energy": energy(4000.0, 20.0),
+           "power_trace": {"cpu:all": {"t": [0, 1], "power_w": [5, 6]}}}
     rows = [row(i, True, 14, e={"available": False, "reason": "episodes ran concurrently"}) for i in range(4)]
     write(tmp_path / "p.jsonl", "nsm", "hanoi3", rows, segments=[seg])
     (g,) = load_groups([tmp_path])
@@ -149,9 +152,11 @@ def test_columns_and_settings_order(tmp_path):
 
 
 def test_markdown_and_latex_rendering():
-    t = Table("T: 50% & more", ["a_b", "c"], [("G1", [("m%", ["1", "2"]), ("n", ["3", "4"])]), ("G2", [("o", ["5", "6"])])], ["x_y"])
+    t = Table("T: 50% & more", ["a_b", "c"],
+              [("G1", [("m%", ["1", "2"]), ("n", ["3", "4"])]), ("G2", [("o", ["5", "6"])])], ["x_y"])
     md = to_markdown(t)
-    assert md.splitlines()[2] == "| Setting | Metric | a_b | c |" and "| G1 | m% | 1 | 2 |" in md and "|  | n | 3 | 4 |" in md
+    assert (md.splitlines()[2] == "| Setting | Metric | a_b | c |" and "| G1 | m% | 1 | 2 |" in md
+            and "|  | n | 3 | 4 |" in md)
     tex = to_latex(t, "tab:x")
     assert r"\caption{T: 50\% \& more}" in tex and r"\textbf{a\_b}" in tex
     assert r"\multirow{2}{*}{G1} & m\% & 1 & 2 \\" in tex and r"\label{tab:x}" in tex
@@ -163,7 +168,8 @@ def window_doc(duration_s, gpu_j, cpu_j, cpu_prov="estimated"):
         if j is None:
             f = fig(None, "J", note=f"no {kind} device measured here")
             return {"kind": kind, "devices": [], "excluded": [], "complete": True, "energy_j": f,
-                    "mean_power_w": fig(None, "W", note=f["note"]), "idle_power_w": f, "idle_energy_j": f, "net_energy_j": f}
+                    "mean_power_w": fig(None, "W", note=f["note"]), "idle_power_w": f, "idle_energy_j": f,
+                    "net_energy_j": f}
         return {"kind": kind, "devices": [f"{kind}:0"], "excluded": [], "complete": True,
                 "energy_j": fig(j, "J", cpu_prov if kind == "cpu" else "counter"),
                 "mean_power_w": fig(j / duration_s, "W", cpu_prov if kind == "cpu" else "counter"),
@@ -175,7 +181,8 @@ def window_doc(duration_s, gpu_j, cpu_j, cpu_prov="estimated"):
             "idle_baseline": None, "devices": [],
             "totals": {"gpu": total("gpu", gpu_j), "cpu": total("cpu", cpu_j), "dram": total("dram", None),
                        "all": {**total("all", all_j), "energy_j": fig(all_j, "J", cpu_prov)}},
-            "utilization": {"cpu:all": fig(3.12, "%", "counter"), **({"gpu:0": fig(100.0, "%", "integrated")} if gpu_j else {})},
+            "utilization": {"cpu:all": fig(3.12, "%", "counter"),
+                            **({"gpu:0": fig(100.0, "%", "integrated")} if gpu_j else {})},
             "notes": []}
 
 
@@ -243,7 +250,8 @@ def test_write_report_files(tmp_path):
             "training.tex", "training.csv", "report.md", "advancement_hist.png", "success_vs_blocks.png",
             "power_traces.png"} <= names
     report = (tmp_path / "rep" / "report.md").read_text()
-    assert "Table II" in report and "Table I: training energy" in report and "![power_traces](power_traces.png)" in report
+    assert ("Table II" in report and "Table I: training energy" in report
+            and "![power_traces](power_traces.png)" in report)
 
 
 def test_the_events_an_agent_records_make_a_table_per_configuration(tmp_path):

@@ -213,7 +213,8 @@ def test_agent_errors_end_the_episode_and_the_run_goes_on(tmp_path):
     for agent in ("Crashes", "WrongShape", "CrashesOnReset"):
         assert run("--agent", f"{__name__}:{agent}", "--setting", "move", "--episodes", 2, "--out", out,
                    "--no-energy", "--max-steps", 20) == 1  # every episode ended in agent_error
-    rows = {a: read_results(out / f"{__name__}-{a}_move.jsonl").episodes for a in ("Crashes", "WrongShape", "CrashesOnReset")}
+    rows = {a: read_results(out / f"{__name__}-{a}_move.jsonl").episodes
+            for a in ("Crashes", "WrongShape", "CrashesOnReset")}
     for a, rs in rows.items():
         assert len(rs) == 2 and all(r["termination"] == "agent_error" and not r["success"] for r in rs), a
     assert rows["Crashes"][0]["steps"] == 2 and "RuntimeError: boom at step 3" in rows["Crashes"][0]["error"]["message"]

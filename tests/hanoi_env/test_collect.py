@@ -54,7 +54,8 @@ def test_nsm_preset_loads_with_lerobot(nsm_dataset):
         e = ds.meta.episodes[ep]
         first, last = int(e["dataset_from_index"]), int(e["dataset_to_index"]) - 1
         # the symbolic annotation starts at the spec's initial state
-        assert decode_state(ds[first]["observation.symbolic_state"].tolist()) == Configuration.from_mapping(spec.initial)
+        assert (decode_state(ds[first]["observation.symbolic_state"].tolist())
+                == Configuration.from_mapping(spec.initial))
         tasks = {ds[i]["task"] for i in range(first, last + 1, 10)} | {ds[last]["task"]}
         assert tasks <= set(recs[ep]["moves"][0]["commands"])
         assert ds[first]["task"].startswith("Pick the ") and ds[last]["task"].startswith("Place the ")
@@ -215,7 +216,8 @@ def test_killed_collection_resumes_without_duplicates(tmp_path):
     assert [x["dataset_episode"] for x in lines] == [0, 1, 2]
     lengths = [int(e["dataset_to_index"]) - int(e["dataset_from_index"]) for e in ds.meta.episodes]
     assert lengths == [x["steps"] for x in lines] and sum(lengths) == ds.meta.total_frames
-    starts = [decode_state(ds[int(e["dataset_from_index"])]["observation.symbolic_state"].tolist()) for e in ds.meta.episodes]
+    starts = [decode_state(ds[int(e["dataset_from_index"])]["observation.symbolic_state"].tolist())
+              for e in ds.meta.episodes]
     specs = episode_specs("nsm-50", 3, seed=5)
     assert starts == [Configuration.from_mapping(s.initial) for s in specs]
     assert np.isfinite(ds[0]["action"].numpy()).all()

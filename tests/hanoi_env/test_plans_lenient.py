@@ -95,7 +95,8 @@ def test_plans_command_parse_option_and_unparseable_row(tmp_path, capsys):
 def test_unknown_plan_format_is_a_plans_file_error(tmp_path):
     path = _plans_file(tmp_path / "p.jsonl", [{"planner": "x", "initial": TOWER2, "goal": GOAL2, "plan": "",
                                                 "plan_format": "json"}])
-    with pytest.raises(PlanFileError, match=r"unknown 'plan_format' \"json\"; valid formats are \['commands', 'pddl'\]"):
+    with pytest.raises(PlanFileError,
+                       match=r"unknown 'plan_format' \"json\"; valid formats are \['commands', 'pddl'\]"):
         load_plans([path])
 
 

@@ -204,7 +204,8 @@ def test_a_reach_pick_that_stands_still_at_the_block_hands_over_whatever_its_ter
     events = agent.episode_record()["events"]
     assert agent.executor.substep == "grasp", events
     assert [e["event"] for e in events] == ["stall"] and "reach_pick" in events[0]["detail"], events
-    assert agent.config.handover.reach_arrived_stall_steps <= steps < agent.timeouts["reach_pick"] and reach < 0.015, (steps, reach)
+    assert (agent.config.handover.reach_arrived_stall_steps <= steps < agent.timeouts["reach_pick"]
+            and reach < 0.015), (steps, reach)
 
 
 def test_a_placed_block_is_kept_where_it_was_let_go_until_the_cameras_see_it_moved():
@@ -333,7 +334,8 @@ def test_a_block_between_two_areas_is_planned_from_the_nearest_configuration_and
     try:
         obs, info = env.reset(seed=11, options=MOVE)
         half = {int(b["id"]): float(b["half_size"]) for b in info["blocks"]}
-        env.scene.sim.data.set_joint_qpos(env.scene.blocks[4].joints[0], np.array([0.0, -0.08, 0.8 + half[4], 1, 0, 0, 0]))
+        env.scene.sim.data.set_joint_qpos(env.scene.blocks[4].joints[0],
+                                          np.array([0.0, -0.08, 0.8 + half[4], 1, 0, 0, 0]))
         env.scene.sim.forward()
         for _ in range(10):
             obs, *_ = env.step(HOLD.copy())
@@ -383,7 +385,8 @@ def test_a_block_knocked_off_its_area_is_put_back_before_the_replan():
 
     agent = NSMAgent()
     env = gym.make("HanoiRobosuite-v0", n_blocks=3, obs_mode="rgb").unwrapped
-    scene = {"initial": {"left": [4], "middle": [3], "right": [2]}, "goal": {"left": [4, 2], "middle": [3], "right": []}}
+    scene = {"initial": {"left": [4], "middle": [3], "right": [2]},
+             "goal": {"left": [4, 2], "middle": [3], "right": []}}
     try:
         obs, info = env.reset(seed=11, options=scene)
         agent.reset({k: obs[k] for k in KEYS}, {**info, "episode_seed": 11})

@@ -47,7 +47,8 @@ def test_training_writes_a_complete_model(tiny_model, tiny_collection):
     from nsm_agent.model import NSMModel
 
     manifest = json.loads((tiny_model / "manifest.json").read_text())
-    assert {s: v["status"] for s, v in manifest["stages"].items()} == dict.fromkeys(("domain", "perception", "skills"), "done")
+    assert ({s: v["status"] for s, v in manifest["stages"].items()}
+            == dict.fromkeys(("domain", "perception", "skills"), "done"))
     assert manifest["dataset"]["sha256"] and manifest["config"]["seed"] == 0
     assert manifest["versions"]["nsm-agent"] and manifest["versions"]["torch"]
     assert manifest["skills"]["reach_pick"]["samples"] > 0
@@ -55,7 +56,8 @@ def test_training_writes_a_complete_model(tiny_model, tiny_collection):
         lengths = manifest["skills"][substep]
         assert 0 < lengths["frames_median"] <= lengths["frames_max"] < 400, (substep, lengths)
     runtime = manifest["runtime"]  # what the agent's runtime configuration is checked against
-    assert runtime["substep_frames_max"] == {s: manifest["skills"][s]["frames_max"] for s in runtime["substep_frames_max"]}
+    assert runtime["substep_frames_max"] == {s: manifest["skills"][s]["frames_max"]
+                                             for s in runtime["substep_frames_max"]}
     low, high = runtime["start_heights_m"]
     assert 0.05 < low <= high < 0.4, runtime
     model = NSMModel.load(tiny_model)

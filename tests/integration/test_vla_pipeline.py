@@ -29,8 +29,9 @@ def _bench_row(out: Path, agent: str) -> dict:
 
 
 def _run_bench(agent: str, opt: str, out: Path) -> dict:
-    cmd = [str(BIN / "hanoi-bench"), "run", "--agent", agent, "--agent-opt", opt, "--setting", "move", "--episodes", "1",
-           "--max-steps", str(STEPS), "--no-energy", "--idle-seconds", "0", "--out", str(out), "--no-bars"]
+    cmd = [str(BIN / "hanoi-bench"), "run", "--agent", agent, "--agent-opt", opt, "--setting", "move",
+           "--episodes", "1", "--max-steps", str(STEPS), "--no-energy", "--idle-seconds", "0", "--out", str(out),
+           "--no-bars"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     return _bench_row(out, agent)
@@ -47,14 +48,16 @@ def pipeline(tmp_path_factory):
     data = root / "data"
     subprocess.run([str(BIN / "hanoi-env"), "collect", "--preset", "nsm-50", "--episodes", "2", "--out", str(data)],
                    check=True, capture_output=True)
-    subprocess.run([sys.executable, "-m", "vla_agent.cli", "backbone", str(root / "vlm")], check=True, capture_output=True)
+    subprocess.run([sys.executable, "-m", "vla_agent.cli", "backbone", str(root / "vlm")], check=True,
+                   capture_output=True)
     policies = {}
     for mode in ("e2e", "pg"):
         out = root / mode
-        cmd = [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(data), "--policy", "smolvla", "--mode", mode,
-               "--out", str(out), "--vlm", str(root / "vlm"), "--lora-r", "4", "--steps", "3", "--batch-size", "2",
-               "--save-freq", "3", "--log-freq", "1", "--action-horizon", "10", "--no-energy",
-               "--policy-opt", "num_vlm_layers=2", "--policy-opt", "resize_imgs_with_padding=[64,64]", "--policy-opt", "num_steps=2"]
+        cmd = [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(data), "--policy", "smolvla",
+               "--mode", mode, "--out", str(out), "--vlm", str(root / "vlm"), "--lora-r", "4", "--steps", "3",
+               "--batch-size", "2", "--save-freq", "3", "--log-freq", "1", "--action-horizon", "10", "--no-energy",
+               "--policy-opt", "num_vlm_layers=2", "--policy-opt", "resize_imgs_with_padding=[64,64]",
+               "--policy-opt", "num_steps=2"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr[-3000:]
         policies[mode] = out / "policy"
@@ -91,14 +94,16 @@ def test_views_conventions_and_verified_reload(pipeline):
     e2e_tasks = pd.read_parquet(policies["e2e"].parent / "dataset_view" / "meta" / "tasks.parquet")
     assert set(e2e_tasks.index) == {"Play Towers of Hanoi"}
     pg_tasks = pd.read_parquet(policies["pg"].parent / "dataset_view" / "meta" / "tasks.parquet")
-    assert list(pg_tasks.index) == list(pd.read_parquet(data / "meta" / "tasks.parquet").index)  # the commands as collected
+    # the commands as collected
+    assert list(pg_tasks.index) == list(pd.read_parquet(data / "meta" / "tasks.parquet").index)
     for mode, policy in policies.items():
         loaded = load_policy(policy)
         assert loaded.conventions.mode == mode and loaded.conventions.image == "upright"
         assert loaded.conventions.gripper == "close_positive"  # measured on the collected demonstrations
         assert all(n > 0 for n in verify_weights(loaded).values())
         inputs = set(loaded.policy.config.input_features)
-        assert inputs == {"observation.state", "observation.images.image", "observation.images.wrist_image"}  # no labels
+        assert inputs == {"observation.state", "observation.images.image",
+                          "observation.images.wrist_image"}  # no labels
 
 
 @pytest.mark.slow
@@ -130,9 +135,9 @@ def test_finetune_resumes_and_its_energy_feeds_table_1(pipeline, tmp_path):
         pytest.skip("energy-meter is not installed")
     root, data, _ = pipeline
     out = tmp_path / "ft"
-    base = [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(data), "--policy", "smolvla", "--mode", "e2e",
-            "--out", str(out), "--vlm", str(root / "vlm"), "--lora-r", "4", "--batch-size", "2", "--save-freq", "2",
-            "--log-freq", "1", "--action-horizon", "10", "--policy-opt", "num_vlm_layers=2",
+    base = [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(data), "--policy", "smolvla",
+            "--mode", "e2e", "--out", str(out), "--vlm", str(root / "vlm"), "--lora-r", "4", "--batch-size", "2",
+            "--save-freq", "2", "--log-freq", "1", "--action-horizon", "10", "--policy-opt", "num_vlm_layers=2",
             "--policy-opt", "resize_imgs_with_padding=[64,64]", "--policy-opt", "num_steps=2"]
     first = subprocess.run([*base, "--steps", "2"], capture_output=True, text=True)
     assert first.returncode == 0, first.stderr[-3000:]

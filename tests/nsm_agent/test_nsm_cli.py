@@ -20,7 +20,8 @@ def test_ground_then_plan(learned_dir: Path, tmp_path: Path, capsys: pytest.Capt
     state = world.write({"objects": world.tower_objects(3, 0)}, tmp_path / "start.json")
     goal = world.write({"objects": world.tower_objects(3, 1)}, tmp_path / "goal.json")
     problem = tmp_path / "problem.pddl"
-    assert main(["ground", "--model", str(learned_dir), "--state", str(state), "--goal", str(goal), "--out", str(problem)]) == 0
+    assert main(["ground", "--model", str(learned_dir), "--state", str(state), "--goal", str(goal),
+                 "--out", str(problem)]) == 0
     assert "(:goal (and" in problem.read_text()
     assert main(["ground", "--model", str(learned_dir), "--state", str(state)]) == 0
     facts = capsys.readouterr().out.split("\n")
@@ -28,7 +29,8 @@ def test_ground_then_plan(learned_dir: Path, tmp_path: Path, capsys: pytest.Capt
     assert main(["plan", "--domain", str(learned_dir / "domain.pddl"), "--problem", str(problem), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert len(out["steps"]) == 7 and out["validated"] and out["optimal"]
-    assert main(["plan", "--domain", str(learned_dir / "domain.pddl"), "--problem", str(problem), "--planner", "pyperplan"]) == 0
+    assert main(["plan", "--domain", str(learned_dir / "domain.pddl"), "--problem", str(problem),
+                 "--planner", "pyperplan"]) == 0
     captured = capsys.readouterr()
     assert len(captured.out.strip().splitlines()) == 7
     assert "pyperplan (bfs, optimal)" in captured.err and "validated" in captured.err

@@ -106,7 +106,8 @@ def test_no_model_within_limits_lists_what_was_tried(graph3: TransitionGraph) ->
 def test_time_limits_are_enforced(graph3: TransitionGraph) -> None:
     start = time.monotonic()
     with pytest.raises(NoModelError) as err:
-        learn_schema(graph3, LearnerConfig(objects="abstract", min_objects=6, attempt_time_limit=1.0), deadline=time.monotonic() + 4)
+        learn_schema(graph3, LearnerConfig(objects="abstract", min_objects=6, attempt_time_limit=1.0),
+                     deadline=time.monotonic() + 4)
     assert time.monotonic() - start < 10
     assert "timeout" in str(err.value)
 

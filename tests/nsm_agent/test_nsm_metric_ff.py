@@ -78,7 +78,8 @@ def test_parses_empty_plan_and_unsolvable() -> None:
     assert parse_ff_output(HEADER + "ff: goal can be simplified to TRUE. The empty plan solves it\n", 1).steps == ()
     out = parse_ff_output(HEADER + "ff: goal can be simplified to FALSE. No plan will solve it\n", 0)
     assert out.steps is None and "FALSE" in (out.unsolvable or "")
-    text = HEADER + "Enforced Hill-climbing failed !\nswitching to Best-first Search now.\n\nbest first search space empty! problem proven unsolvable.\n"
+    text = (HEADER + "Enforced Hill-climbing failed !\nswitching to Best-first Search now.\n\n"
+            "best first search space empty! problem proven unsolvable.\n")
     out = parse_ff_output(text, 0)
     assert out.steps is None and out.unsolvable == "problem proven unsolvable"
 
@@ -106,14 +107,16 @@ def test_missing_binary_says_how_to_supply_it(tmp_path: Path, monkeypatch: pytes
         plan(TOY_DOMAIN, TOY_PROBLEM, planner="metric-ff")
     monkeypatch.delenv(ENV_VAR)
     monkeypatch.setenv("PATH", str(tmp_path))
-    with pytest.raises(PlannerNotFoundError, match=f"set {ENV_VAR}=/path/to/ff, or put an executable named 'ff' on PATH"):
+    with pytest.raises(PlannerNotFoundError,
+                       match=f"set {ENV_VAR}=/path/to/ff, or put an executable named 'ff' on PATH"):
         find_binary()
     assert not MetricFF().available()
 
 
 def test_stand_in_binary_plan_is_parsed_and_validated(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     args = tmp_path / "args.txt"
-    transcript = "ff: found legal plan as follows\\n\\nstep    0: STEP A B\\n        1: STEP B C\\n\\ntime spent: 0.00 seconds\\n"
+    transcript = ("ff: found legal plan as follows\\n\\nstep    0: STEP A B\\n        1: STEP B C\\n\\n"
+                  "time spent: 0.00 seconds\\n")
     ff = _script(tmp_path / "ff", f'echo "$@" > {args}\nprintf "{transcript}"\n')
     monkeypatch.setenv(ENV_VAR, str(ff))
     result = plan(TOY_DOMAIN, TOY_PROBLEM, planner="metric-ff", search="3")
@@ -125,7 +128,8 @@ def test_stand_in_binary_plan_is_parsed_and_validated(tmp_path: Path, monkeypatc
 
 
 def test_stand_in_binary_unsolvable(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv(ENV_VAR, str(_script(tmp_path / "ff", 'echo "best first search space empty! problem proven unsolvable."\n')))
+    monkeypatch.setenv(ENV_VAR, str(_script(tmp_path / "ff",
+                                            'echo "best first search space empty! problem proven unsolvable."\n')))
     with pytest.raises(UnsolvableProblemError, match=r"metric-ff.*problem proven unsolvable"):
         plan(TOY_DOMAIN, TOY_PROBLEM, planner="metric-ff")
 
@@ -162,7 +166,8 @@ def _real_ff() -> str | None:
         return None
 
 
-@pytest.mark.skipif(_real_ff() is None, reason=f"no Metric-FF binary: set {ENV_VAR}=/path/to/ff (or put ff on PATH) to run")
+@pytest.mark.skipif(_real_ff() is None,
+                    reason=f"no Metric-FF binary: set {ENV_VAR}=/path/to/ff (or put ff on PATH) to run")
 @pytest.mark.parametrize("n", [3, 4, 5])
 def test_real_metric_ff_on_learned_domain(learned: LearnedDomain, n: int) -> None:
     problem = learned.problem_from_poses(world.tower_objects(n, 0), world.tower_objects(n, 2))

@@ -52,7 +52,8 @@ def test_problem_adds_distinct_facts_and_parses() -> None:
 
 
 def test_domain_without_inequalities_has_no_distinct() -> None:
-    plain = Domain("plain", TOY.predicates, (ActionSchema("step", 2, TOY.actions[0].pre, TOY.actions[0].add, TOY.actions[0].delete),))
+    plain = Domain("plain", TOY.predicates,
+                   (ActionSchema("step", 2, TOY.actions[0].pre, TOY.actions[0].add, TOY.actions[0].delete),))
     assert DISTINCT not in domain_to_pddl(plain)
     assert DISTINCT not in problem_to_pddl(plain, ["a", "b"], {("at", "a")}, {("at", "b")})
 
@@ -73,7 +74,8 @@ def test_bad_problems_are_refused(init, goal, message: str) -> None:
 
 def test_malformed_pddl_is_a_typed_error(tmp_path) -> None:
     with pytest.raises(PDDLError, match="malformed PDDL domain"):
-        parse_domain("(define (domain broken) (:predicates (p ?x)) (:action a :parameters (?x) :precondition (and (p ?x))")
+        parse_domain("(define (domain broken) (:predicates (p ?x)) "
+                     "(:action a :parameters (?x) :precondition (and (p ?x))")
     with pytest.raises(PDDLError, match="malformed PDDL problem"):
         parse_problem("(define (problem p) (:domain d) (:objects a) (:init (p a) (:goal (p a)))")
     with pytest.raises(PDDLError, match="cannot read PDDL file"):

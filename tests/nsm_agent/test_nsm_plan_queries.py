@@ -15,8 +15,10 @@ from nsm_agent.model import ModelError, default_model_dir, read_manifest
 
 PALETTE = [{"id": i, "colour": c, "half_size": h} for i, c, h in
            [(1, "blue", 0.02), (2, "red", 0.0225), (3, "green", 0.025), (4, "yellow", 0.0275), (5, "purple", 0.03)]]
-QUERIES = [("bry-00", {"left": [4, 2, 1], "middle": [], "right": []}, {"left": [], "middle": [], "right": [4, 2, 1]}, 7),
-           ("r4-000", {"left": [4], "middle": [3, 1], "right": [2]}, {"left": [], "middle": [], "right": [4, 3, 2, 1]}, None)]
+QUERIES = [("bry-00", {"left": [4, 2, 1], "middle": [], "right": []},
+            {"left": [], "middle": [], "right": [4, 2, 1]}, 7),
+           ("r4-000", {"left": [4], "middle": [3, 1], "right": [2]},
+            {"left": [], "middle": [], "right": [4, 3, 2, 1]}, None)]
 
 
 def _shipped_model():
@@ -58,7 +60,8 @@ def test_a_pddl_plan_per_query(tmp_path, capsys):
         lines = r["plan"].splitlines()
         assert moves is None or len(lines) == moves
         assert _replay(initial, lines) == goal
-        assert r["backend"]["backend"] == "nsm" and r["backend"]["planner"] in ("fast-downward", "pyperplan", "metric-ff")
+        assert (r["backend"]["backend"] == "nsm"
+                and r["backend"]["planner"] in ("fast-downward", "pyperplan", "metric-ff"))
 
 
 def test_not_a_query_folder(tmp_path, capsys):

@@ -27,7 +27,8 @@ TOY_DOMAIN = """(define (domain toy) (:requirements :strips)
   (:action step :parameters (?x ?y) :precondition (and (at ?x) (next ?x ?y))
    :effect (and (at ?y) (not (at ?x)))))"""
 TOY_PROBLEM = "(define (problem p) (:domain toy) (:objects a b c) (:init (at a) (next a b) (next b c)) (:goal (at c)))"
-TOY_UNSOLVABLE = "(define (problem q) (:domain toy) (:objects a b c) (:init (at a) (next a b) (next c b)) (:goal (at c)))"
+TOY_UNSOLVABLE = ("(define (problem q) (:domain toy) (:objects a b c) "
+                  "(:init (at a) (next a b) (next c b)) (:goal (at c)))")
 PIP_PLANNERS = [p for p in ("fast-downward", "pyperplan") if p in installed_planners()]
 
 

@@ -61,7 +61,8 @@ def test_sampling_is_deterministic_for_a_seed():
 
 def test_default_config_is_the_papers():
     cfg = DiffusionConfig(obs_dim=10, action_dim=4)
-    assert (cfg.train_steps, cfg.inference_steps, cfg.horizon, cfg.n_obs_steps, cfg.n_action_steps) == (100, 7, 16, 4, 8)
+    assert ((cfg.train_steps, cfg.inference_steps, cfg.horizon, cfg.n_obs_steps, cfg.n_action_steps)
+            == (100, 7, 16, 4, 8))
     assert (cfg.layers, cfg.heads, cfg.width, cfg.beta_schedule) == (4, 4, 256, "squaredcos_cap_v2")
 
 
@@ -75,9 +76,11 @@ def test_a_nearly_constant_observation_is_not_stretched_over_the_unit_range():
     policy.fit_normalisation(obs, rng.uniform(-1, 1, (100, 1)))
     unit = policy._to_unit(torch.tensor([[0.0, 0.079]]), policy.obs_low, policy.obs_high)
     assert abs(float(unit[0, 1])) < 0.05  # 1 mm below the data: still near the middle
-    assert float(policy.obs_high[0] - policy.obs_low[0]) == pytest.approx(0.6 * 1.04, rel=0.02)  # wide columns as before
+    # wide columns as before
+    assert float(policy.obs_high[0] - policy.obs_low[0]) == pytest.approx(0.6 * 1.04, rel=0.02)
     without = DiffusionPolicy(DiffusionConfig(obs_dim=2, action_dim=1, min_obs_span=0.0))
     without.fit_normalisation(obs, rng.uniform(-1, 1, (100, 1)))
-    assert float(without._to_unit(torch.tensor([[0.0, 0.079]]), without.obs_low, without.obs_high)[0, 1]) < -1.5  # outside [-1, 1]
+    # outside [-1, 1]
+    assert float(without._to_unit(torch.tensor([[0.0, 0.079]]), without.obs_low, without.obs_high)[0, 1]) < -1.5
     with pytest.raises(ValueError, match="min_obs_span"):
         DiffusionConfig(obs_dim=2, action_dim=1, min_obs_span=-1.0)

@@ -31,7 +31,8 @@ def test_default_planner_gives_optimal_plans_up_to_ten_blocks(learned: LearnedDo
 
 @pytest.mark.skipif(
     not REAL_FILE.is_file(),
-    reason=f"no real collection at {REAL_FILE}: run `hanoi-env collect --preset nsm-50` or set NSM_AGENT_NODE_TRANSITIONS",
+    reason=(f"no real collection at {REAL_FILE}: run `hanoi-env collect --preset nsm-50` "
+            "or set NSM_AGENT_NODE_TRANSITIONS"),
 )
 def test_real_nsm50_collection_acceptance(tmp_path: Path) -> None:
     """The issue's acceptance check on a real collection's node-transition file."""

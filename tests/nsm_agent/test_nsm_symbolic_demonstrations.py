@@ -83,7 +83,8 @@ def test_command_line_checks_its_arguments(tmp_path: Path, capsys: pytest.Captur
     out = str(tmp_path / "m")
     assert main(["learn-domain", "--graph", str(REAL), "--out", out, "--demonstrations", "5"]) == 2
     assert "--demonstrations K needs --learn-from demonstrations" in capsys.readouterr().err
-    args = ["learn-domain", "--graph", str(REAL), "--out", out, "--learn-from", "demonstrations", "--demonstrations", "99"]
+    args = ["learn-domain", "--graph", str(REAL), "--out", out, "--learn-from", "demonstrations",
+            "--demonstrations", "99"]
     assert main(args) == 2
     assert "demonstrations must be 1..50" in capsys.readouterr().err
 

@@ -52,11 +52,13 @@ def make_dataset(root: Path, episodes: int = 2, size: int = 64, seed: int = 0) -
 TINY_POLICY_OPTS = ("num_vlm_layers=2", "resize_imgs_with_padding=[64,64]", "num_steps=2")
 
 
-def finetune_tiny(dataset: Path, out: Path, mode: str, steps: int = 3, extra: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+def finetune_tiny(dataset: Path, out: Path, mode: str, steps: int = 3,
+                  extra: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
     """``vla-agent finetune`` of a tiny SmolVLA (LoRA r=4, chunks of 10) on ``dataset``."""
     backbone = out.parent / "tiny-vlm"
     if not backbone.exists():
-        subprocess.run([sys.executable, "-m", "vla_agent.cli", "backbone", str(backbone)], check=True, capture_output=True)
+        subprocess.run([sys.executable, "-m", "vla_agent.cli", "backbone", str(backbone)], check=True,
+                       capture_output=True)
     cmd = [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(dataset), "--policy", "smolvla",
            "--mode", mode, "--out", str(out), "--vlm", str(backbone), "--lora-r", "4", "--steps", str(steps),
            "--batch-size", "2", "--save-freq", str(steps), "--log-freq", "1", "--action-horizon", "10",

@@ -44,7 +44,8 @@ def write_query_set(root: Path, n: int = 3, size: int = 32) -> Path:
                         "goal_image": f"images/{qid}_goal.png", "initial_seed": 2 * i, "goal_seed": 2 * i + 1})
     manifest = {"format": "hanoi-plan-queries", "version": 1, "set": "paper", "camera": "agentview",
                 "image_size": [size, size], "orientation": "upright",
-                "palette": [{"id": b, "colour": c} for b, c in enumerate(("blue", "red", "green", "yellow", "purple"), 1)],
+                "palette": [{"id": b, "colour": c}
+                            for b, c in enumerate(("blue", "red", "green", "yellow", "purple"), 1)],
                 "queries": queries}
     (root / "manifest.json").write_text(json.dumps(manifest))
     return root

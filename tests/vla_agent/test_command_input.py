@@ -54,7 +54,8 @@ def act_pg(tiny_dataset, tmp_path_factory):
     cmd = [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(tiny_dataset), "--policy", "act",
            "--mode", "pg", "--full", "--out", str(out), "--steps", "2", "--batch-size", "2", "--save-freq", "2",
            "--log-freq", "1", "--action-horizon", "8", "--warmup-steps", "1", "--no-energy",
-           "--image-convention", "upright", "--command-style", "paper", *(a for o in SMALL_ACT for a in ("--policy-opt", o))]
+           "--image-convention", "upright", "--command-style", "paper",
+           *(a for o in SMALL_ACT for a in ("--policy-opt", o))]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out

@@ -24,11 +24,13 @@ def _request(prompt="Pick the blue block."):
 
 def test_finetune_writes_a_self_contained_lora_policy(tiny_policy):
     names = {p.name for p in tiny_policy.iterdir()}
-    assert {"adapter_model.safetensors", "adapter_config.json", "config.json", "vla_conventions.json", "base", "vlm"} <= names
+    assert {"adapter_model.safetensors", "adapter_config.json", "config.json", "vla_conventions.json", "base",
+            "vlm"} <= names
     info = inspect_checkpoint(tiny_policy)
     assert info.peft and info.policy_type == "smolvla" and info.chunk_size == 10
     conv = info.conventions
-    assert (conv.mode, conv.image, conv.command_style, conv.gripper, conv.replan_interval) == ("pg", "upright", "paper", "close_positive", 10)
+    assert ((conv.mode, conv.image, conv.command_style, conv.gripper, conv.replan_interval)
+            == ("pg", "upright", "paper", "close_positive", 10))
     adapter = json.loads((tiny_policy / "adapter_config.json").read_text())
     assert adapter["r"] == 4 and adapter["peft_type"] == "LORA"
     log = (tiny_policy.parent / "train.log").read_text()
@@ -44,7 +46,8 @@ def test_reload_gives_the_trained_weights_not_random_ones(tiny_policy):
 
     loaded = load_policy(tiny_policy)
     counts = verify_weights(loaded)
-    assert set(counts) == {str(tiny_policy / "base" / "model.safetensors"), str(tiny_policy / "adapter_model.safetensors")}
+    assert set(counts) == {str(tiny_policy / "base" / "model.safetensors"),
+                           str(tiny_policy / "adapter_model.safetensors")}
     saved = load_file(str(tiny_policy / "adapter_model.safetensors"))
     lora_b = [k for k in saved if "lora_B" in k]
     assert lora_b and any(saved[k].abs().max() > 0 for k in lora_b)  # trained: LoRA B starts at zero
@@ -90,9 +93,11 @@ def test_weights_left_at_random_initialisation_are_caught(tiny_policy, tmp_path)
     (lambda d: (d / "vla_conventions.json").unlink(), "vla_conventions.json is missing"),
     (lambda d: (d / "policy_preprocessor.json").write_text("{not json"), "policy_preprocessor.json cannot be read"),
     (lambda d: _drop_base(d), "base policy '/nonexistent/base' is not a directory"),
-    (lambda d: _edit_config(d, lambda c: c["output_features"]["action"].update(shape=[14])), r"action dimension is \(14,\)"),
+    (lambda d: _edit_config(d, lambda c: c["output_features"]["action"].update(shape=[14])),
+     r"action dimension is \(14,\)"),
     (lambda d: _edit_config(d, lambda c: c.update(type="vqbet")), "policy type 'vqbet' is not supported"),
-    (lambda d: _edit_config(d, lambda c: c["input_features"].update({"observation.images.top": {"type": "VISUAL", "shape": [3, 8, 8]}})),
+    (lambda d: _edit_config(d, lambda c: c["input_features"].update(
+        {"observation.images.top": {"type": "VISUAL", "shape": [3, 8, 8]}})),
      "camera feature"),
 ])
 def test_bad_checkpoint_directories_are_named(tiny_policy, tmp_path, damage, match):
@@ -213,9 +218,10 @@ def test_cuda_without_a_gpu_is_a_clear_error(tiny_policy):
 
 
 SMALL = {
-    "act": ("dim_model=32", "n_heads=2", "dim_feedforward=64", "n_encoder_layers=1", "n_decoder_layers=1", "n_vae_encoder_layers=1"),
-    "diffusion": ("down_dims=[16,32]", "num_inference_steps=2", "diffusion_step_embed_dim=16", "spatial_softmax_num_keypoints=8",
-                  "crop_shape=[56,56]"),
+    "act": ("dim_model=32", "n_heads=2", "dim_feedforward=64", "n_encoder_layers=1", "n_decoder_layers=1",
+            "n_vae_encoder_layers=1"),
+    "diffusion": ("down_dims=[16,32]", "num_inference_steps=2", "diffusion_step_embed_dim=16",
+                  "spatial_softmax_num_keypoints=8", "crop_shape=[56,56]"),
 }
 
 
@@ -227,9 +233,9 @@ def test_language_free_baselines_train_load_and_act(tiny_dataset, tmp_path, poli
 
     out = tmp_path / policy
     cmd = [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(tiny_dataset), "--policy", policy,
-           "--mode", "e2e", "--out", str(out), "--steps", "2", "--batch-size", "2", "--save-freq", "2", "--log-freq", "1",
-           "--action-horizon", "8", "--no-energy", "--image-convention", "upright", "--command-style", "paper",
-           *(a for o in SMALL[policy] for a in ("--policy-opt", o))]
+           "--mode", "e2e", "--out", str(out), "--steps", "2", "--batch-size", "2", "--save-freq", "2",
+           "--log-freq", "1", "--action-horizon", "8", "--no-energy", "--image-convention", "upright",
+           "--command-style", "paper", *(a for o in SMALL[policy] for a in ("--policy-opt", o))]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     backend = LeRobotBackend(out / "policy")
@@ -318,7 +324,8 @@ def test_inference_shows_the_policy_the_training_frame(tiny_policy, tiny_dataset
     assert backend.conventions.image_size == 64  # the dataset's frames, not openpi's 224
     item = LeRobotDataset("tiny", root=tiny_dataset, video_backend="pyav")[3]
     keys = {"agentview_image": "observation.images.image", "wrist_image": "observation.images.wrist_image"}
-    obs = {env_key: (item[key].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8) for env_key, key in keys.items()}
+    obs = {env_key: (item[key].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+           for env_key, key in keys.items()}
     obs["state"] = item["observation.state"].numpy()
     batch = backend._batch(make_request(obs, backend.conventions, "Pick the blue block."))
     for key in keys.values():

@@ -23,7 +23,8 @@ def _closed_port() -> int:
 def test_unreachable_server_is_a_clear_error_after_retries():
     port = _closed_port()
     t0 = time.perf_counter()
-    with pytest.raises(ServerUnreachableError, match=rf"no openpi policy server at ws://127.0.0.1:{port} after 2 tries.*vla-agent serve"):
+    with pytest.raises(ServerUnreachableError,
+                       match=rf"no openpi policy server at ws://127.0.0.1:{port} after 2 tries.*vla-agent serve"):
         OpenpiBackend(f"127.0.0.1:{port}", timeout_s=0.5, retries=2, retry_delay_s=0.1)
     assert time.perf_counter() - t0 < 5
 
@@ -65,8 +66,8 @@ def test_bad_addresses(bad):
 @pytest.fixture
 def served(tiny_policy):
     """`vla-agent serve --policy tiny_policy --port 0` in a subprocess; yields its port."""
-    proc = subprocess.Popen([sys.executable, "-m", "vla_agent.cli", "serve", "--policy", str(tiny_policy), "--port", "0",
-                             "--host", "127.0.0.1"], stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "vla_agent.cli", "serve", "--policy", str(tiny_policy),
+                             "--port", "0", "--host", "127.0.0.1"], stderr=subprocess.PIPE, text=True)
     try:
         port = None
         for line in proc.stderr:  # type: ignore[union-attr]

@@ -10,7 +10,8 @@ def _bar(done: int, total: int) -> str:
 
 
 def _loss(label: str, loss: float) -> str:
-    return f"INFO 2026-12-24 11:28:37 ot_train.py:435 step:{label} smpl:40 ep:0 epch:0.00 loss:{loss} grdn:5.1 lr:1e-04\n"
+    return (f"INFO 2026-12-24 11:28:37 ot_train.py:435 step:{label} smpl:40 ep:0 epch:0.00 loss:{loss} "
+            "grdn:5.1 lr:1e-04\n")
 
 
 def test_steps_come_from_the_progress_bar_across_a_resume(tmp_path):
@@ -20,7 +21,8 @@ def test_steps_come_from_the_progress_bar_across_a_resume(tmp_path):
     text += _bar(999, 3000) + _bar(1000, 3000) + _loss("1K", 0.9)
     text += _bar(2000, 3000) + _loss("2K", 0.5)
     # resumed from step 1000: the bar counts 0..2000 again, steps 2000 and 3000 are logged
-    text += "+ /venv/bin/python -m vla_agent.lerobot_train --config_path=/x/train_config.json --resume=true --steps=3000\n"
+    text += ("+ /venv/bin/python -m vla_agent.lerobot_train --config_path=/x/train_config.json "
+             "--resume=true --steps=3000\n")
     text += _bar(1000, 2000) + _loss("2K", 0.45)
     text += _bar(2000, 2000) + _loss("3K", 0.2)
     log.write_text(text)

@@ -184,10 +184,7 @@ def _device_result(
 ) -> DeviceResult:
     info = trace.info
     energy = _figure(value, 1.0, "J")
-    if duration > 0:
-        mean_power = energy.scaled(1.0 / duration, "W")
-    else:
-        mean_power = Figure.unavailable("W", "zero-length window")
+    mean_power = energy.scaled(1.0 / duration, "W") if duration > 0 else Figure.unavailable("W", "zero-length window")
     if idle is None:
         reason = "no idle baseline: call measure_idle() or pass idle= to EnergyMeter"
         idle_power = Figure.unavailable("W", reason)

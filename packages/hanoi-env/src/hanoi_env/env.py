@@ -54,10 +54,11 @@ paper's goal keeps the paper's prompt, "Play Towers of Hanoi", and so does the m
 ended (``S``: a :meth:`HanoiRobosuiteEnv.init_state` of the same initial configuration, e.g.
 from an init-state file: :mod:`hanoi_env.benchmark.init_states`): the same observation, and the
 same actions then give the same steps, bit for bit, so a start no longer depends on the
-sampling code of this mujoco and robosuite. ``goal_in_obs=True`` adds the goal to the observation: ``goal``, int8 (K,), block id - 1 ->
-goal area (1 left, 2 middle, 3 right; 0 absent), the whole goal since a legal stack is in
-size order. The arm starts at robosuite's Panda home pose with robosuite's default joint
-noise (Gaussian, 0.02 rad per joint). All of it is drawn from the reset seed. Before the
+sampling code of this mujoco and robosuite. ``goal_in_obs=True`` adds the goal to the
+observation: ``goal``, int8 (K,), block id - 1 -> goal area (1 left, 2 middle, 3 right;
+0 absent), the whole goal since a legal stack is in size order. The arm starts at
+robosuite's Panda home pose with robosuite's default joint noise (Gaussian, 0.02 rad per
+joint). All of it is drawn from the reset seed. Before the
 first observation the scene settles for 50 control steps (1250 physics steps of 2 ms) of
 zero arm motion with the gripper opening; these are not episode steps.
 
@@ -90,6 +91,7 @@ robot's decimated visual meshes, None for the originals; see :mod:`hanoi_env.mes
 
 from __future__ import annotations
 
+import hashlib
 import random
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
@@ -106,6 +108,7 @@ from hanoi_env.perturbations import Perturbations, parse_perturbation  # noqa: E
 from hanoi_env.rendering import CameraRenderer  # noqa: E402
 from hanoi_env.rewards import REWARD_MODES, shaping  # noqa: E402
 from hanoi_env.rewards import reward as reward_of  # noqa: E402
+from hanoi_env.spec import AGENTVIEW, CAMERAS, CONTROL_FREQ, check_action, check_camera_size  # noqa: E402
 from hanoi_env.task import (  # noqa: E402
     AREAS,
     BASE_MODEL_BLOCKS,
@@ -128,9 +131,9 @@ OBS_MODES = ("rgb", "state", "rgb+state")
 PRIVILEGED_OBS_MODES = ("state", "rgb+state")  # the modes that observe the block poses
 RENDER_MODES = ("rgb_array",)
 ILLEGAL_MOVE_MODES = ("fail", "allow")
-CAMERA_KEYS = {"agentview_image": "agentview", "wrist_image": "robot0_eye_in_hand"}
 TOWERS = {f"tower-{a}": a for a in AREAS}
-RESET_OPTIONS = ("initial", "goal", "move_index", "init_state")  # goal= / initial= names: every block stacked on one area
+RESET_OPTIONS = ("initial", "goal", "move_index", "init_state")
+# goal= / initial= names: every block stacked on one area
 
 
 def goal_code(goal: Configuration, rows: int = BASE_MODEL_BLOCKS) -> np.ndarray:
@@ -153,7 +156,7 @@ def _choice(name: str, value: Any, choices: Sequence[Any]) -> Any:
 class HanoiRobosuiteEnv(gym.Env):
     """Towers of Hanoi with a Franka Panda (see the module docstring)."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 20}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": CONTROL_FREQ}
 
     def __init__(
         self,
@@ -200,9 +203,7 @@ class HanoiRobosuiteEnv(gym.Env):
         if not np.isfinite(position_noise_std) or position_noise_std < 0:
             raise ValueError(f"position_noise_std={position_noise_std!r} must be a finite number >= 0")
         self.position_noise_std = float(position_noise_std)
-        if not isinstance(camera_size, int | np.integer) or not 16 <= camera_size <= 2048:
-            raise ValueError(f"camera_size={camera_size!r} must be an integer from 16 to 2048")
-        self.camera_size = int(camera_size)
+        self.camera_size = check_camera_size(camera_size)
         self.obs_mode = _choice("obs_mode", obs_mode, OBS_MODES)
         self.render_mode = render_mode if render_mode is None else _choice("render_mode", render_mode, RENDER_MODES)
         if not isinstance(no_progress_limit, int | np.integer) or no_progress_limit < 1:
@@ -227,14 +228,14 @@ class HanoiRobosuiteEnv(gym.Env):
         self._perturbations = Perturbations(self.perturbation)
         self._steps = 0
         if cameras is None:
-            cameras = () if self.obs_mode == "state" else tuple(CAMERA_KEYS)
+            cameras = () if self.obs_mode == "state" else tuple(CAMERAS)
         cameras = (cameras,) if isinstance(cameras, str) else tuple(cameras)
         for key in cameras:
-            _choice("cameras entry", key, list(CAMERA_KEYS))
+            _choice("cameras entry", key, list(CAMERAS))
         if self.obs_mode == "state" and cameras:
             raise ValueError(f"obs_mode='state' renders no camera, but cameras={list(cameras)} were asked for; "
                              "use obs_mode='rgb+state' for images and the privileged block poses")
-        self.cameras = tuple(k for k in CAMERA_KEYS if k in cameras)
+        self.cameras = tuple(k for k in CAMERAS if k in cameras)
 
         size = self.camera_size
         obs: dict[str, spaces.Space] = {
@@ -370,7 +371,8 @@ class HanoiRobosuiteEnv(gym.Env):
         if max(initial.blocks) > self.n_model_blocks:
             raise InvalidConfigurationError(
                 f"blocks {list(initial.blocks)} are not all in this scene: an env of n_blocks={self.n_blocks} "
-                f"holds blocks 1..{self.n_model_blocks} (block {max(initial.blocks)} needs n_blocks >= {max(initial.blocks)})")
+                f"holds blocks 1..{self.n_model_blocks} "
+                f"(block {max(initial.blocks)} needs n_blocks >= {max(initial.blocks)})")
         self._active = initial.blocks
         sc = self.scene
         self._pad_geoms = (set(sc.finger_pad_geom_ids["left"]), set(sc.finger_pad_geom_ids["right"]))
@@ -436,12 +438,7 @@ class HanoiRobosuiteEnv(gym.Env):
             self._warned_after_end = True  # once per environment, as Gymnasium's own checker does
             gym.logger.warn("step() called after the episode ended (terminated or truncated): the results are "
                             "undefined; call reset() to start a new episode")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (7,):
-            raise ValueError(f"action must have shape (7,), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action contains NaN or inf: {a.tolist()}")
-        a = np.clip(a, -1.0, 1.0)
+        a = np.clip(check_action(action), -1.0, 1.0)
         event = None
         if self._perturbations:
             p = self._perturbations
@@ -545,7 +542,7 @@ class HanoiRobosuiteEnv(gym.Env):
             self._perturbations.dirty_textures.clear()
         obs: dict[str, np.ndarray] = {}
         for key in self.cameras:
-            obs[key] = renderer.render(CAMERA_KEYS[key])  # type: ignore[union-attr]
+            obs[key] = renderer.render(CAMERAS[key])  # type: ignore[union-attr]
         self._last_frames = obs
         obs = dict(obs)
         obs["state"] = self._proprio()
@@ -586,12 +583,22 @@ class HanoiRobosuiteEnv(gym.Env):
             raise RuntimeError("call reset() before observe()")
         return self._observation()
 
+    def physics_fingerprint(self, block_ids: Sequence[int] | None = None) -> dict[str, Any]:
+        """A digest of the full physics state (``sha256``: the first 16 hex digits of the SHA-256
+        of ``qpos`` rounded to 1e-9) and the positions of ``block_ids`` (default the episode's
+        blocks) rounded to 10 µm: what two runs compare to know they start from the same state."""
+        data = self.scene.sim.data
+        qpos = np.round(np.asarray(data.qpos, dtype=np.float64), 9) + 0.0  # + 0.0: no negative zeros
+        ids = self._active if block_ids is None else block_ids
+        blocks = {str(b): [round(float(v), 5) for v in data.body_xpos[self.scene.block_body_ids[b]]] for b in ids}
+        return {"sha256": hashlib.sha256(qpos.tobytes()).hexdigest()[:16], "block_pos": blocks}
+
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        if "agentview_image" not in self._last_frames:
+        if AGENTVIEW not in self._last_frames:
             return self._renderer_for_scene().render("agentview")
-        return self._last_frames["agentview_image"]
+        return self._last_frames[AGENTVIEW]
 
     def close(self):
         """Free the simulation and the GL context; the environment refuses ``reset`` and

@@ -31,6 +31,14 @@ from typing import Any
 
 import numpy as np
 
+from hanoi_env.spec import (
+    ACTION_SIZE,
+    EEF_AXIS_ANGLE,
+    EEF_POS,
+    GRIPPER,
+    GRIPPER_CLOSE,
+    GRIPPER_OPEN,
+)
 from hanoi_env.task import AREAS, BLOCKS, Configuration, Move, solve
 
 __all__ = ["ExpertAnnotation", "ExpertConfig", "MoveRecord", "ScriptedExpert"]
@@ -99,7 +107,7 @@ class ScriptedExpert:
         self.annotation: ExpertAnnotation | None = None
         self._obs: Mapping[str, np.ndarray] | None = None
         self._down: np.ndarray | None = None  # gripper orientation to hold (axis-angle)
-        self._gripper = -1.0
+        self._gripper = GRIPPER_OPEN
         self._program = self._run()
         self.done = not self.plan
 
@@ -120,7 +128,7 @@ class ScriptedExpert:
                              "(or 'rgb+state' for images too)")
         self._obs = obs
         if self._down is None:
-            self._down = np.asarray(obs["state"][3:6], dtype=np.float64).copy()
+            self._down = np.asarray(obs["state"][EEF_AXIS_ANGLE], dtype=np.float64).copy()
         try:
             action = next(self._program)
         except StopIteration:
@@ -133,7 +141,7 @@ class ScriptedExpert:
     @property
     def _eef(self) -> np.ndarray:
         assert self._obs is not None
-        return np.asarray(self._obs["state"][:3], dtype=np.float64)
+        return np.asarray(self._obs["state"][EEF_POS], dtype=np.float64)
 
     def _block(self, b: int) -> np.ndarray:
         assert self._obs is not None
@@ -143,17 +151,17 @@ class ScriptedExpert:
         assert self._obs is not None and self._down is not None
         from scipy.spatial.transform import Rotation
 
-        cur = Rotation.from_rotvec(np.asarray(self._obs["state"][3:6], dtype=np.float64))
+        cur = Rotation.from_rotvec(np.asarray(self._obs["state"][EEF_AXIS_ANGLE], dtype=np.float64))
         err = (Rotation.from_rotvec(self._down) * cur.inv()).as_rotvec()
         return np.clip(self.config.orientation_gain * err / 0.5, -1.0, 1.0)
 
     def _toward(self, target: np.ndarray, max_step: float | None = None) -> np.ndarray:
         err = target - self._eef
         lim = self.config.max_step if max_step is None else max_step
-        a = np.zeros(7)
+        a = np.zeros(ACTION_SIZE)
         a[:3] = np.clip(self.config.gain * err, -lim, lim)
         a[3:6] = self._orientation_action()
-        a[6] = self._gripper
+        a[GRIPPER] = self._gripper
         return a.astype(np.float32)
 
     def _hold(self) -> np.ndarray:
@@ -216,7 +224,7 @@ class ScriptedExpert:
         self._annotate(i, move, "pick", "over")
         yield from self._reach(lambda: np.array([*self._block(b)[:2], safe_z]), c.xy_tolerance, 0.02)
         self._annotate(i, move, "pick", "open")
-        self._gripper = -1.0
+        self._gripper = GRIPPER_OPEN
         for _ in range(c.open_steps):
             yield self._toward(np.array([*self._block(b)[:2], safe_z]))
         self._annotate(i, move, "pick", "descend")
@@ -226,7 +234,7 @@ class ScriptedExpert:
 
         yield from self._reach(grasp_target, c.xy_tolerance, c.z_tolerance)
         self._annotate(i, move, "pick", "close")
-        self._gripper = 1.0
+        self._gripper = GRIPPER_CLOSE
         for _ in range(c.close_steps):
             yield self._toward(grasp_target())
         offset = self._eef - self._block(b)  # grip site relative to the held block
@@ -254,7 +262,7 @@ class ScriptedExpert:
         record.place_steps = (start, self.steps + 1)
         self.move_log.append(record)
         self._annotate(i, move, "place", "release")
-        self._gripper = -1.0
+        self._gripper = GRIPPER_OPEN
         for _ in range(c.release_steps):
             yield self._toward(rest_target())
             record.place_steps = (start, self.steps)

@@ -28,7 +28,8 @@ _VERSION = "2"
 
 def default_cache_dir() -> Path:
     """``$HANOI_ENV_CACHE`` or ``~/.cache/hanoi_env``, plus ``meshes``."""
-    root = os.environ.get("HANOI_ENV_CACHE") or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "hanoi_env"
+    xdg = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    root = os.environ.get("HANOI_ENV_CACHE") or xdg / "hanoi_env"
     return Path(root) / "meshes"
 
 

@@ -8,17 +8,27 @@ for bit and a perturbed episode is the unperturbed one plus the perturbation. Wh
 is in the reset info (``info["perturbation"]``); a push or a knock is also in the info of its
 step (``info["perturbation_event"]``).
 
-| kind | magnitude 1.0 |
-|---|---|
-| ``camera`` | agentview mount moved up to 2 cm and turned up to 3 degrees (uniform direction and axis); wrist camera 5 mm, 2 degrees |
-| ``light`` | light direction turned up to 20 degrees; diffuse intensity x U(0.7, 1.3); colour x U(0.85, 1.15) per channel |
-| ``texture`` | the table top a seeded random two-tone pattern; the area frames a random grey level and opacity (0.15-0.5) |
-| ``shade`` | each block's disc colour turned up to 3 OpenCV hue units (6 degrees) and its saturation x U(0.8, 1) |
-| ``distractors`` | 3 objects (boxes and cylinders, 1.5-2.5 cm wide, each in a colour of the blocks' palette) on the table, away from the areas |
-| ``action_noise`` | Gaussian noise of std 0.05 (action units) on each arm delta; the gripper command untouched |
-| ``obs_noise`` | Gaussian noise of std 4 (of 255) on every image pixel, 1 mm on the eef position, 0.01 rad on its axis-angle |
-| ``push`` | once, at a step drawn from 100-1000, the top block of a random stack (never a held one) gets a horizontal velocity of 1 m/s |
-| ``knock`` | once, at the first step from a step drawn from 100-1000 on at which a block is held, the gripper is forced open for 10 steps (0.5 s; the agent's gripper command is overridden) and the held block gets a horizontal velocity of 0.3 m/s |
+What magnitude 1.0 means, kind by kind:
+
+- ``camera``: the agentview mount moved up to 2 cm and turned up to 3 degrees (uniform
+  direction and axis); the wrist camera 5 mm, 2 degrees.
+- ``light``: the light direction turned up to 20 degrees; diffuse intensity x U(0.7, 1.3);
+  colour x U(0.85, 1.15) per channel.
+- ``texture``: the table top a seeded random two-tone pattern; the area frames a random grey
+  level and opacity (0.15-0.5).
+- ``shade``: each block's disc colour turned up to 3 OpenCV hue units (6 degrees), its
+  saturation x U(0.8, 1).
+- ``distractors``: 3 objects (boxes and cylinders, 1.5-2.5 cm wide, each in a colour of the
+  blocks' palette) on the table, away from the areas.
+- ``action_noise``: Gaussian noise of std 0.05 (action units) on each arm delta; the gripper
+  command untouched.
+- ``obs_noise``: Gaussian noise of std 4 (of 255) on every image pixel, 1 mm on the eef
+  position, 0.01 rad on its axis-angle.
+- ``push``: once, at a step drawn from 100-1000, the top block of a random stack (never a
+  held one) gets a horizontal velocity of 1 m/s.
+- ``knock``: once, at the first step from a step drawn from 100-1000 on at which a block is
+  held, the gripper is forced open for 10 steps (0.5 s; the agent's gripper command is
+  overridden) and the held block gets a horizontal velocity of 0.3 m/s.
 
 Magnitudes scale the unit linearly (a count, for ``distractors``, is rounded). Model
 changes (cameras, lights, materials, textures) are undone at the next reset, so one env
@@ -34,13 +44,16 @@ from typing import Any
 
 import numpy as np
 
+from hanoi_env import spec
+from hanoi_env.spec import CAMERAS, EEF_AXIS_ANGLE, EEF_POS, GRIPPER, GRIPPER_OPEN
+
 __all__ = ["KINDS", "MODEL_KINDS", "PerturbationDraw", "Perturbations", "parse_perturbation"]
 
 KINDS = ("camera", "light", "texture", "shade", "distractors", "action_noise", "obs_noise", "push", "knock")
 MODEL_KINDS = ("distractors",)  # kinds that add bodies to the simulation model
 MAX_MAGNITUDE = 3.0
 
-AGENTVIEW, WRIST = "agentview", "robot0_eye_in_hand"
+AGENTVIEW, WRIST = CAMERAS[spec.AGENTVIEW], CAMERAS[spec.WRIST]  # MuJoCo camera names
 CAMERA_SHIFT = {AGENTVIEW: (0.02, 3.0), WRIST: (0.005, 2.0)}  # (metres, degrees) at magnitude 1
 LIGHT_TURN_DEG, LIGHT_INTENSITY, LIGHT_TINT = 20.0, 0.3, 0.15
 HUE_TURN, SATURATION_DROP = 3.0, 0.2  # OpenCV hue units (0-180), fraction
@@ -135,7 +148,7 @@ class Perturbations:
         self._rng: np.random.Generator | None = None
         self._pushed = False
         self._knock_until: int | None = None  # the gripper is forced open before this step
-        self.dirty_textures: set[int] = set()  # changed in the model since the renderer last uploaded them
+        self.dirty_textures: set[int] = set()  # changed in the model since the renderer's last upload
         self._changed_textures: set[int] = set()  # differ from the model's originals
 
     def __bool__(self) -> bool:
@@ -148,7 +161,8 @@ class Perturbations:
         return min(len(DISTRACTOR_SLOTS), max(1, round(DISTRACTORS * m))) if m else 0
 
     # -- reset ---------------------------------------------------------------------------------
-    def reset(self, model, seed: int, active: tuple[int, ...], block_colours: Mapping[int, np.ndarray]) -> PerturbationDraw:
+    def reset(self, model, seed: int, active: tuple[int, ...],
+              block_colours: Mapping[int, np.ndarray]) -> PerturbationDraw:
         """Undo the last draw's model changes, draw anew from ``seed`` and apply the model-side
         kinds (cameras, light, table and frames, block discs) to ``model`` (an ``MjModel``)."""
         self._save_or_restore(model)
@@ -308,8 +322,8 @@ class Perturbations:
                 noise = self._rng.normal(0.0, PIXEL_NOISE_STD * m, value.shape)
                 out[key] = np.clip(np.round(value + noise), 0, 255).astype(np.uint8)
         state = np.array(obs["state"], dtype=np.float32)
-        state[:3] += self._rng.normal(0.0, EEF_NOISE_STD * m, 3).astype(np.float32)
-        state[3:6] += self._rng.normal(0.0, ORI_NOISE_STD * m, 3).astype(np.float32)
+        state[EEF_POS] += self._rng.normal(0.0, EEF_NOISE_STD * m, 3).astype(np.float32)
+        state[EEF_AXIS_ANGLE] += self._rng.normal(0.0, ORI_NOISE_STD * m, 3).astype(np.float32)
         out["state"] = state
         return out
 
@@ -352,5 +366,5 @@ class Perturbations:
         if self._knock_until is None or step >= self._knock_until:
             return action
         out = np.array(action, dtype=np.float64)
-        out[6] = -1.0
+        out[GRIPPER] = GRIPPER_OPEN
         return out

@@ -9,12 +9,14 @@ onto), in the manner of robosuite's ``reward_shaping`` for Lift and Stack. Four 
 worth at most 0.25, so the shaping is in [0, 1] and a completed sub-task (+1) is always worth
 more than any shaping:
 
-| stage | term | full when |
-|---|---|---|
-| reach | ``0.25 * (1 - tanh(10 * d))``, ``d`` the distance (m) from the grip site to the block's centre | the block is held |
-| grasp | ``0.25`` while both finger pads hold the block | held |
-| lift | ``0.25 * clip((z - z0) / (h - z0), 0, 1)`` while held, ``z`` the block's bottom, ``z0`` its bottom at rest on its source, ``h`` the clearance height: ``CLEARANCE`` (0.03 m) above the higher of that rest height and the target's top | lifted to ``h`` |
-| carry | ``0.25 * lift_fraction * (1 - tanh(10 * d_xy))`` while held, ``d_xy`` the horizontal distance from the block to the target's centre | over the target |
+- reach: ``0.25 * (1 - tanh(10 * d))``, ``d`` the distance (m) from the grip site to the
+  block's centre; full when the block is held.
+- grasp: ``0.25`` while both finger pads hold the block.
+- lift: ``0.25 * clip((z - z0) / (h - z0), 0, 1)`` while held, ``z`` the block's bottom,
+  ``z0`` its bottom at rest on its source, ``h`` the clearance height: ``CLEARANCE``
+  (0.03 m) above the higher of that rest height and the target's top; full when lifted to ``h``.
+- carry: ``0.25 * lift_fraction * (1 - tanh(10 * d_xy))`` while held, ``d_xy`` the
+  horizontal distance from the block to the target's centre; full over the target.
 
 Holding another block than the one to move earns reach only. ``reward_mode="normalized_dense"``
 is the dense reward divided by its largest value in one step (2: full shaping and one

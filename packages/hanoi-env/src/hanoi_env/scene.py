@@ -39,6 +39,7 @@ from robosuite.utils.placement_samplers import ObjectPositionSampler
 from hanoi_env.appearance import AREA_FRAME_RGBA, AREA_FRAME_SIZE, build_area_frame, build_block
 from hanoi_env.meshes import simplify_visual_meshes
 from hanoi_env.osc import FastOSCUpdate
+from hanoi_env.spec import CONTROL_FREQ
 from hanoi_env.task import AREAS, BASE_MODEL_BLOCKS, BLOCKS, Configuration
 
 TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
@@ -56,7 +57,6 @@ AREA_HALF_SIZE = (0.045, 0.045, 0.0005)
 AREA_RGBA = AREA_FRAME_RGBA
 NOISE_MAX_RADIUS = 0.025  # stack position noise is truncated here (see StackPlacementSampler)
 PARKING_Y0 = 3.0  # parked blocks sit on the floor far to the side, out of view
-CONTROL_FREQ = 20
 # Control steps of SETTLE_ACTION run inside every reset, not counted as episode steps (the
 # paper's runner: 50 neutral steps). Zero arm deltas, gripper open (LIBERO's dummy action).
 SETTLE_STEPS = 50

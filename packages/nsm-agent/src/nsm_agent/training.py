@@ -57,7 +57,7 @@ class TrainConfig:
     domain_threads: int = 1
     # what the skills' features are computed from: "labels" (the collection's true block
     # positions, noised) or "crossfit" (2-fold cross-fitted perception estimates through the
-    # agent's median filter); labels by default: 39/50 against 30/50 on Individual Move (docs/BENCHMARKS.md)
+    # agent's median filter); labels by default, as cross-fitted inputs trained worse skills
     skill_inputs: str = "labels"
 
     def __post_init__(self) -> None:

@@ -60,7 +60,8 @@ Agent packages register a class or factory in the ``hanoi_env.agents`` entry-poi
 options as keyword arguments. A key may be dotted (``recovery.max_recoveries=0``: each
 segment an identifier); it is passed as is (``factory(**{"recovery.max_recoveries": 0})``),
 so only a factory taking ``**kwargs`` accepts it. An agent that rejects an option raises;
-its message (which should list the valid keys) is shown on one line. ``--agent package.module:Class`` runs an unregistered one.
+its message (which should list the valid keys) is shown on one line. ``--agent
+package.module:Class`` runs an unregistered one.
 A name registered by several packages is never silently taken by one of them: the
 built-in ``scripted``/``random`` keep their names and the others become
 ``<package>/<name>``; see :func:`installed_agents` (``hanoi-bench agents`` says so).
@@ -84,6 +85,7 @@ from hanoi_env.benchmark.errors import (
     BenchmarkError,
     UnknownAgentError,
 )
+from hanoi_env.spec import CAMERA_KEYS
 
 __all__ = [
     "ALL_CAMERAS",
@@ -103,7 +105,7 @@ __all__ = [
 ]
 
 ENTRY_POINT_GROUP = "hanoi_env.agents"
-ALL_CAMERAS: tuple[str, ...] = ("agentview_image", "wrist_image")
+ALL_CAMERAS: tuple[str, ...] = CAMERA_KEYS  # the env's image keys (hanoi_env.spec)
 PRIVILEGED_KEYS: tuple[str, ...] = ("block_pos", "block_quat", "blocks_present")
 PUBLIC_INFO_KEYS: tuple[str, ...] = ("task", "prompt", "blocks", "goal")  # + episode_seed
 
@@ -163,7 +165,9 @@ class AgentRequirements:
             cams = tuple(c for c in ALL_CAMERAS if c in tuple(cameras))
             extra = [c for c in tuple(cameras) if c not in ALL_CAMERAS]
         except TypeError as err:
-            raise AgentProtocolError(f"agent attribute `cameras` must be a tuple of camera keys, got {cameras!r}") from err
+            raise AgentProtocolError(
+                f"agent attribute `cameras` must be a tuple of camera keys, got {cameras!r}"
+            ) from err
         if extra:
             raise AgentProtocolError(
                 f"agent declares unknown camera(s) {extra}; valid camera keys are {list(ALL_CAMERAS)}"
@@ -249,7 +253,9 @@ class AgentRef:
             for part in attr.split("."):
                 obj = getattr(obj, part)
         except Exception as err:
-            raise AgentLoadError(f"cannot load agent {self.name!r} from {self.target!r}: {type(err).__name__}: {err}") from err
+            raise AgentLoadError(
+                f"cannot load agent {self.name!r} from {self.target!r}: {type(err).__name__}: {err}"
+            ) from err
         if not callable(obj):
             raise AgentLoadError(f"agent {self.name!r} ({self.target}) is not a class or factory")
         return obj
@@ -301,7 +307,12 @@ class AgentRef:
         return agent
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "target": self.target, "options": dict(self.options), "distribution": self.distribution}
+        return {
+            "name": self.name,
+            "target": self.target,
+            "options": dict(self.options),
+            "distribution": self.distribution,
+        }
 
 
 def check_agent(agent: Any, name: str) -> None:

@@ -111,7 +111,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     from hanoi_env.benchmark.settings import DEFAULT_SEED_SET, SEED_SETS
 
     _add_protocol_option(p)
-    p.add_argument("--start", choices=["tower", "random"], default="tower", help="initial configurations (default tower)")
+    p.add_argument("--start", choices=["tower", "random"], default="tower",
+                   help="initial configurations (default tower)")
     p.add_argument("--episodes", type=int_at_least(1, MAX_EPISODES, EPISODES_WHY), default=50,
                    help="episodes per setting (default 50)")
     p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed: episode i uses seed+i (default 0)")
@@ -124,7 +125,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray", metavar="ADDRESS", help="run on Ray: an address for ray.init (e.g. auto), or 'local'")
     p.add_argument("--ray-timeout", type=_positive_float, default=30.0, metavar="SECONDS",
                    help="give up connecting to --ray ADDRESS after this many seconds (default %(default)g)")
-    p.add_argument("--video", type=int_at_least(0), default=0, metavar="K", help="record the first K episodes per setting to MP4")
+    p.add_argument("--video", type=int_at_least(0), default=0, metavar="K",
+                   help="record the first K episodes per setting to MP4")
     p.add_argument("--no-energy", action="store_true", help="do not measure energy")
     p.add_argument("--idle-seconds", type=float_at_least(0), default=10.0,
                    help="idle baseline before the run, in seconds (default %(default)g; 0 skips)")
@@ -163,7 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent", required=True, help="an installed agent name, or package.module:Class")
     p.add_argument("--agent-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="keyword argument for the agent (VALUE parsed as JSON when it is JSON)")
-    p.add_argument("--setting", required=True, help="a setting (move, hanoi3 ... hanoi7, hanoi3-camera, ...), a group (standard: move to hanoi5; "
+    p.add_argument("--setting", required=True,
+                   help="a setting (move, hanoi3 ... hanoi7, hanoi3-camera, ...), a group (standard: move to hanoi5; "
                         "large: hanoi6, hanoi7; robustness: the perturbed games; all), or a comma list")
     p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default results/)")
     g = p.add_mutually_exclusive_group()
@@ -174,9 +177,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--label", help="a free-text label for this configuration of the agent (e.g. an ablation): "
                                    "recorded in the results, in the file name (OUT/<agent>-<label>_<setting>.jsonl) "
                                    "and in report rows, so differently labelled runs stay apart")
-    p.add_argument("--camera-size", type=int_at_least(1), default=256, help="camera images, pixels square (default 256)")
+    p.add_argument("--camera-size", type=int_at_least(1), default=256,
+                   help="camera images, pixels square (default 256)")
     p.add_argument("--max-steps", type=int_at_least(1), help="end an episode after this many steps (time_limit)")
-    p.add_argument("--max-seconds", type=_positive_float, help="end an episode after this many wall seconds (time_limit)")
+    p.add_argument("--max-seconds", type=_positive_float,
+                   help="end an episode after this many wall seconds (time_limit)")
     p.add_argument("--no-progress-limit", type=int_at_least(1), metavar="STEPS",
                    help="the no-progress rule: steps without a sub-task before an episode ends as no_progress "
                         "(default: the protocol's, 750; a deviation, recorded in the header; not about bars: "
@@ -266,7 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "docs/results for docs/RESULTS.md, as `make reproduce`)")
     p.add_argument("--agents", help="comma list (default: every installed agent that can run here)")
     p.add_argument("--setting", default="standard",
-                   help="comma list, standard (move, hanoi3, hanoi4, hanoi5) or all (+ hanoi6, hanoi7); default standard")
+                   help="comma list, standard (move, hanoi3, hanoi4, hanoi5) or all (+ hanoi6, hanoi7); "
+                        "default standard")
     p.add_argument("--training", action="append", default=[], metavar="LABEL=FILE",
                    help="energy-meter JSON of a training run, for Table I (repeatable)")
     p.add_argument("--plans", action="append", default=[], type=Path, metavar="PLANS.jsonl",
@@ -288,8 +294,8 @@ def _cmd_agents(args) -> int:
             req = AgentRequirements.of(factory)
             reason = ref.availability()
             status = "ready" if reason is None else f"unavailable: {reason}"
-            rows.append({"name": name, "target": ia.target, "package": ia.distribution, **req.to_dict(), "status": status,
-                         "note": ia.note})
+            rows.append({"name": name, "target": ia.target, "package": ia.distribution, **req.to_dict(),
+                         "status": status, "note": ia.note})
         except BenchmarkError as err:
             rows.append({"name": name, "target": ia.target, "package": ia.distribution, "status": f"broken: {err}",
                          "note": ia.note})
@@ -299,9 +305,11 @@ def _cmd_agents(args) -> int:
     if not rows:
         print("no agents installed")
     for r in rows:
-        flags = [f for f, on in (("privileged", r.get("privileged")), ("planner-guided", r.get("planner_guided"))) if on]
+        flags = [f for f, on in (("privileged", r.get("privileged")), ("planner-guided", r.get("planner_guided")))
+                 if on]
         cams = ",".join(r.get("cameras", [])) or "no cameras"
-        print(f"{r['name']:<12} {r['target']}  [{r['package'] or '?'}]  {cams}{'; ' + ', '.join(flags) if flags else ''}  -> {r['status']}")
+        print(f"{r['name']:<12} {r['target']}  [{r['package'] or '?'}]  "
+              f"{cams}{'; ' + ', '.join(flags) if flags else ''}  -> {r['status']}")
         if r.get("note"):
             print(f"{'':<12} note: {r['note']}")
     return 0
@@ -469,7 +477,8 @@ def _cmd_reproduce(args, argv: Sequence[str]) -> int:
               episodes=args.episodes, seed=args.seed, workers=args.workers, ray=args.ray, video=args.video,
               idle_seconds=args.idle_seconds, training=parse_training_args(args.training), plans=args.plans,
               energy=not args.no_energy, progress=not args.no_bars, protocol=args.protocol,
-              ray_timeout=args.ray_timeout, seed_set=args.seed_set, allow_mixed=args.allow_mixed, command="hanoi-bench " + " ".join(shlex.quote(a) for a in argv))
+              ray_timeout=args.ray_timeout, seed_set=args.seed_set, allow_mixed=args.allow_mixed,
+              command="hanoi-bench " + " ".join(shlex.quote(a) for a in argv))
     return 0
 
 

@@ -96,7 +96,8 @@ class EnergySession:
         for device, trace in self._meter.power_trace().items():
             pairs = [(t, p) for t, p in zip(trace["t"], trace["power_w"], strict=True) if start_s <= t <= end_s]
             if pairs:
-                out[device] = {"t": [round(t - start_s, 3) for t, _ in pairs], "power_w": [round(p, 3) for _, p in pairs]}
+                out[device] = {"t": [round(t - start_s, 3) for t, _ in pairs],
+                               "power_w": [round(p, 3) for _, p in pairs]}
         return out
 
     def close(self) -> None:

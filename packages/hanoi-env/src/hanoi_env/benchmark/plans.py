@@ -116,7 +116,8 @@ def _colour(b: int) -> str:
     return f"{BLOCKS[b].colour} block"
 
 
-def classify_plan(initial: Configuration | Mapping[str, Sequence[int]], goal: Configuration | Mapping[str, Sequence[int]],
+def classify_plan(initial: Configuration | Mapping[str, Sequence[int]],
+                  goal: Configuration | Mapping[str, Sequence[int]],
                   plan: str | Sequence[str], parse: str = "strict") -> PlanVerdict:
     """Simulate ``plan`` from ``initial``, read in ``parse`` mode; see the module docstring."""
     start, target = Configuration.coerce(initial), Configuration.coerce(goal)
@@ -175,7 +176,8 @@ def classify_plan(initial: Configuration | Mapping[str, Sequence[int]], goal: Co
     return PlanVerdict("optimal" if moves == best else "suboptimal", moves, best)
 
 
-def optimal_plan_text(initial: Configuration | Mapping[str, Sequence[int]], goal: Configuration | Mapping[str, Sequence[int]]) -> str:
+def optimal_plan_text(initial: Configuration | Mapping[str, Sequence[int]],
+                      goal: Configuration | Mapping[str, Sequence[int]]) -> str:
     """An optimal plan in the paper's command format (what PG-VLA is given)."""
     plan = solve(Configuration.coerce(initial), Configuration.coerce(goal))
     return "\n".join(line for m in plan for line in (m.pick_command(), m.place_command()))
@@ -382,7 +384,8 @@ def _fig(doc: Mapping[str, Any] | None, kind: str, key: str) -> float | None:
 def _util(doc: Mapping[str, Any] | None, prefix: str) -> float | None:
     if not doc:
         return None
-    vals = [f.get("value") for k, f in doc.get("utilization", {}).items() if k.startswith(prefix) and f.get("value") is not None]
+    vals = [f.get("value") for k, f in doc.get("utilization", {}).items()
+            if k.startswith(prefix) and f.get("value") is not None]
     return sum(vals) / len(vals) if vals else None
 
 
@@ -408,7 +411,8 @@ def cost_table(records: Sequence[Mapping[str, Any]], paper: bool = False) -> tup
             vals = [float(v) for r in records if r["planner"] == p and (v := get(r)) is not None]
             est = mean_ci(vals, 0.0)
             cells.append("--" if est.value is None else f"{est.value:.{digits}f} (n={est.n})")
-            out.append({"planner": p, "metric": name, "value": est.value, "ci_low": est.low, "ci_high": est.high, "n": est.n})
+            out.append({"planner": p, "metric": name, "value": est.value, "ci_low": est.low, "ci_high": est.high,
+                        "n": est.n})
         if paper:
             ref = PAPER_PLANS.get(name)
             cells += [("--" if ref is None or x is None else f"{x:g} (n={PAPER_PLAN_QUERIES})")

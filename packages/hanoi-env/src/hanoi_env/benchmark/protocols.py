@@ -22,7 +22,7 @@ process sees the same blocks for the same seed; the episode list
 
 A results file records its protocol (header ``protocol``); ``--resume`` and reports
 refuse to mix protocols (:class:`~hanoi_env.benchmark.errors.ProtocolMismatchError`).
-"""
+"""  # noqa: E501
 
 from __future__ import annotations
 
@@ -58,8 +58,11 @@ class Protocol:
 
     def __post_init__(self) -> None:
         if self.illegal_move not in ("allow", "fail"):
-            raise UsageError(f"protocol {self.name!r}: illegal_move must be 'allow' or 'fail', got {self.illegal_move!r}")
-        for field, value in (("max_episode_steps", self.max_episode_steps), ("no_progress_limit", self.no_progress_limit),
+            raise UsageError(
+                f"protocol {self.name!r}: illegal_move must be 'allow' or 'fail', got {self.illegal_move!r}"
+            )
+        for field, value in (("max_episode_steps", self.max_episode_steps),
+                             ("no_progress_limit", self.no_progress_limit),
                              ("cap_reference_moves", self.cap_reference_moves)):
             if value is None and field in ("max_episode_steps", "cap_reference_moves"):
                 continue

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from hanoi_env.benchmark.errors import BenchmarkError, UsageError
+from hanoi_env.spec import AGENTVIEW, check_camera_size
 from hanoi_env.task import BLOCKS, Configuration, optimal_distance, sample_configuration
 
 __all__ = [
@@ -108,7 +109,9 @@ def _spec(qid: str, group: str, initial: Configuration, goal: Configuration, see
 
 def query_specs(query_set: str = "paper", *, pairs: int = PAPER_PAIRS, n_blocks: int = 4, queries: int = 50,
                 seed: int = 0, goal: str = "tower") -> list[QuerySpec]:
-    """The queries of ``query_set`` (see the module docstring); query ``q`` renders with seeds ``seed + 2q`` and ``+1``."""
+    """The queries of ``query_set`` (see the module docstring).
+
+    Query ``q`` renders with seeds ``seed + 2q`` and ``+1``."""
     if query_set not in QUERY_SETS:
         raise UsageError(f"unknown query set {query_set!r}; valid sets are {list(QUERY_SETS)}")
     if goal not in GOALS:
@@ -137,7 +140,8 @@ def query_specs(query_set: str = "paper", *, pairs: int = PAPER_PAIRS, n_blocks:
     return out
 
 
-def _options(query_set: str, pairs: int, n_blocks: int, queries: int, seed: int, goal: str, camera_size: int) -> dict[str, Any]:
+def _options(query_set: str, pairs: int, n_blocks: int, queries: int, seed: int, goal: str,
+             camera_size: int) -> dict[str, Any]:
     opts: dict[str, Any] = {"set": query_set, "seed": seed, "camera_size": camera_size}
     if query_set == "paper":
         opts["pairs"] = pairs
@@ -194,8 +198,7 @@ def render_queries(out: Path | str, query_set: str = "paper", *, pairs: int = PA
                    queries: int = 50, seed: int = 0, goal: str = "tower", camera_size: int = 256,
                    overwrite: bool = False, progress: bool = True) -> tuple[Path, int]:
     """Write the query folder ``out``; returns the manifest path and the number of queries rendered now."""
-    if not 16 <= camera_size <= 2048:
-        raise UsageError(f"--camera-size must be 16..2048 pixels, got {camera_size}")
+    check_camera_size(camera_size, "--camera-size", UsageError)
     specs = query_specs(query_set, pairs=pairs, n_blocks=n_blocks, queries=queries, seed=seed, goal=goal)
     options = _options(query_set, pairs, n_blocks, queries, seed, goal, camera_size)
     out = Path(out)
@@ -240,7 +243,7 @@ def render_queries(out: Path | str, query_set: str = "paper", *, pairs: int = PA
             for config, other, seed_, rel in ((s.initial, s.goal, s.initial_seed, s.initial_image),
                                               (s.goal, s.initial, s.goal_seed, s.goal_image)):
                 obs, _ = env.reset(seed=seed_, options={"initial": config, "goal": other})
-                _write_png(out / rel, obs["agentview_image"])
+                _write_png(out / rel, obs[AGENTVIEW])
     finally:
         for env in envs.values():
             env.close()
@@ -252,5 +255,5 @@ def _make_env(blocks: tuple[int, ...], camera_size: int):
 
     import hanoi_env  # noqa: F401  (registers the env)
 
-    return gym.make("HanoiRobosuite-v0", n_blocks=len(blocks), block_ids=list(blocks), cameras=("agentview_image",),
+    return gym.make("HanoiRobosuite-v0", n_blocks=len(blocks), block_ids=list(blocks), cameras=(AGENTVIEW,),
                     camera_size=camera_size)

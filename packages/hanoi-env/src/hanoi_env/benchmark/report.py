@@ -180,7 +180,8 @@ def protocol_cap(protocol: Mapping[str, Any], header: Mapping[str, Any]) -> int 
     n_blocks = (header.get("env") or {}).get("n_blocks") or (header.get("setting") or {}).get("n_blocks")
     if not cap or not n_blocks:
         return cap
-    return scaled_step_cap(int(n_blocks), int(cap), int(protocol.get("cap_reference_moves") or PAPER_CAP_REFERENCE_MOVES))
+    return scaled_step_cap(int(n_blocks), int(cap),
+                           int(protocol.get("cap_reference_moves") or PAPER_CAP_REFERENCE_MOVES))
 
 
 def check_one_protocol(files: Sequence[ResultsFile]) -> None:
@@ -369,7 +370,8 @@ def _energy_measure(rows, segments, key: str, scale: float, per_episode: bool) -
     return m
 
 
-def group_stats(rows: Sequence[Mapping[str, Any]], segments: Sequence[Mapping[str, Any]] = (), expected: int | None = None) -> GroupStats:
+def group_stats(rows: Sequence[Mapping[str, Any]], segments: Sequence[Mapping[str, Any]] = (),
+                expected: int | None = None) -> GroupStats:
     """Table II figures of a set of episode rows (segments give run-level energy shares)."""
     n = len(rows)
     return GroupStats(
@@ -600,7 +602,8 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
                 deviations.append(f"step cap {cap if cap else 'none'} (the protocol's for this setting is "
                                   f"{expected if expected else 'none'})")
             if h.get("env", {}).get("cameras") and h["env"].get("camera_size", 256) != 256:
-                deviations.append(f"{h['env']['camera_size']}x{h['env']['camera_size']} cameras (the protocol's are 256)")
+                deviations.append(f"{h['env']['camera_size']}x{h['env']['camera_size']} cameras "
+                                  "(the protocol's are 256)")
             for limit, unit in (("max_steps", "steps"), ("max_seconds", "s")):
                 if (h.get("limits") or {}).get(limit) is not None:
                     deviations.append(f"episodes cut at {h['limits'][limit]} {unit} (time_limit)")
@@ -767,11 +770,15 @@ def _load_energy_doc(path: Path) -> dict[str, Any]:
     if fmt == "energy-meter-run":
         window = doc.get("result")
         if not isinstance(window, dict):
-            raise ResultsFormatError(f"{path}: energy-meter run document without a result (status {doc.get('status')!r})")
+            raise ResultsFormatError(
+                f"{path}: energy-meter run document without a result (status {doc.get('status')!r})"
+            )
     elif fmt == "energy-meter-window":
         window = doc
     else:
-        raise ResultsFormatError(f"{path}: expected an energy-meter-run or energy-meter-window document, found format {fmt!r}")
+        raise ResultsFormatError(
+            f"{path}: expected an energy-meter-run or energy-meter-window document, found format {fmt!r}"
+        )
     if doc.get("version") != 1 or window.get("version") != 1:
         raise ResultsFormatError(f"{path}: energy-meter format version {doc.get('version')!r} is not supported (1 is)")
     return {"path": str(path), "status": doc.get("status", "completed"), "window": window}
@@ -907,7 +914,8 @@ def training_table(entries: Sequence[tuple[str, Path]], paper: bool = False) -> 
                        ("total_energy_j", tot.get("energy_j"))):
             records.append({"agent": label, "metric": k, "unit": "J", "value": (fig or {}).get("value"),
                             "provenance": (fig or {}).get("provenance"), "source": d["path"]})
-        records.append({"agent": label, "metric": "duration", "unit": "s", "value": w["duration_s"], "source": d["path"]})
+        records.append({"agent": label, "metric": "duration", "unit": "s", "value": w["duration_s"],
+                        "source": d["path"]})
         for note in w.get("notes", []):
             notes.append(f"{label}: {note}")
     columns = labels + ([f"{a} (paper)" for a in PAPER_AGENTS] if paper else [])

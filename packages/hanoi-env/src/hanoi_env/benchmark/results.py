@@ -90,7 +90,7 @@ Every key added since version 2 first appeared is optional, so every version-2 f
 reads (``seed_set``, ``run_label`` and the provenance keys among them).
 
 The same schema, with examples: ``docs/formats/results.md``.
-"""
+"""  # noqa: E501
 
 from __future__ import annotations
 

@@ -19,7 +19,6 @@ The row's fields are documented in :mod:`hanoi_env.benchmark.results`.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import math
@@ -41,6 +40,7 @@ from hanoi_env.benchmark.interrupts import raise_if_interrupted
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
 from hanoi_env.benchmark.settings import EpisodeSpec, Setting
 from hanoi_env.benchmark.video import VIDEO_CAMERAS, EpisodeVideo
+from hanoi_env.spec import CONTROL_FREQ, check_action, check_camera_size
 from hanoi_env.task import Configuration
 
 __all__ = [
@@ -55,7 +55,6 @@ __all__ = [
 ]
 
 TERMINATIONS = ("success", "illegal_move", "no_progress", "time_limit", "agent_error")
-CONTROL_HZ = 20
 
 
 @dataclass(frozen=True)
@@ -82,8 +81,7 @@ class EnvConfig:
         p = get_protocol(protocol)
         if no_progress_limit is None:
             no_progress_limit = p.no_progress_limit
-        if isinstance(camera_size, bool) or not isinstance(camera_size, int) or not 16 <= camera_size <= 2048:
-            raise UsageError(f"camera size must be an integer from 16 to 2048, got {camera_size!r}")
+        check_camera_size(camera_size, "camera size", UsageError)
         if isinstance(no_progress_limit, bool) or not isinstance(no_progress_limit, int) or no_progress_limit < 1:
             raise UsageError(f"no-progress limit must be a positive integer, got {no_progress_limit!r}")
         return cls(setting.n_blocks, setting.task, req.obs_mode, req.cameras, camera_size, no_progress_limit,
@@ -126,9 +124,11 @@ class EpisodeLimits:
     max_seconds: float | None = None
 
     def __post_init__(self) -> None:
-        if self.max_steps is not None and (isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or self.max_steps < 1):
+        if self.max_steps is not None and (isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int)
+                                           or self.max_steps < 1):
             raise UsageError(f"max steps must be a positive integer, got {self.max_steps!r}")
-        if self.max_seconds is not None and not (isinstance(self.max_seconds, int | float) and math.isfinite(self.max_seconds) and self.max_seconds > 0):
+        if self.max_seconds is not None and not (isinstance(self.max_seconds, int | float)
+                                                 and math.isfinite(self.max_seconds) and self.max_seconds > 0):
             raise UsageError(f"max seconds must be a positive number, got {self.max_seconds!r}")
 
     def capped(self, steps: int | None) -> EpisodeLimits:
@@ -157,21 +157,12 @@ def quiet_robosuite() -> None:
 
 
 def physics_fingerprint(env, block_ids) -> dict[str, Any]:
-    """What the episode starts from: a digest of the full physics state and the block positions."""
-    scene = env.unwrapped.scene
-    data = scene.sim.data
-    qpos = np.round(np.asarray(data.qpos, dtype=np.float64), 9) + 0.0  # + 0.0: no negative zeros
-    blocks = {str(b): [round(float(v), 5) for v in data.body_xpos[scene.block_body_ids[b]]] for b in block_ids}
-    return {"sha256": hashlib.sha256(qpos.tobytes()).hexdigest()[:16], "block_pos": blocks}
+    """What the episode starts from (:meth:`hanoi_env.env.HanoiRobosuiteEnv.physics_fingerprint`)."""
+    return env.unwrapped.physics_fingerprint(block_ids)
 
 
 def _check_action(action: Any) -> np.ndarray:
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != (7,):
-        raise ValueError(f"the agent returned an action of shape {a.shape}; expected (7,)")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"the agent returned a non-finite action {a.tolist()}")
-    return a
+    return check_action(action, "the agent's action")
 
 
 def _error_text(err: BaseException) -> dict[str, str]:
@@ -255,7 +246,7 @@ def run_episode(env, agent, req: AgentRequirements, spec: EpisodeSpec, *, limits
         "violation": step_info.get("violation"),
         "error": error,
         "steps": steps,
-        "sim_time_s": steps / CONTROL_HZ,
+        "sim_time_s": steps / CONTROL_FREQ,
         "wall_time_s": round(wall, 4),
         "agent_time_s": round(agent_time, 4),
         "final_state": step_info.get("symbolic_state", spec.initial),

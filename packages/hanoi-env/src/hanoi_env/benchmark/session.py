@@ -400,8 +400,10 @@ def run_benchmark(opts: RunOptions | PreparedRun, energy: EnergySession) -> RunS
             "type": "segment", "started_at": started_at, "ended_at": now(), "status": status,
             "mode": executor.mode, "workers": executor.workers, "episodes": ran,
             "wall_time_s": round(time.perf_counter() - t0, 3), "idle": energy.idle,
-            "energy": summarise_window(result) if result is not None else energy_unavailable(energy.reason or "not measured"),
-            "power_trace": energy.power_trace(result.start_s, result.start_s + result.duration_s) if result is not None else {},
+            "energy": (summarise_window(result) if result is not None
+                       else energy_unavailable(energy.reason or "not measured")),
+            "power_trace": (energy.power_trace(result.start_s, result.start_s + result.duration_s)
+                            if result is not None else {}),
             "provenance": {**prep.provenance, "sha256": prep.provenance_sha256},
         }
         if writer.extended_from is not None:

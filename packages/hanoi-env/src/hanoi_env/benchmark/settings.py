@@ -33,7 +33,7 @@ for figures that must hold on unseen episodes. ``dev`` seeds stay below 1,000,00
 Everything else an episode draws (the block subset, a random start) comes from its seed,
 so a ``test`` episode differs from every ``dev`` one. Random starts draw the configuration
 from ``random.Random(f"{setting}:{seed}")``, never the goal itself.
-"""
+"""  # noqa: E501
 
 from __future__ import annotations
 
@@ -47,8 +47,8 @@ from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protoc
 from hanoi_env.perturbations import KINDS as PERTURBATION_KINDS
 from hanoi_env.task import Configuration, optimal_distance, sample_configuration, solve, solve_tower
 
-__all__ = ["DEFAULT_SEED_SET", "SEED_SETS", "SETTINGS", "SETTING_GROUPS", "STANDARD_SETTINGS", "STARTS", "EpisodeSpec", "Setting", "check_seed_set",
-           "episode_spec", "episode_specs", "get_setting", "setting_key"]
+__all__ = ["DEFAULT_SEED_SET", "SEED_SETS", "SETTINGS", "SETTING_GROUPS", "STANDARD_SETTINGS", "STARTS", "EpisodeSpec",
+           "Setting", "check_seed_set", "episode_spec", "episode_specs", "get_setting", "setting_key"]
 
 STARTS = ("tower", "random")
 SEED_SETS: dict[str, int] = {"dev": 0, "test": 1_000_000}  # seed set -> offset of its episode seeds

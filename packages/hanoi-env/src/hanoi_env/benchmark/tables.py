@@ -65,7 +65,8 @@ def to_latex(table: Table, label: str) -> str:
     for gi, (group, rows) in enumerate(table.groups):
         for i, (metric, cells) in enumerate(rows):
             first = rf"\multirow{{{len(rows)}}}{{*}}{{{latex_escape(group)}}}" if i == 0 and group else ""
-            out.append(" & ".join([*([first] if grouped else []), latex_escape(metric), *map(latex_escape, cells)]) + r" \\")
+            out.append(" & ".join([*([first] if grouped else []), latex_escape(metric), *map(latex_escape, cells)])
+                       + r" \\")
         if gi < len(table.groups) - 1:
             out.append(r"\midrule")
     out += [r"\bottomrule", r"\end{tabular}", r"\end{footnotesize}", rf"\label{{{label}}}", r"\end{table}"]

@@ -12,9 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hanoi_env.spec import CAMERA_KEYS
+
 __all__ = ["VIDEO_CAMERAS", "EpisodeVideo"]
 
-VIDEO_CAMERAS = ("agentview_image", "wrist_image")
+VIDEO_CAMERAS = CAMERA_KEYS  # side by side, in this order
 _BAND = 22
 
 

@@ -6,13 +6,15 @@ installed and its trained artifacts exist, else the privileged scripted referenc
 and writes the report. Fetches nothing.
 
 ``reproduce`` (``make reproduce``): the full protocol, every installed agent that can
-run here on the standard settings (``move`` to ``hanoi5``; ``hanoi6``/``hanoi7`` by name), 50 episodes each, resumable (re-running continues), then
-``docs/RESULTS.md`` with Table II, how episodes ended, Tables I/III/IV when training
-energy or plans files are given, and the plots.
+run here on the standard settings (``move`` to ``hanoi5``; ``hanoi6``/``hanoi7`` by
+name), 50 episodes each, resumable (re-running continues), then ``docs/RESULTS.md`` with
+Table II, how episodes ended, Tables I/III/IV when training energy or plans files are
+given, and the plots.
 
 ``reproduce`` takes the seed set (``seed_set``: ``dev``, or the reserved ``test`` seeds,
 whose files are ``<agent>_<setting>_test.jsonl`` beside the dev ones) and ``allow_mixed``
-(resume results of another agent build: :mod:`hanoi_env.benchmark.provenance`). Both take the evaluation protocol (``protocol``, default ``paper``;
+(resume results of another agent build: :mod:`hanoi_env.benchmark.provenance`). Both
+take the evaluation protocol (``protocol``, default ``paper``;
 :mod:`hanoi_env.benchmark.protocols`) and name it in what they print and write.
 """
 
@@ -48,6 +50,7 @@ from hanoi_env.benchmark.settings import (
     get_setting,
 )
 from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
+from hanoi_env.spec import AGENTVIEW, WRIST
 
 __all__ = ["DEMO_PREFERENCE", "best_agent", "demo", "reproduce"]
 
@@ -81,7 +84,8 @@ def machine_description() -> str:
                 break
     except OSError:
         pass
-    return f"{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} {platform.release()}, Python {platform.python_version()}"
+    return (f"{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} {platform.release()}, "
+            f"Python {platform.python_version()}")
 
 
 def save_start_frames(out: Path, setting: str, seed: int, protocol: str = DEFAULT_PROTOCOL) -> list[Path]:
@@ -98,7 +102,7 @@ def save_start_frames(out: Path, setting: str, seed: int, protocol: str = DEFAUL
         env.close()
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for key, name in (("agentview_image", "agentview_start.png"), ("wrist_image", "wrist_start.png")):
+    for key, name in ((AGENTVIEW, "agentview_start.png"), (WRIST, "wrist_start.png")):
         cv2.imwrite(str(out / name), cv2.cvtColor(obs[key], cv2.COLOR_RGB2BGR))
         paths.append(out / name)
     return paths

@@ -68,7 +68,8 @@ class NodeTransitionBuilder:
             self.start = before.key()
         self.block_sets.add(before.blocks)
         self.demo_edges.append(
-            {"source": before.key(), "label": LABEL, "target": after.key(), "episode": int(episode), "commands": list(commands)}
+            {"source": before.key(), "label": LABEL, "target": after.key(), "episode": int(episode),
+             "commands": list(commands)}
         )
 
     def _node(self, config: Configuration, poses: Mapping[int, Sequence[float]], block_ids: Sequence[int]) -> dict:

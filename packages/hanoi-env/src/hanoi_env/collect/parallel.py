@@ -119,7 +119,7 @@ class EpisodeRecorder:
         """Each camera's MP4 of the recorded episode and its statistics (the frames are
         then dropped from the rows)."""
         from hanoi_env.collect.video import encode_video, video_stats
-        from hanoi_env.scene import CONTROL_FREQ
+        from hanoi_env.spec import CONTROL_FREQ
 
         videos = {}
         for key in IMAGE_KEYS:

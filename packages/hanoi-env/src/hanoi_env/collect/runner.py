@@ -58,6 +58,7 @@ from typing import TYPE_CHECKING
 from hanoi_env.collect.node_transitions import NodeTransitionBuilder
 from hanoi_env.collect.presets import PRESETS, EpisodeSpec, episode_specs
 from hanoi_env.collect.speedups import Speedups
+from hanoi_env.spec import CAMERA_SIZE_RANGE, EEF_POS
 from hanoi_env.task import model_block_count
 
 if TYPE_CHECKING:
@@ -74,7 +75,6 @@ NODE_FILE = "node_transitions.json"
 STAGING = ".staging"  # parallel collection: simulated episodes waiting to be written
 MAX_ATTEMPT_STEPS_PER_MOVE = 600
 DEFAULT_CAMERA_SIZE = 256  # the benchmark protocol's frames (the env's default)
-CAMERA_SIZE_RANGE = (16, 2048)  # the env's bounds on camera_size
 FORMAT = "hanoi-collection"
 # Bump when a column's meaning or the environment's dynamics change (module docstring).
 VERSION = 4
@@ -252,7 +252,8 @@ def _prepare_dir(out: Path, manifest: dict, resume: bool, overwrite: bool) -> li
             raise CollectionError(f"output directory {out} exists and is not empty; pass --resume or --overwrite")
     if resume and (out / MANIFEST).exists():
         old = read_manifest(out)  # refuses another format version: never mix versions in one dataset
-        keys = ("preset", "seed", "n_blocks", "prompt", "video")  # encoding and camera size: _video_encoding, _camera_size
+        # (encoding and camera size are checked by _video_encoding and _camera_size)
+        keys = ("preset", "seed", "n_blocks", "prompt", "video")
         diff = {k: (old.get(k), manifest[k]) for k in keys if old.get(k) != manifest[k]}
         if diff:
             raise CollectionError(f"--resume with different settings than {out / MANIFEST}: {diff}")
@@ -326,7 +327,7 @@ def _drive_arm_to_start(env, obs, seed: int, max_steps: int):
     over = np.array([*target[:2], max(target[2], float(obs["state"][2]))])
     for waypoint, tol in ((over, 0.01), (target, 0.01)):
         for _ in range(max_steps):
-            err = waypoint - np.asarray(obs["state"][:3], dtype=np.float64)
+            err = waypoint - np.asarray(obs["state"][EEF_POS], dtype=np.float64)
             if np.linalg.norm(err) < tol:
                 break
             action = np.zeros(7)
@@ -518,9 +519,9 @@ def collect(
     same dataset is written, never what it holds. ``vcodec``, ``crf``, ``encoder_preset``: the
     video features' encoding (:func:`~hanoi_env.collect.codecs.video_encoding`: default
     ``DEFAULT_VIDEO_ENCODING``, h264 at crf 18, ``ultrafast``; a ``vcodec`` alone means
-    LeRobot's encoding of it; a resumed collection keeps its own). ``camera_size``: the side of both cameras' square frames (default 256, the
-    benchmark protocol's, or the size a resumed collection was started with; LIBERO's
-    datasets use 128).
+    LeRobot's encoding of it; a resumed collection keeps its own). ``camera_size``: the side
+    of both cameras' square frames (default 256, the benchmark protocol's, or the size a
+    resumed collection was started with; LIBERO's datasets use 128).
     """
     from tqdm import tqdm
 

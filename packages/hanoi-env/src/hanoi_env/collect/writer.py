@@ -11,7 +11,7 @@ row per control step, fps = the control frequency, 20):
 | ``action`` | float32 | (7,) | OSC_POSE delta + gripper, as sent to the env |
 | ``subtask_index`` | int64 | (1,) | 0-based sub-task (pick, place, ...) of the expert's plan |
 | ``move_index`` | int64 | (1,) | 0-based move of the plan |
-| ``observation.symbolic_state`` | int64 | (K,) | per block id 1..K: ``area * 8 + height`` or -1 (see ``Configuration.state_vector``) |
+| ``observation.symbolic_state`` | int64 | (K,) | per block 1..K: ``area * 8 + height`` or -1 (``state_vector``) |
 | ``task`` | string | | the current sub-task command, or the single end-to-end prompt |
 
 Presets with training labels (``nsm-50``, ``nsm-100``) add ground truth for perception, one row per
@@ -21,9 +21,9 @@ and evaluation, never observations: agents must not read them at run time (they 
 
 | key | dtype | shape | meaning |
 |---|---|---|---|
-| ``label.block_pos`` | float32 | (3K,) | per block id 1..K: centre x, y, z (world frame, metres); zeros for absent blocks |
+| ``label.block_pos`` | float32 | (3K,) | per block 1..K: centre x, y, z (world frame, m); zeros if absent |
 | ``label.block_present`` | int64 | (K,) | per block id 1..K: 1 if the block is in the scene |
-| ``label.block_grasped`` | int64 | (K,) | per block id 1..K: 1 if both finger pads touch it (the detector's ``grasped``) |
+| ``label.block_grasped`` | int64 | (K,) | per block 1..K: 1 if both finger pads touch it (detector's ``grasped``) |
 
 K is 5 for collections of up to five blocks and ``n_blocks`` for 6 or 7 (the blocks of the
 scene: :func:`hanoi_env.task.model_block_count`).
@@ -80,12 +80,12 @@ import numpy as np
 
 from hanoi_env.collect.codecs import DEFAULT_VCODEC, LEROBOT_VCODEC, check_vcodec, quiet_encoders
 from hanoi_env.collect.speedups import Speedups
-from hanoi_env.scene import CONTROL_FREQ
+from hanoi_env.spec import AGENTVIEW, CONTROL_FREQ, WRIST
 from hanoi_env.task import BASE_MODEL_BLOCKS
 
-__all__ = ["BLOCK_ROWS", "DEFAULT_PNG_LEVEL", "DEFAULT_VCODEC", "IMAGE_KEYS", "LEROBOT_PNG_LEVEL", "LEROBOT_VCODEC", "DatasetWriter",
-           "EncodedImage", "EpisodeVideo", "FrameInVideo", "Speedups", "build_frame", "check_png_level", "check_vcodec", "dataset_features", "encode_png",
-           "label_features", "png_compress_level"]
+__all__ = ["BLOCK_ROWS", "DEFAULT_PNG_LEVEL", "DEFAULT_VCODEC", "IMAGE_KEYS", "LEROBOT_PNG_LEVEL",
+           "LEROBOT_VCODEC", "DatasetWriter", "EncodedImage", "EpisodeVideo", "FrameInVideo", "Speedups", "build_frame",
+           "check_png_level", "check_vcodec", "dataset_features", "encode_png", "label_features", "png_compress_level"]
 
 BLOCK_ROWS = BASE_MODEL_BLOCKS  # K of collections of up to five blocks
 ROBOT_TYPE = "panda"
@@ -113,8 +113,10 @@ def dataset_features(image_size: int = 256, video: bool = True, labels: bool = F
         "observation.images.image": dict(img),
         "observation.images.wrist_image": dict(img),
         "observation.state": {"dtype": "float32", "shape": (8,),
-                              "names": ["eef_x", "eef_y", "eef_z", "eef_ax", "eef_ay", "eef_az", "finger_l", "finger_r"]},
-        "action": {"dtype": "float32", "shape": (7,), "names": ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]},
+                              "names": ["eef_x", "eef_y", "eef_z", "eef_ax", "eef_ay", "eef_az",
+                                        "finger_l", "finger_r"]},
+        "action": {"dtype": "float32", "shape": (7,),
+                   "names": ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]},
         "subtask_index": {"dtype": "int64", "shape": (1,), "names": None},
         "move_index": {"dtype": "int64", "shape": (1,), "names": None},
         "observation.symbolic_state": {"dtype": "int64", "shape": (block_rows,),
@@ -131,8 +133,8 @@ def build_frame(obs: Mapping[str, np.ndarray], action: np.ndarray, task: str, su
     """One dataset row: ``obs`` is a state-mode observation with both images (its privileged
     block poses become the ``label.*`` columns when ``labels``, one row per block of the scene)."""
     frame = {
-        "observation.images.image": obs["agentview_image"],
-        "observation.images.wrist_image": obs["wrist_image"],
+        "observation.images.image": obs[AGENTVIEW],
+        "observation.images.wrist_image": obs[WRIST],
         "observation.state": np.asarray(obs["state"], dtype=np.float32),
         "action": np.asarray(action, dtype=np.float32),
         "subtask_index": np.array([subtask_index], dtype=np.int64),

@@ -33,6 +33,8 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
+from hanoi_env.spec import CONTROL_FREQ
+
 __all__ = ["GYM_ID", "HanoiEnv"]
 
 GYM_ID = "HanoiLeRobot-v0"
@@ -45,7 +47,7 @@ class HanoiEnv(EnvConfig):
     """``--env.type=hanoi``: a hanoi-bench setting of ``HanoiRobosuite-v0`` for ``lerobot-eval``."""
 
     task: str | None = "hanoi3"
-    fps: int = 20  # the env's control rate
+    fps: int = CONTROL_FREQ  # the env's control rate
     start: str = "tower"
     protocol: str = "paper"
     observation_size: int = 256

@@ -18,11 +18,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from hanoi_env.spec import AGENTVIEW, WRIST, check_camera_size
 from hanoi_env.task import END_TO_END_PROMPT
 
 __all__ = ["LeRobotHanoiEnv", "check_arguments", "make_env"]
 
-IMAGES = {"image": "agentview_image", "wrist_image": "wrist_image"}  # LeRobot's pixels key -> the env's
+IMAGES = {"image": AGENTVIEW, "wrist_image": WRIST}  # LeRobot's pixels key -> the env's
 
 
 def check_arguments(setting: object, start: object, protocol: object, camera_size: object,
@@ -37,8 +38,7 @@ def check_arguments(setting: object, start: object, protocol: object, camera_siz
         raise ValueError(f"--env.start={start!r} is not valid; choose one of {list(STARTS)}")
     if protocol not in PROTOCOLS:
         raise ValueError(f"--env.protocol={protocol!r} is not valid; choose one of {sorted(PROTOCOLS)}")
-    if isinstance(camera_size, bool) or not isinstance(camera_size, int) or not 16 <= camera_size <= 2048:
-        raise ValueError(f"--env.observation_size={camera_size!r} must be an integer from 16 to 2048")
+    check_camera_size(camera_size, "--env.observation_size")
     if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
         raise ValueError(f"--env.episode_length={episode_length!r} must be a positive integer")
 
