@@ -97,8 +97,9 @@ $(VENV)/.installed: $(BIN)/python $(PYPROJECTS)
 	# Nor opencv-python-headless (an older `datasets` extra listed it): both wheels write cv2/,
 	# so removing one breaks the other until it is reinstalled.
 	if $(BIN)/pip show --quiet opencv-python-headless 2>/dev/null; then \
+	  cv=$$($(BIN)/pip show opencv-python | sed -n 's/^Version: //p') && \
 	  $(BIN)/pip uninstall --quiet --yes opencv-python-headless && \
-	  $(BIN)/pip install --quiet --force-reinstall --no-deps "opencv-python>=4.9,<4.13"; fi
+	  $(BIN)/pip install --quiet --force-reinstall --no-deps "opencv-python==$$cv"; fi
 	touch $@
 
 setup: $(VENV)/.installed

@@ -3,7 +3,7 @@
 The same env, the same reset and the same pre-drawn action sequence, stepped two ways:
 
 - raw: ``obs, r, terminated, truncated, info = env.step(actions[t])`` in a plain loop;
-- harness: :func:`hanoi_env.benchmark.runner.run_episode` with an agent that replays
+- harness: :func:`hanoi_env.benchmark.run.runner.run_episode` with an agent that replays
   ``actions[t]`` (so no agent compute is counted), with and without an energy-meter
   window around the episode.
 
@@ -24,13 +24,13 @@ import os
 import platform
 import statistics
 import time
-from types import SimpleNamespace
 
 import numpy as np
 
 import hanoi_env  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from hanoi_env.benchmark.agents import AgentRequirements
-from hanoi_env.benchmark.runner import EnvConfig, EpisodeLimits, quiet_robosuite, run_episode
+from hanoi_env.benchmark.run.episode import EpisodeLimits, run_episode
+from hanoi_env.benchmark.run.runner import EnvConfig, quiet_robosuite
 from hanoi_env.benchmark.settings import episode_specs
 
 
@@ -86,9 +86,10 @@ class StubEnv:
         self.info = {"success": False, "subtasks_completed": 0, "subtasks_total": 14, "advancement": 0.0,
                      "current_command": "Pick the blue block.", "violation": None,
                      "symbolic_state": dict(spec.initial), "steps_since_progress": 0, "termination": None}
-        data = SimpleNamespace(qpos=np.zeros(40), body_xpos=np.zeros((40, 3)))
-        scene = SimpleNamespace(sim=SimpleNamespace(data=data), block_body_ids={1: 1, 2: 2, 3: 3})
-        self.unwrapped = SimpleNamespace(scene=scene)
+        self.unwrapped = self
+
+    def physics_fingerprint(self, block_ids=None):
+        return {"sha256": "0" * 16, "block_pos": {str(b): [0.0, 0.0, 0.0] for b in block_ids or ()}}
 
     def reset(self, seed=None, options=None):
         return self.obs, {}
@@ -140,7 +141,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=3)
     args = p.parse_args()
     quiet_robosuite()
-    from hanoi_env.benchmark.energy import open_energy
+    from hanoi_env.benchmark.run.energy import open_energy
 
     session = open_energy(True)
     energy = session if session.available else None

@@ -36,7 +36,7 @@ def _print_symbolic_state(agent, env, t: int) -> None:
 
 def main() -> None:
     from hanoi_env.benchmark.agents import AgentRequirements
-    from hanoi_env.benchmark.runner import EnvConfig
+    from hanoi_env.benchmark.run.runner import EnvConfig
     from hanoi_env.benchmark.settings import episode_specs, get_setting
     from nsm_agent.agent import AgentFailure, NSMAgent
 

@@ -7,8 +7,8 @@ from test_benchmark_report import energy, row, write
 
 from hanoi_env.benchmark.cli import main
 from hanoi_env.benchmark.report import group_stats, load_groups, table2
+from hanoi_env.benchmark.report.tables import to_markdown
 from hanoi_env.benchmark.results import read_results
-from hanoi_env.benchmark.tables import to_markdown
 
 UNAVAILABLE = {"available": False, "reason": "episodes ran concurrently in 2 worker processes"}
 

@@ -5,7 +5,7 @@ import signal
 
 import pytest
 
-from hanoi_env.benchmark.interrupts import deferred_sigint, raise_if_interrupted
+from hanoi_env.benchmark.run.interrupts import deferred_sigint, raise_if_interrupted
 
 
 @pytest.fixture(autouse=True)

@@ -6,7 +6,7 @@ import pytest
 
 from hanoi_env.benchmark.cli import main
 from hanoi_env.benchmark.errors import PlanFileError
-from hanoi_env.benchmark.plans import classify_plan, load_plans, optimal_plan_text, parse_command
+from hanoi_env.benchmark.plans.grading import classify_plan, load_plans, optimal_plan_text, parse_command
 from hanoi_env.task import Configuration
 
 TOWER2 = {"left": [2, 1]}

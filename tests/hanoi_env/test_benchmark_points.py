@@ -144,7 +144,7 @@ def test_unreachable_ray_address_fails_within_the_timeout(tmp_path, capsys):
 
 def test_ray_executor_bounds_its_connect_wait():
     pytest.importorskip("ray")
-    from hanoi_env.benchmark.parallel import RayExecutor
+    from hanoi_env.benchmark.run.parallel import RayExecutor
 
     t0 = time.monotonic()
     with pytest.raises(UsageError, match="within 1 s"), RayExecutor(None, "ray://127.0.0.1:1", connect_timeout_s=1):

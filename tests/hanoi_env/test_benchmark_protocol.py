@@ -27,7 +27,8 @@ from hanoi_env.benchmark.errors import (
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, PROTOCOLS, get_protocol
 from hanoi_env.benchmark.report import load_groups, write_report
 from hanoi_env.benchmark.results import VERSION, ResultsWriter, make_header, read_results
-from hanoi_env.benchmark.runner import EnvConfig, EpisodeLimits, EpisodeRunner, WorkerConfig
+from hanoi_env.benchmark.run.episode import EpisodeLimits
+from hanoi_env.benchmark.run.runner import EnvConfig, EpisodeRunner, WorkerConfig
 from hanoi_env.benchmark.settings import EpisodeSpec, episode_specs, get_setting
 from hanoi_env.benchmark.workflows import demo, reproduce
 from hanoi_env.task import BLOCKS, Configuration, solve_tower

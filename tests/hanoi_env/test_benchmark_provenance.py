@@ -9,16 +9,16 @@ from typing import Any, ClassVar
 import numpy as np
 import pytest
 
-from hanoi_env.benchmark import provenance
 from hanoi_env.benchmark.agents import PUBLIC_INFO_KEYS, agent_reset_info
 from hanoi_env.benchmark.cli import _agent_options, main
-from hanoi_env.benchmark.energy import open_energy
 from hanoi_env.benchmark.errors import ProvenanceMismatchError, UsageError
 from hanoi_env.benchmark.report import load_groups, summary_doc, table2, terminations_markdown
+from hanoi_env.benchmark.report.tables import to_markdown
 from hanoi_env.benchmark.results import header_differences, read_results
-from hanoi_env.benchmark.session import RunOptions, prepare_run, results_path, run_benchmark
+from hanoi_env.benchmark.run import provenance
+from hanoi_env.benchmark.run.energy import open_energy
+from hanoi_env.benchmark.run.session import RunOptions, prepare_run, results_path, run_benchmark
 from hanoi_env.benchmark.settings import SEED_SETS, episode_specs
-from hanoi_env.benchmark.tables import to_markdown
 
 QUICK = ["--no-bars", "--no-energy", "--max-steps", "2"]
 REPO = Path(__file__).resolve().parents[2]

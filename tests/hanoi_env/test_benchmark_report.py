@@ -17,10 +17,10 @@ from hanoi_env.benchmark.report import (
     training_table,
     write_report,
 )
+from hanoi_env.benchmark.report.stats import mean_ci, rate_ci, wilson
+from hanoi_env.benchmark.report.tables import Table, to_latex, to_markdown
 from hanoi_env.benchmark.results import ResultsWriter, make_header
 from hanoi_env.benchmark.settings import episode_specs
-from hanoi_env.benchmark.stats import mean_ci, rate_ci, wilson
-from hanoi_env.benchmark.tables import Table, to_latex, to_markdown
 
 
 def fig(value, unit, provenance="estimated", note=None):
@@ -274,7 +274,7 @@ def test_the_events_an_agent_records_make_a_table_per_configuration(tmp_path):
 
 
 def test_table_one_units_show_small_figures():
-    from hanoi_env.benchmark.report import _fig_cell, _fmt_duration
+    from hanoi_env.benchmark.report.training import _fig_cell, _fmt_duration
 
     assert [_fmt_duration(s) for s in (36, 407, 2040, 7500)] == ["36s", "6m 47s", "34m", "2h 5m"]
     assert _fig_cell({"value": 279.0}, 1e-6, 3) == "0.00028"  # 279 J in MJ, not 0.000

@@ -10,7 +10,7 @@ import hanoi_env
 from hanoi_env.appearance import block_texture_path
 from hanoi_env.benchmark.protocols import PROTOCOLS, describe_protocol
 from hanoi_env.benchmark.results import ResultsWriter, header_differences, make_header
-from hanoi_env.benchmark.runner import EnvConfig
+from hanoi_env.benchmark.run.runner import EnvConfig
 from hanoi_env.benchmark.settings import SETTINGS, episode_specs, get_setting
 from hanoi_env.collect.writer import build_frame, dataset_features
 from hanoi_env.expert import ScriptedExpert

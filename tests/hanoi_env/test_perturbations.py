@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import hanoi_env  # noqa: F401
-from hanoi_env.benchmark.runner import EnvConfig
+from hanoi_env.benchmark.run.runner import EnvConfig
 from hanoi_env.benchmark.settings import SETTING_GROUPS, SETTINGS, episode_specs, get_setting
 from hanoi_env.perturbations import KINDS, parse_perturbation
 

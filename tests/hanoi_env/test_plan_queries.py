@@ -12,8 +12,8 @@ import pytest
 
 from hanoi_env.benchmark.cli import main
 from hanoi_env.benchmark.errors import PlanFileError, UsageError
-from hanoi_env.benchmark.plans import optimal_plan_text
-from hanoi_env.benchmark.queries import (
+from hanoi_env.benchmark.plans.grading import optimal_plan_text
+from hanoi_env.benchmark.plans.queries import (
     PAPER_CONFIGURATIONS,
     QuerySetError,
     load_manifest,
@@ -100,7 +100,7 @@ def test_render_a_small_set_and_read_the_manifest_back(tmp_path, capsys):
 
 def test_the_manifest_feeds_the_plans_file(tmp_path):
     # what a planner writes from a manifest row is what `hanoi-bench plans` reads
-    from hanoi_env.benchmark.plans import evaluate, load_plans
+    from hanoi_env.benchmark.plans.grading import evaluate, load_plans
 
     spec = query_specs("random", n_blocks=4, queries=1, seed=1)[0]
     row = {"planner": "oracle", "id": spec.id, "initial": spec.initial, "goal": spec.goal,

@@ -6,8 +6,8 @@ import pytest
 
 from hanoi_env.benchmark.cli import main
 from hanoi_env.benchmark.errors import PlanFileError
-from hanoi_env.benchmark.plans import classify_plan, evaluate, load_plans
-from hanoi_env.benchmark.plans_parse import UnparseablePlanError, parse_plan
+from hanoi_env.benchmark.plans.grading import classify_plan, evaluate, load_plans
+from hanoi_env.benchmark.plans.parse import UnparseablePlanError, parse_plan
 
 TOWER2 = {"left": [2, 1]}
 GOAL2 = {"right": [2, 1]}

@@ -5,8 +5,8 @@ import json
 import pytest
 
 from hanoi_env.benchmark.cli import main
-from hanoi_env.benchmark.plans import classify_plan, evaluate, optimal_plan_text
-from hanoi_env.benchmark.plans_pddl import PddlPlanError, pddl_to_commands
+from hanoi_env.benchmark.plans.grading import classify_plan, evaluate, optimal_plan_text
+from hanoi_env.benchmark.plans.pddl import PddlPlanError, pddl_to_commands
 from hanoi_env.task import Configuration, sample_configuration, solve
 
 # 3-block queries: the paper's tower moves and seeded random starts and goals

@@ -8,9 +8,9 @@ import time
 
 import pytest
 
-from hanoi_env.benchmark.locking import ResultsLock, ResultsLockedError, lock_holder, lock_path
 from hanoi_env.benchmark.protocols import get_protocol
 from hanoi_env.benchmark.results import ResultsWriter, make_header, read_results
+from hanoi_env.benchmark.run.locking import ResultsLock, ResultsLockedError, lock_holder, lock_path
 from hanoi_env.benchmark.settings import episode_specs
 
 
@@ -46,7 +46,7 @@ def test_a_second_writer_is_refused_at_once_naming_the_holder(tmp_path):
 
 def test_a_killed_writer_leaves_no_lock(tmp_path):
     p = tmp_path / "r.jsonl"
-    code = ("import sys, time; from hanoi_env.benchmark.locking import ResultsLock; "
+    code = ("import sys, time; from hanoi_env.benchmark.run.locking import ResultsLock; "
             f"ResultsLock({str(p)!r}).acquire(); print('held', flush=True); time.sleep(60)")
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:

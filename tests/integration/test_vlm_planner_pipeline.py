@@ -26,7 +26,7 @@ pytest.importorskip("vla_agent")
 pytest.importorskip("nsm_agent")
 
 from hanoi_env.benchmark.cli import main as bench
-from hanoi_env.benchmark.plans import optimal_plan_text
+from hanoi_env.benchmark.plans.grading import optimal_plan_text
 
 BIN = Path(sys.executable).parent
 

@@ -198,7 +198,7 @@ def test_retry_after_forms():
 
 def test_hanoi_bench_classifies_the_rows(tmp_path):
     pytest.importorskip("hanoi_env")
-    from hanoi_env.benchmark.plans import evaluate, load_plans
+    from hanoi_env.benchmark.plans.grading import evaluate, load_plans
 
     queries = write_query_set(tmp_path / "q", n=3)
     with ChatServer(lambda body, n: (200, {}, completion(OPTIMAL if n != 1 else ""))) as server:

@@ -76,7 +76,7 @@ def check_action(action: Any, source: str = "action") -> np.ndarray:
     """``action`` as float64 (7,), else ``ValueError`` (wrong shape, NaN or inf); not clipped."""
     a = np.asarray(action, dtype=np.float64)
     if a.shape != (ACTION_SIZE,):
-        raise ValueError(f"{source} must have shape ({ACTION_SIZE},), got {a.shape}")
+        raise ValueError(f"{source} must have shape ({ACTION_SIZE},), got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{source} contains NaN or inf: {a.tolist()}")
     return a

@@ -6,32 +6,34 @@ paper's Table II (and Table I from energy-meter files); ``hanoi-bench plans`` gr
 plans (Tables III and IV) and ``hanoi-bench plan-queries`` renders the image pairs VLM
 planners are asked about. See ``hanoi-bench --help``.
 
-Modules, one job each:
+Rooms, one job each:
 
 - :mod:`~hanoi_env.benchmark.agents`: the agent protocol, entry-point discovery
   (``hanoi_env.agents``), the ``scripted`` (privileged) and ``random`` agents;
-- :mod:`~hanoi_env.benchmark.settings`: ``move``/``hanoi3``/``hanoi4``/``hanoi5`` and
-  their fixed, seeded episode lists;
-- :mod:`~hanoi_env.benchmark.protocols`: the evaluation protocols (``--protocol``:
-  ``paper``, the default, the paper's runner; ``strict``);
-- :mod:`~hanoi_env.benchmark.runner`: the episode loop (the harness keeps the detector);
+- :mod:`~hanoi_env.benchmark.settings`, :mod:`~hanoi_env.benchmark.protocols`,
+  :mod:`~hanoi_env.benchmark.init_states`: what is played (``move`` ... ``hanoi7``, the
+  robustness settings, their fixed seeded episodes) and under which rules (``paper``,
+  ``strict``);
 - :mod:`~hanoi_env.benchmark.results`: the JSONL results format (schema there), resume;
-- :mod:`~hanoi_env.benchmark.parallel`: this process, ``--workers`` processes, ``--ray``;
-- :mod:`~hanoi_env.benchmark.session`: one run, from options to a results file;
-- :mod:`~hanoi_env.benchmark.energy`: energy-meter, optional;
-- :mod:`~hanoi_env.benchmark.video`: MP4 of both cameras with the current command;
-- :mod:`~hanoi_env.benchmark.stats`, :mod:`~hanoi_env.benchmark.tables`,
-  :mod:`~hanoi_env.benchmark.report`, :mod:`~hanoi_env.benchmark.plots`: reports;
-- :mod:`~hanoi_env.benchmark.plans`: the plan classifier (Tables III and IV);
-- :mod:`~hanoi_env.benchmark.queries`: query sets for VLM planners (image pairs + manifest);
-- :mod:`~hanoi_env.benchmark.paper`: the paper's figures, for comparison columns;
+- ``run/``: playing episodes. ``episode`` (the loop, with hooks for video and energy),
+  ``rows`` (the results row), ``runner`` (the env an agent gets; one worker's agent),
+  ``session`` (one run, from options to a results file), ``parallel`` (this process,
+  ``--workers`` processes, ``--ray``), ``energy`` (energy-meter, optional), ``video``,
+  ``provenance``, ``locking``, ``interrupts``;
+- ``report/``: results files into tables. ``load`` (files into groups), ``aggregate``
+  (a group's figures), ``table2``, ``training`` (Table I), ``summary`` (``summary.json``),
+  ``robustness``, ``supervision``, ``plots``, ``paper`` (the paper's figures), ``stats``,
+  ``tables`` (Markdown, LaTeX, CSV), ``write`` (``hanoi-bench report``);
+- ``plans/``: planning quality (Tables III and IV). ``grading`` (plans classified by
+  simulation), ``parse``, ``pddl`` (PDDL plans into commands), ``queries`` (image pairs
+  for VLM planners);
 - :mod:`~hanoi_env.benchmark.workflows`: ``demo`` and ``reproduce``;
-- :mod:`~hanoi_env.benchmark.cli`: the ``hanoi-bench`` command.
+- :mod:`~hanoi_env.benchmark.cli`: the ``hanoi-bench`` command; ``errors``: its typed errors.
 
 Python use::
 
-    from hanoi_env.benchmark.energy import open_energy
-    from hanoi_env.benchmark.session import RunOptions, run_benchmark
+    from hanoi_env.benchmark.run.energy import open_energy
+    from hanoi_env.benchmark.run.session import RunOptions, run_benchmark
     from hanoi_env.benchmark.report import write_report
 
     with open_energy() as energy:

@@ -41,7 +41,7 @@ Optional class (or instance) attributes declare what an agent needs:
   the episode row's ``agent_record`` (e.g. the NSM agent's plans and replans).
 - ``agent_config`` (on the built object): a JSON-serialisable mapping, the agent's full
   effective configuration; ``model_digest``: a string digest of its model files. Both are
-  recorded in the results header (:mod:`hanoi_env.benchmark.provenance`), and ``--resume``
+  recorded in the results header (:mod:`hanoi_env.benchmark.run.provenance`), and ``--resume``
   refuses to mix rows of another configuration or model without ``--allow-mixed``.
 
 One agent object plays all episodes of a run in its process (``reset`` starts each), so

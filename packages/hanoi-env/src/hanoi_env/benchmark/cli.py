@@ -25,7 +25,7 @@ shard of the episode list (``report`` merges shards). ``--seed-set test`` (``run
 ``reproduce``) runs the reserved test seeds instead of the development ones; ``run
 --label`` names a configuration of an agent (an ablation) and keeps its results apart;
 ``--resume --allow-mixed`` appends although the agent's code, model or configuration
-changed (:mod:`hanoi_env.benchmark.provenance`). ``--no-bars`` hides the progress
+changed (:mod:`hanoi_env.benchmark.run.provenance`). ``--no-bars`` hides the progress
 bars (old name ``--no-progress``); ``--no-progress-limit`` is the 750-step rule.
 
 Exit status: 0 on success; 1 when ``run`` ran episodes and every one of them (the new
@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true")
 
     p = sub.add_parser("plans", help="classify text plans: optimal / suboptimal / invalid")
-    p.add_argument("plans", nargs="+", type=Path, help="plans JSONL files (see hanoi_env.benchmark.plans)")
+    p.add_argument("plans", nargs="+", type=Path, help="plans JSONL files (see hanoi_env.benchmark.plans.grading)")
     p.add_argument("--out", type=Path, help="also write md/tex/csv tables and plan_verdicts.jsonl here")
     p.add_argument("--paper", action="store_true", help="add the paper's figures as comparison columns")
     p.add_argument("--details", action="store_true", help="print one verdict per plan")
@@ -336,7 +336,7 @@ def _cmd_settings(args) -> int:
 
 
 def _open_session(args):
-    from hanoi_env.benchmark.energy import open_energy
+    from hanoi_env.benchmark.run.energy import open_energy
 
     session = open_energy(not args.no_energy)
     if session.available and args.idle_seconds > 0:
@@ -349,14 +349,14 @@ def _open_session(args):
 
 def _cmd_run(args) -> int:
     from hanoi_env.benchmark.report import load_groups, table2, write_summary
-    from hanoi_env.benchmark.session import (
+    from hanoi_env.benchmark.report.tables import to_markdown
+    from hanoi_env.benchmark.run.session import (
         RunOptions,
         check_out_dir,
         parse_episode_range,
         prepare_run,
         run_benchmark,
     )
-    from hanoi_env.benchmark.tables import to_markdown
 
     settings = _settings(args.setting)
     check_out_dir(args.out)
@@ -371,7 +371,7 @@ def _cmd_run(args) -> int:
         progress=not args.no_bars, protocol=args.protocol, episode_range=shard, seed_set=args.seed_set,
         label=args.label, allow_mixed=args.allow_mixed, init_states=args.init_states)) for s in settings]
     if args.ray:
-        from hanoi_env.benchmark.parallel import check_ray_address
+        from hanoi_env.benchmark.run.parallel import check_ray_address
 
         check_ray_address(args.ray, args.ray_timeout)  # before the idle wait
     summaries = []
@@ -400,7 +400,7 @@ def _cmd_run(args) -> int:
 
 def _cmd_report(args) -> int:
     from hanoi_env.benchmark.report import parse_training_args, write_report
-    from hanoi_env.benchmark.session import check_out_dir
+    from hanoi_env.benchmark.run.session import check_out_dir
 
     check_out_dir(args.out)
     rep = write_report(args.results, args.out, training=parse_training_args(args.training), paper=args.paper,
@@ -415,9 +415,9 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_plans(args) -> int:
-    from hanoi_env.benchmark.plans import load_plans, plan_tables, write_plan_tables
-    from hanoi_env.benchmark.session import check_out_dir
-    from hanoi_env.benchmark.tables import to_markdown
+    from hanoi_env.benchmark.plans.grading import load_plans, plan_tables, write_plan_tables
+    from hanoi_env.benchmark.report.tables import to_markdown
+    from hanoi_env.benchmark.run.session import check_out_dir
 
     if args.out:
         check_out_dir(args.out)
@@ -441,7 +441,7 @@ def _cmd_plans(args) -> int:
 
 
 def _cmd_plan_queries(args) -> int:
-    from hanoi_env.benchmark.queries import render_queries
+    from hanoi_env.benchmark.plans.queries import render_queries
 
     paper_only, random_only = {"--pairs": args.pairs}, {"--n-blocks": args.n_blocks, "--queries": args.queries,
                                                           "--goal": args.goal}
@@ -488,7 +488,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args, stray = parser.parse_known_args(argv)
     if stray:  # argparse would print the top-level usage; the command's own says what it takes
         args._commands[args.command].error(f"unrecognized arguments: {' '.join(stray)}")
-    from hanoi_env.benchmark.runner import quiet_robosuite
+    from hanoi_env.benchmark.run.runner import quiet_robosuite
 
     quiet_robosuite()
     try:

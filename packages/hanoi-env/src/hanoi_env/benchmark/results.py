@@ -22,7 +22,7 @@ saying to re-run its episodes; it is never mixed with newer rows.
 | ``created_at`` | UTC, ISO 8601 |
 | ``agent`` | ``name``, ``target`` (``module:attr``), ``options`` (keyword arguments, dotted keys as given), ``distribution`` (``"pkg version"`` or null), ``label`` (report name, "(privileged)" included), ``privileged``, ``cameras``, ``planner_guided`` |
 | ``run_label`` | ``--label`` (a configuration of the agent, e.g. an ablation) or null; in the file name and the report column (``nsm [full]``) |
-| ``agent_code`` | the agent's package: ``package``, ``path``, ``commit`` (HEAD), ``tree`` (git tree of the package folder), ``dirty``, ``diff_sha256``; git fields null outside a checkout (:mod:`hanoi_env.benchmark.provenance`) |
+| ``agent_code`` | the agent's package: ``package``, ``path``, ``commit`` (HEAD), ``tree`` (git tree of the package folder), ``dirty``, ``diff_sha256``; git fields null outside a checkout (:mod:`hanoi_env.benchmark.run.provenance`) |
 | ``agent_config``, ``model_digest`` | the built agent's attributes of those names (its effective configuration, a digest of its model files), or null |
 | ``setting`` | ``name`` (``move``/``hanoi3``/``hanoi4``/``hanoi5``), ``n_blocks``, ``task``, ``title``, ``start`` (``tower``/``random``) |
 | ``key`` | ``name`` for tower starts, ``name-random`` otherwise |
@@ -68,10 +68,10 @@ one run (same header but ``episode_range``) are merged by reports.
 | ``final_state`` | the detector's last settled configuration |
 | ``commands`` | planner-guided agents only: the commands given, in order |
 | ``agent_record`` | agents with ``episode_record()`` only: what the agent reports about its episode (the NSM agent: its plans, with the step and reason of each replan, and recovery events); an ``events`` list of ``{"event": KIND, ...}`` feeds ``report``'s supervision table |
-| ``energy`` | see :mod:`hanoi_env.benchmark.energy`; ``{"available": false, "reason"}`` when not measured per episode (energy-meter missing, or episodes ran concurrently) |
+| ``energy`` | see :mod:`hanoi_env.benchmark.run.energy`; ``{"available": false, "reason"}`` when not measured per episode (energy-meter missing, or episodes ran concurrently) |
 | ``video`` | path of the MP4, or null |
 | ``worker`` | ``host:pid`` that ran it; ``finished_at``: UTC time |
-| ``provenance_sha256`` | digest of the agent build that ran it (:func:`~hanoi_env.benchmark.provenance.provenance_digest` of its ``agent_code``, ``agent_config``, ``model_digest``); absent in older rows |
+| ``provenance_sha256`` | digest of the agent build that ran it (:func:`~hanoi_env.benchmark.run.provenance.provenance_digest` of its ``agent_code``, ``agent_config``, ``model_digest``); absent in older rows |
 | ``concurrency`` | how it ran: ``mode`` (``serial``, ``processes``, ``ray``), ``workers`` (episodes at once), ``cpus`` (CPUs of the machine, null on Ray). Durations of episodes with ``workers`` > 1 include waiting for shared cores; reports flag them. Optional: rows written before it are read through their segment's ``mode``/``workers`` |
 
 ## segment
@@ -114,7 +114,7 @@ from hanoi_env.benchmark.errors import (
     ResultsVersionError,
     ResumeMismatchError,
 )
-from hanoi_env.benchmark.provenance import PROVENANCE_KEYS, provenance_differences
+from hanoi_env.benchmark.run.provenance import PROVENANCE_KEYS, provenance_differences
 from hanoi_env.benchmark.settings import DEFAULT_SEED_SET, EpisodeSpec
 
 __all__ = [
@@ -159,7 +159,7 @@ def make_header(*, agent: Mapping[str, Any], setting: Mapping[str, Any], key: st
     """The header line of a new results file (see the module docstring).
 
     ``provenance``: ``agent_code``, ``agent_config``, ``model_digest``
-    (:func:`hanoi_env.benchmark.provenance.run_provenance`); None leaves them out.
+    (:func:`hanoi_env.benchmark.run.provenance.run_provenance`); None leaves them out.
     ``init_states``: the init-state file the episodes start from (``file``, ``sha256``); None
     (seeded resets) leaves the key out.
     """
@@ -395,7 +395,7 @@ def header_differences(old: Mapping[str, Any], new: Mapping[str, Any], ignore: I
 
     Nested objects (``env``, ``agent``, ``protocol``, ...) name only their differing keys
     (``env.no_progress_limit: file 30 vs this run 750``); ``ignore`` skips more top-level keys.
-    The provenance keys are compared by :func:`~hanoi_env.benchmark.provenance.provenance_differences`.
+    The provenance keys are compared by :func:`~hanoi_env.benchmark.run.provenance.provenance_differences`.
     """
     diffs: list[str] = []
     defaults = {"seed_set": DEFAULT_SEED_SET, "run_label": None}  # absent from files written before them
@@ -501,7 +501,7 @@ def check_results_file(path: Path | str, header: Mapping[str, Any], *, resume: b
 class ResultsWriter:
     """Appends records to a results file, one fsync'ed line each; its only writer.
 
-    Opening takes the file's lock (:class:`~hanoi_env.benchmark.locking.ResultsLock`):
+    Opening takes the file's lock (:class:`~hanoi_env.benchmark.run.locking.ResultsLock`):
     another writer of the same file raises :class:`ResultsLockedError` at once. A missing
     or empty file gets ``header``. An existing one needs ``resume`` (its header must match,
     see :func:`check_results_file`; a partial last line is removed; :attr:`done` lists the
@@ -518,7 +518,7 @@ class ResultsWriter:
     def __init__(self, path: Path | str, header: Mapping[str, Any], *, resume: bool = False,
                  overwrite: bool = False, specs: Sequence[EpisodeSpec] | None = None,
                  allow_mixed: bool = False) -> None:
-        from hanoi_env.benchmark.locking import ResultsLock
+        from hanoi_env.benchmark.run.locking import ResultsLock
 
         self.path = Path(path)
         self.header = dict(header)

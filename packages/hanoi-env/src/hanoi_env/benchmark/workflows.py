@@ -13,7 +13,7 @@ given, and the plots.
 
 ``reproduce`` takes the seed set (``seed_set``: ``dev``, or the reserved ``test`` seeds,
 whose files are ``<agent>_<setting>_test.jsonl`` beside the dev ones) and ``allow_mixed``
-(resume results of another agent build: :mod:`hanoi_env.benchmark.provenance`). Both
+(resume results of another agent build: :mod:`hanoi_env.benchmark.run.provenance`). Both
 take the evaluation protocol (``protocol``, default ``paper``;
 :mod:`hanoi_env.benchmark.protocols`) and name it in what they print and write.
 """
@@ -29,13 +29,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from hanoi_env.benchmark.agents import installed_agents, resolve_agent
-from hanoi_env.benchmark.energy import open_energy
 from hanoi_env.benchmark.errors import BenchmarkError, UnknownAgentError, UsageError
-from hanoi_env.benchmark.parallel import DEFAULT_RAY_TIMEOUT_S, check_ray_address
-from hanoi_env.benchmark.plans import load_plans
+from hanoi_env.benchmark.plans.grading import load_plans
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, get_protocol
 from hanoi_env.benchmark.report import check_training, write_report
-from hanoi_env.benchmark.session import (
+from hanoi_env.benchmark.report.tables import to_latex, to_markdown, write_csv
+from hanoi_env.benchmark.run.energy import open_energy
+from hanoi_env.benchmark.run.parallel import DEFAULT_RAY_TIMEOUT_S, check_ray_address
+from hanoi_env.benchmark.run.session import (
     RunOptions,
     RunSummary,
     check_out_dir,
@@ -49,7 +50,6 @@ from hanoi_env.benchmark.settings import (
     episode_specs,
     get_setting,
 )
-from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
 from hanoi_env.spec import AGENTVIEW, WRIST
 
 __all__ = ["DEMO_PREFERENCE", "best_agent", "demo", "reproduce"]
@@ -217,7 +217,7 @@ def reproduce(out_md: Path, *, results_dir: Path, agents: Sequence[str] | None =
     if training:
         parts.append("Training energy: " + ", ".join(f"{label} = `{p}`" for label, p in training) + "\n")
     if plans:
-        from hanoi_env.benchmark.plans import cost_table, evaluate, quality_table
+        from hanoi_env.benchmark.plans.grading import cost_table, evaluate, quality_table
 
         records = plan_records
         verdicts = evaluate(records)

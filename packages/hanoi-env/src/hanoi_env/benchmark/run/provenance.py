@@ -21,7 +21,7 @@ The two attributes exist only on a *built* agent, and the header is written (and
 each in its own process or Ray actor. So :func:`run_provenance` builds the agent once in
 the harness's process, reads the attributes, closes it and caches the result for the
 process (``reproduce``'s settings build each agent configuration once). Every
-:class:`~hanoi_env.benchmark.runner.EpisodeRunner` computes the same for the agent it
+:class:`~hanoi_env.benchmark.run.runner.EpisodeRunner` computes the same for the agent it
 built and stamps each row with :func:`provenance_digest` (``provenance_sha256``); the
 harness stops a run whose worker built another one (a Ray node with another checkout or
 model files) with :class:`~hanoi_env.benchmark.errors.ProvenanceMismatchError`. The code

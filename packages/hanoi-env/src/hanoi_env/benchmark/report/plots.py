@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hanoi_env.benchmark.stats import rate_ci
+from hanoi_env.benchmark.report.stats import rate_ci
 
 __all__ = ["advancement_histograms", "power_traces", "success_vs_blocks", "write_plots"]
 

@@ -14,7 +14,7 @@ Each row records how it ran (``concurrency``: mode, workers, CPUs).
 ``RunOptions.seed_set`` picks the development or the reserved test seeds
 (:data:`~hanoi_env.benchmark.settings.SEED_SETS`); ``label`` names a configuration of the
 agent. Both go in the header and the file name. :func:`prepare_run` builds the agent once
-to record its provenance (:func:`~hanoi_env.benchmark.provenance.run_provenance`: code
+to record its provenance (:func:`~hanoi_env.benchmark.run.provenance.run_provenance`: code
 commit, ``agent_config``, ``model_digest``) in the header before any episode; ``--resume``
 refuses another provenance unless ``allow_mixed``. Every segment records the provenance of
 the invocation that ran it and every episode row its digest (``provenance_sha256``),
@@ -33,13 +33,8 @@ from pathlib import Path
 from typing import Any
 
 from hanoi_env.benchmark.agents import AgentRef, resolve_agent
-from hanoi_env.benchmark.energy import EnergySession, energy_unavailable, summarise_window
 from hanoi_env.benchmark.errors import AgentUnavailableError, ProvenanceMismatchError, UsageError
-from hanoi_env.benchmark.interrupts import deferred_sigint, raise_if_interrupted
-from hanoi_env.benchmark.locking import ResultsLockedError, lock_holder
-from hanoi_env.benchmark.parallel import DEFAULT_RAY_TIMEOUT_S, make_executor
 from hanoi_env.benchmark.protocols import DEFAULT_PROTOCOL, Protocol, get_protocol
-from hanoi_env.benchmark.provenance import describe_provenance, provenance_digest, run_provenance
 from hanoi_env.benchmark.results import (
     ResultsFile,
     ResultsWriter,
@@ -47,7 +42,13 @@ from hanoi_env.benchmark.results import (
     make_header,
     now,
 )
-from hanoi_env.benchmark.runner import EnvConfig, EpisodeLimits, WorkerConfig
+from hanoi_env.benchmark.run.energy import EnergySession, energy_unavailable, summarise_window
+from hanoi_env.benchmark.run.episode import EpisodeLimits
+from hanoi_env.benchmark.run.interrupts import deferred_sigint, raise_if_interrupted
+from hanoi_env.benchmark.run.locking import ResultsLockedError, lock_holder
+from hanoi_env.benchmark.run.parallel import DEFAULT_RAY_TIMEOUT_S, make_executor
+from hanoi_env.benchmark.run.provenance import describe_provenance, provenance_digest, run_provenance
+from hanoi_env.benchmark.run.runner import EnvConfig, WorkerConfig
 from hanoi_env.benchmark.settings import (
     DEFAULT_SEED_SET,
     EpisodeSpec,
@@ -278,7 +279,7 @@ def prepare_run(opts: RunOptions) -> PreparedRun:
     path = results_path(opts.out, ref.name, key, shard, label=opts.label, seed_set=opts.seed_set)
     if (holder := lock_holder(path)) is not None:  # before the agent is built: a second writer fails at once
         raise ResultsLockedError.of(path, holder)
-    provenance = run_provenance(ref)  # builds the agent once here: see hanoi_env.benchmark.provenance
+    provenance = run_provenance(ref)  # builds the agent once here: see hanoi_env.benchmark.run.provenance
     header = make_header(
         agent={**ref.to_dict(), "label": label, **req.to_dict()},
         setting={**setting.to_dict(), "start": start}, key=key, env=env_cfg.to_dict(),

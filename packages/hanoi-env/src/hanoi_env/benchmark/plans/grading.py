@@ -6,7 +6,7 @@ A plan is text, one command per line, in the paper's formats::
     Place the blue block in the right area.
     Place the blue block on the red block.
 
-:mod:`hanoi_env.benchmark.plans_parse` reads the commands, ``strict`` (the paper's
+:mod:`hanoi_env.benchmark.plans.parse` reads the commands, ``strict`` (the paper's
 reading, the default: every non-blank line must be a command; list markers, case,
 surrounding space and the final period do not matter) or ``lenient`` (also skips a
 preamble, code fences and a closing sentence, and reads ``**Step 1:**`` numbering,
@@ -34,7 +34,7 @@ planner gave no usable answer: rate limited, an HTTP error, an empty or non-text
 | ``initial``, ``goal`` | configurations, area -> block ids bottom to top |
 | ``plan`` | the planner's raw text (or a list of lines) |
 | ``plan_format`` | optional: ``commands`` (default) or ``pddl``, a PDDL plan converted by
-  :func:`hanoi_env.benchmark.plans_pddl.pddl_to_commands` before it is classified |
+  :func:`hanoi_env.benchmark.plans.pddl.pddl_to_commands` before it is classified |
 | ``id`` | optional query id |
 | ``latency_s`` | optional: seconds the query took (Table IV) |
 | ``energy`` | optional: the energy-meter window document of the query (Table IV) |
@@ -58,17 +58,17 @@ from pathlib import Path
 from typing import Any
 
 from hanoi_env.benchmark.errors import PlanFileError
-from hanoi_env.benchmark.paper import PAPER_PLAN_QUERIES, PAPER_PLANNERS, PAPER_PLANS
-from hanoi_env.benchmark.plans_parse import (
+from hanoi_env.benchmark.plans.parse import (
     PARSE_MODES,
     Command,
     UnparseablePlanError,
     parse_command,
     parse_plan,
 )
-from hanoi_env.benchmark.plans_pddl import PddlPlanError, pddl_to_commands
-from hanoi_env.benchmark.stats import mean_ci, rate_ci
-from hanoi_env.benchmark.tables import Table
+from hanoi_env.benchmark.plans.pddl import PddlPlanError, pddl_to_commands
+from hanoi_env.benchmark.report.paper import PAPER_PLAN_QUERIES, PAPER_PLANNERS, PAPER_PLANS
+from hanoi_env.benchmark.report.stats import mean_ci, rate_ci
+from hanoi_env.benchmark.report.tables import Table
 from hanoi_env.task import (
     BLOCKS,
     Configuration,
@@ -433,7 +433,7 @@ def plan_tables(records: Sequence[Mapping[str, Any]], parse: str = "strict", pap
 
 def write_plan_tables(out: Path | str, verdicts: Sequence[Mapping[str, Any]], t3, t4) -> list[Path]:
     """``plans.md/.tex/.csv``, ``plan_cost.md/.tex/.csv`` (with Table IV) and ``plan_verdicts.jsonl`` in ``out``."""
-    from hanoi_env.benchmark.tables import to_latex, to_markdown, write_csv
+    from hanoi_env.benchmark.report.tables import to_latex, to_markdown, write_csv
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,6 @@
 """Where episodes run: in this process, in N local processes, or on a Ray cluster.
 
-Every executor takes a :class:`~hanoi_env.benchmark.runner.WorkerConfig` and yields
+Every executor takes a :class:`~hanoi_env.benchmark.run.runner.WorkerConfig` and yields
 results rows as episodes finish (in completion order); the caller writes them. Each
 process (or Ray actor) builds the agent and its env(s) once and keeps them for all its
 episodes, with its own renderer.
@@ -24,7 +24,7 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from hanoi_env.benchmark.errors import BenchmarkError, UsageError
-from hanoi_env.benchmark.runner import EpisodeRunner, WorkerConfig, quiet_robosuite
+from hanoi_env.benchmark.run.runner import EpisodeRunner, WorkerConfig, quiet_robosuite
 from hanoi_env.benchmark.settings import EpisodeSpec
 
 __all__ = ["DEFAULT_RAY_TIMEOUT_S", "ProcessExecutor", "RayExecutor", "SerialExecutor", "check_ray_address",
