@@ -40,14 +40,15 @@ def test_energy_over_some_episodes_says_so_in_the_cell_and_the_notes(tmp_path):
 def test_full_coverage_has_no_tag(tmp_path):
     write(tmp_path / "a.jsonl", "nsm", "hanoi3", [row(i, True, 14, e=energy(20.0, 2.5)) for i in range(3)])
     md = to_markdown(table2(load_groups([tmp_path]))[0])
-    assert " of 3)" not in md and "cover " not in md and "ran concurrently" not in md and "workers)" not in md
+    assert " of 3)" not in md and "cover " not in md and "ran concurrently" not in md.lower() and "workers)" not in md
 
 
 def test_concurrent_durations_are_flagged_with_how_energy_is_attributed(tmp_path):
     serial_then_workers(tmp_path)
     md = to_markdown(table2(load_groups([tmp_path]))[0])
     assert "| Duration (s) | 4.0 [" in md and "(4 of 8 concurrent) |" in md
-    assert "nsm on hanoi3: 4 of 8 episodes ran concurrently (4 with 2 worker processes)" in md
+    assert "- Ran concurrently: durations include" in md  # one note for every concurrent cell, naming them
+    assert "nsm on hanoi3 (4 of 8 episodes: 4 with 2 worker processes)" in md
     assert "not comparable with serial ones" in md and "cover the others only" in md
     # all concurrent, energy only per segment: the cell says the worker count and the note the run share
     rows = [row(i, True, 14, wall=5.0, e=UNAVAILABLE) | {"concurrency": {"mode": "processes", "workers": 2,
@@ -79,7 +80,7 @@ def test_rows_record_their_concurrency_and_a_resumed_run_with_workers_is_flagged
     rep = tmp_path / "rep"
     assert main(["report", str(out), "--out", str(rep), "--no-plots"]) == 0
     md = (rep / "table2.md").read_text()
-    assert "(2 of 4 concurrent)" in md and "2 of 4 episodes ran concurrently (2 with 2 worker processes" in md
+    assert "(2 of 4 concurrent)" in md and "(2 of 4 episodes: 2 with 2 worker processes" in md
     if serial[0]["energy"]["available"]:
         assert "(2 of 4) |" in md and "cover 2 of 4 episodes" in md
     else:

@@ -253,7 +253,7 @@ def test_default_protocol_is_recorded_in_the_header_and_named_in_the_report(tmp_
     assert "**Table II: power, energy and task performance (paper protocol)**" in md
     assert "Evaluation paper protocol: illegal moves do not end an episode" in md
     assert "episodes cut at" not in md  # the protocol's own cap is not a deviation
-    assert "deviates from the paper protocol: no-progress limit 20 steps (the protocol's is 750)" in md
+    assert "Deviates from the paper protocol (no-progress limit 20 steps (the protocol's is 750)): " in md
     assert r"\caption{Table II: power, energy and task performance (paper protocol)}" in \
         (tmp_path / "rep" / "table2.tex").read_text()
     assert rep.table2_markdown == md

@@ -92,7 +92,7 @@ def test_table2_cells(tmp_path):
     assert f"| Advancement (%) | {adv.value * 100:.1f} [{adv.low * 100:.1f}, {adv.high * 100:.1f}] |" in md
     assert "| Episode energy (kJ) | 1.450 [" in md and "(est.)" in md
     assert ("| GPU power (W) | n/a |" in md
-            and "GPU power of nsm on hanoi3 unavailable: no gpu device measured here" in md)
+            and "GPU power unavailable (no gpu device measured here): nsm on hanoi3" in md)
     rec = next(r for r in records if r["metric"] == "success_rate")
     assert rec["value"] == 0.8 and round(rec["ci_low"], 3) == 0.490 and rec["n"] == 10
     assert next(r for r in records if r["metric"] == "termination_no_progress")["value"] == 2
@@ -279,3 +279,13 @@ def test_table_one_units_show_small_figures():
     assert [_fmt_duration(s) for s in (36, 407, 2040, 7500)] == ["36s", "6m 47s", "34m", "2h 5m"]
     assert _fig_cell({"value": 279.0}, 1e-6, 3) == "0.00028"  # 279 J in MJ, not 0.000
     assert _fig_cell({"value": 2.8e6}, 1e-6, 3) == "2.800" and _fig_cell({"value": 0.0}, 1e-6, 3) == "0.000"
+
+
+def test_a_note_that_holds_for_many_cells_is_said_once_naming_them(tmp_path):
+    for agent in ("nsm", "random"):
+        for setting in ("move", "hanoi3"):
+            write(tmp_path / f"{agent}_{setting}.jsonl", agent, setting,
+                  [row(i, True, 14, e=energy(100.0, 10.0)) for i in range(2)])
+    md = to_markdown(table2(load_groups([tmp_path]))[0])
+    assert md.count("GPU power unavailable") == 1
+    assert "GPU power unavailable (no gpu device measured here): nsm on move, hanoi3; random on move, hanoi3" in md

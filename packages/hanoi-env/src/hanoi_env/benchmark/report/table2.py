@@ -85,8 +85,9 @@ def coverage_notes(who: str, st: GroupStats, metrics: Sequence[str] = METRICS) -
     return out
 
 
-def concurrency_note(who: str, st: GroupStats) -> str | None:
-    """Says which durations were measured with concurrent workers and how their energy is attributed."""
+def concurrency_note(st: GroupStats) -> tuple[str, str] | None:
+    """``(detail, rule)`` for a group with durations measured beside concurrent workers: which
+    episodes and how (the cell's), and what that means for duration and energy (shared)."""
     if not st.concurrent:
         return None
     how = []
@@ -102,8 +103,23 @@ def concurrency_note(who: str, st: GroupStats) -> str | None:
                   "and power figures cover the others only")
     else:
         energy = "per-episode energy cannot be separated then"
-    return (f"{who}: {st.concurrent} of {st.n} episodes ran concurrently ({', '.join(how)}): their durations "
-            "include waiting for shared CPU cores and are not comparable with serial ones; " + energy)
+    return (f"{st.concurrent} of {st.n} episodes: {', '.join(how)}",
+            "Ran concurrently: durations include waiting for shared CPU cores and are not comparable with "
+            "serial ones; " + energy)
+
+
+class CellNotes:
+    """Notes that hold for several cells, each said once with the cells it names (by agent)."""
+
+    def __init__(self) -> None:
+        self._cells: dict[str, dict[str, list[str]]] = {}  # note -> agent -> cells
+
+    def add(self, note: str, agent: str, cell: str) -> None:
+        self._cells.setdefault(note, {}).setdefault(agent, []).append(cell)
+
+    def lines(self) -> list[str]:
+        return [f"{note}: " + "; ".join(f"{a} on {', '.join(cells)}" for a, cells in by.items())
+                for note, by in self._cells.items()]
 
 
 def _records(label: str, key: str, st: GroupStats, privileged: bool,
@@ -178,6 +194,7 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
         by_key.setdefault((g.key, g.seed_set), {})[g.label] = g
     records: list[dict[str, Any]] = []
     notes: list[str] = []
+    shared = CellNotes()
     blocks: list[tuple[str, list[tuple[str, list[str]]]]] = []
 
     def paper_cells(key: str, metric: str) -> list[str]:
@@ -228,8 +245,8 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
                 if (h.get("limits") or {}).get(limit) is not None:
                     deviations.append(f"episodes cut at {h['limits'][limit]} {unit} (time_limit)")
             if deviations:
-                notes.append(f"{a} on {key_named}: deviates from the {g.protocol.get('name')} protocol: "
-                             + ", ".join(deviations))
+                shared.add(f"Deviates from the {g.protocol.get('name')} protocol ({', '.join(deviations)})", a,
+                           key_named)
             if (merged := g.merge_note()) is not None:
                 notes.append(merged)
             if (mixed := g.provenance_note()) is not None:
@@ -241,12 +258,12 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
                 notes.append(f"{a} on {key_named}: {stats[a].videos} episode(s) recorded video; their duration and "
                              "energy include rendering and encoding both cameras")
             if stats[a].energy_kj.estimate.value is None:
-                notes.append(f"energy of {a} on {key_named} unavailable: {stats[a].energy_kj.reason}")
+                shared.add(f"Energy unavailable ({stats[a].energy_kj.reason})", a, key_named)
             elif stats[a].gpu_w.estimate.value is None:
-                notes.append(f"GPU power of {a} on {key_named} unavailable: {stats[a].gpu_w.reason}")
+                shared.add(f"GPU power unavailable ({stats[a].gpu_w.reason})", a, key_named)
             notes += coverage_notes(f"{a} on {key_named}", stats[a])
-            if (note := concurrency_note(f"{a} on {key_named}", stats[a])) is not None:
-                notes.append(note)
+            if (concurrent := concurrency_note(stats[a])) is not None:
+                shared.add(concurrent[1], a, f"{key_named} ({concurrent[0]})")
         rows = []
         for m in METRICS:
             cells = [_cells(stats[a])[m] if a in stats else "" for a in agents]
@@ -276,7 +293,7 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
     if paper:
         legend.append("(paper): the paper's published figures (RTX 4090, its agents), for comparison only.")
     table = Table(f"Table II: power, energy and task performance ({_protocol_title(groups)})", columns, blocks,
-                  legend + list(dict.fromkeys(notes)))
+                  legend + list(dict.fromkeys(notes)) + shared.lines())
     return table, records
 
 
