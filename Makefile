@@ -66,7 +66,7 @@ BASELINE_OPTS = --policy act --full --steps $(BASELINE_STEPS) --batch-size 8 --l
 	--save-freq 2500 --log-freq 100 --action-horizon 50 --policy-opt dim_model=256 \
 	--policy-opt dim_feedforward=1024 --policy-opt n_heads=8
 
-.PHONY: help setup test test-slow lint demo bench reproduce train train-nsm50 train-baselines clean $(addprefix test-,$(PACKAGES))
+.PHONY: help setup test test-slow lint demo bench reproduce train train-nsm50 train-baselines eval-baselines clean $(addprefix test-,$(PACKAGES))
 
 help:
 	@echo "make setup          venv (.venv) with all four packages editable + dev tools"
@@ -79,6 +79,7 @@ help:
 	@echo "make train          collect nsm-100 (resumable) and train the NSM model shipped in nsm-agent"
 	@echo "make train-nsm50    collect nsm-50 (resumable) and train models/nsm-50 (the paper's 50-demo budget)"
 	@echo "make train-baselines  collect vla-300 at 128x128 (resumable) and train the ACT baselines (e2e, pg; resumable)"
+	@echo "make eval-baselines   the trained baselines on move, hanoi3, hanoi4, 30 test-seed episodes each (resumable)"
 	@echo "make reproduce      the full protocol (move to 5 blocks, 50 episodes, all installed agents) -> docs/RESULTS.md"
 
 $(BIN)/python:
@@ -144,6 +145,16 @@ train-baselines: setup
 	  out=$(BASELINE_OUT)/act-$$mode
 	  resume=$$([ -e $$out/train/checkpoints/last ] && echo --resume || true)
 	  OMP_NUM_THREADS=2 $(BIN)/vla-agent finetune --dataset $(BASELINE_DATA) --mode $$mode --out $$out $$resume $(BASELINE_OPTS)
+	done
+
+# The baselines' Table II rows: the protocol's settings for them, on the test seeds, at the
+# frame size they were trained on; two workers (each policy runs on one torch thread).
+BASELINE_EVAL = --setting move,hanoi3,hanoi4 --seed-set test --episodes 30 --camera-size 128 --workers 2 \
+	--resume --out docs/results
+eval-baselines: setup
+	for mode in e2e pg; do
+	  $(BIN)/hanoi-bench run --agent vla-$$mode --agent-opt policy=$(BASELINE_OUT)/act-$$mode/policy \
+	    --label act-$$mode $(BASELINE_EVAL)
 	done
 
 bench: setup
