@@ -177,7 +177,7 @@ def build_block(block_id: int, **box_kwargs: Any) -> BoxObject:
     ``box_kwargs`` (``density``, ``friction``, ...) go to :class:`BoxObject` unchanged;
     nothing physical is set here, so robosuite's defaults hold for anything not passed.
     The visual geom is drawn with the material; ``rgba`` is still the block's colour, so the
-    object's ``rgba`` attribute names its colour as before.
+    object's ``rgba`` attribute names its colour.
     """
     spec = BLOCKS[block_id]
     return BoxObject(

@@ -53,7 +53,7 @@ paper's goal keeps the paper's prompt, "Play Towers of Hanoi", and so does the m
 ``reset(options={"init_state": S})`` ends the reset where the reset ``S`` was taken from
 ended (``S``: a :meth:`HanoiRobosuiteEnv.init_state` of the same initial configuration, e.g.
 from an init-state file: :mod:`hanoi_env.benchmark.init_states`): the same observation, and the
-same actions then give the same steps, bit for bit, so a start no longer depends on the
+same actions then give the same steps, bit for bit, so a start does not depend on the
 sampling code of this mujoco and robosuite. ``goal_in_obs=True`` adds the goal to the
 observation: ``goal``, int8 (K,), block id - 1 -> goal area (1 left, 2 middle, 3 right;
 0 absent), the whole goal since a legal stack is in size order. The arm starts at

@@ -51,8 +51,8 @@ AREA_CENTRES_TABLE: dict[str, tuple[float, float]] = {
     "right": (0.0, 0.22),
 }
 # The detector's reference square of an area (area_centre's height, node_transitions.json's
-# half_size): the 1 mm plate the areas were drawn as before. What is drawn now is the paper's
-# frame, AREA_FRAME_SIZE (outer x, y, rim height; visual only, see hanoi_env.appearance).
+# half_size): a 1 mm plate, never drawn. What the cameras see is the paper's frame,
+# AREA_FRAME_SIZE (outer x, y, rim height; visual only, see hanoi_env.appearance).
 AREA_HALF_SIZE = (0.045, 0.045, 0.0005)
 AREA_RGBA = AREA_FRAME_RGBA
 NOISE_MAX_RADIUS = 0.025  # stack position noise is truncated here (see StackPlacementSampler)

@@ -66,7 +66,7 @@ class Block:
 
 # Half-sizes and colours of the paper (blocks 1-4); blocks 5-7 are ours, continuing its size
 # series (+2.5 mm of half-size per block), so towers of up to seven blocks exist. Block 7
-# (7 cm) still fits the Panda's open fingers (7.9 cm between the pads). The new colours sit
+# (7 cm) still fits the Panda's open fingers (7.9 cm between the pads). Their colours sit
 # between the paper's hues (orange between red and yellow, cyan between green and blue),
 # so each block is one hue in the images.
 BLOCKS: dict[int, Block] = {

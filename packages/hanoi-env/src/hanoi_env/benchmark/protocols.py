@@ -8,7 +8,7 @@
 ``paper`` is the paper's released runner (trd44 openpi fork, ``examples/robosuite/main.py``):
 ``horizon`` 7050, ``task_timeout`` 750, illegal moves do not end the episode (it then
 fails through the no-progress rule), and its 3-block runner draws 3 of the 4 blocks.
-``strict`` is this harness's earlier protocol: a stacking error ends the episode at once.
+``strict``: a stacking error ends the episode at once (what version-1 results files recorded).
 The paper set its cap for 4-block games (15 optimal moves, 470 steps per move); a setting of
 more blocks gets the same steps per move of its tower's ``2**n - 1`` (``cap_reference_moves``,
 :func:`hanoi_env.registration.scaled_step_cap`): ``hanoi5`` 14,570 steps, ``hanoi6`` 29,610,

@@ -10,7 +10,8 @@ __all__ = ["Speedups"]
 @dataclass(frozen=True)
 class Speedups:
     """Ways of writing the same dataset faster than LeRobot's defaults; each one off gives
-    the earlier code path (``bench/collect_speed.py`` measures them against it).
+    the plain path (LeRobot's own code, every step rendered), which ``bench/collect_speed.py``
+    measures them against.
 
     ``exact_image_stats``: episode statistics of camera frames from
     :mod:`hanoi_env.collect.frame_stats` (the same values, bit for bit, 20x faster).
