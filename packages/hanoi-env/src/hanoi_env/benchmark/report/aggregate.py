@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hanoi_env.benchmark.report.stats import Estimate, mean_ci, rate_ci
+from hanoi_env.spec import CONTROL_FREQ
 
 _STRONGEST_FIRST = ["counter", "integrated", "estimated", "unavailable"]  # strongest first
 PROVENANCE_TAG = {"counter": "", "integrated": " (int.)", "estimated": " (est.)"}
@@ -148,7 +149,7 @@ def group_stats(rows: Sequence[Mapping[str, Any]], segments: Sequence[Mapping[st
         success=rate_ci(sum(bool(r["success"]) for r in rows), n),
         advancement=mean_ci([float(r["advancement"]) for r in rows], 0.0, 1.0),
         duration=mean_ci([float(r["wall_time_s"]) for r in rows], 0.0),
-        sim_duration=mean_ci([float(r.get("sim_time_s", r["steps"] / 20)) for r in rows], 0.0),
+        sim_duration=mean_ci([float(r.get("sim_time_s", r["steps"] / CONTROL_FREQ)) for r in rows], 0.0),
         steps=mean_ci([float(r["steps"]) for r in rows], 0.0),
         energy_kj=_energy_measure(rows, segments, "total_j", 1e-3, True),
         gpu_w=_energy_measure(rows, segments, "gpu_power_w", 1.0, False),

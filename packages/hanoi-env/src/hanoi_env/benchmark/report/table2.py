@@ -13,6 +13,7 @@ from hanoi_env.benchmark.report.stats import Estimate
 from hanoi_env.benchmark.report.tables import Table
 from hanoi_env.benchmark.run.runner import TERMINATIONS
 from hanoi_env.benchmark.settings import DEFAULT_SEED_SET, SEED_SETS
+from hanoi_env.spec import CONTROL_FREQ
 
 
 def _fmt(v: float | None, digits: int) -> str:
@@ -275,7 +276,7 @@ def table2(groups: Sequence[Group], paper: bool = False) -> tuple[Table, list[di
         _seed_legend(seed_sets),
         "Mean [95 % CI] over episodes: Wilson interval for success, Student t for means.",
         "Duration: wall-clock seconds of the agent's reset and all control steps on this machine "
-        "(simulated time, steps / 20 Hz, is in the CSV).",
+        f"(simulated time, steps / {CONTROL_FREQ} Hz, is in the CSV).",
         "Energy and power are gross (idle included, as in the paper), from energy-meter; "
         "(est.) = estimated from CPU utilisation and a TDP model, (int.) = integrated polled power, "
         "no tag = hardware energy counter, ~ = approximate (window short for the source), "

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hanoi_env.spec import CAMERA_KEYS
+from hanoi_env.spec import CAMERA_KEYS, CONTROL_FREQ
 
 __all__ = ["VIDEO_CAMERAS", "EpisodeVideo"]
 
@@ -23,7 +23,7 @@ _BAND = 22
 class EpisodeVideo:
     """Writes frames to ``path`` (parent folders created); call :meth:`close` at the end."""
 
-    def __init__(self, path: Path | str, fps: int = 20) -> None:
+    def __init__(self, path: Path | str, fps: int = CONTROL_FREQ) -> None:
         self.path = Path(path)
         self.fps = fps
         self.frames = 0
