@@ -1,5 +1,7 @@
 """The figures of one group: rates and means with 95 % intervals, energy by provenance."""
 
+from __future__ import annotations
+
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field

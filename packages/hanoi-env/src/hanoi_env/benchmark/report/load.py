@@ -1,5 +1,7 @@
 """Results files into groups: one agent (and run label), setting and seed set each."""
 
+from __future__ import annotations
+
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path

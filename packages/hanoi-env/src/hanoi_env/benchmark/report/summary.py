@@ -1,5 +1,7 @@
 """``summary.json``: the report's figures as numbers (``docs/formats/summary.md``)."""
 
+from __future__ import annotations
+
 import json
 from collections.abc import Sequence
 from pathlib import Path

@@ -1,5 +1,7 @@
 """Table II (success, advancement, duration, energy, power per setting and agent) and terminations."""
 
+from __future__ import annotations
+
 import json
 from collections import Counter
 from collections.abc import Sequence

@@ -1,5 +1,7 @@
 """Table I: training time and energy from energy-meter documents (``--training``)."""
 
+from __future__ import annotations
+
 import json
 import math
 from collections.abc import Mapping, Sequence

@@ -1,5 +1,7 @@
 """``hanoi-bench report``: every table, the plots and ``report.md`` under one folder."""
 
+from __future__ import annotations
+
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
