@@ -340,10 +340,7 @@ class Perturbations:
 
     def push_velocity(self) -> np.ndarray:
         """A horizontal velocity of ``PUSH_SPEED`` x magnitude in a random direction."""
-        assert self._rng is not None
-        angle = self._rng.uniform(0, 2 * np.pi)
-        speed = PUSH_SPEED * self.magnitudes.get("push", 0.0)
-        return np.array([np.cos(angle) * speed, np.sin(angle) * speed, 0.0])
+        return self._horizontal_velocity(PUSH_SPEED * self.magnitudes.get("push", 0.0))
 
     def knock_target(self, step: int, grasped: set[int]) -> int | None:
         """The held block to knock out of the gripper before ``step``, or None: once per episode,
@@ -356,9 +353,11 @@ class Perturbations:
 
     def knock_velocity(self) -> np.ndarray:
         """A horizontal velocity of ``KNOCK_SPEED`` x magnitude in a random direction."""
+        return self._horizontal_velocity(KNOCK_SPEED * self.magnitudes.get("knock", 0.0))
+
+    def _horizontal_velocity(self, speed: float) -> np.ndarray:
         assert self._rng is not None
         angle = self._rng.uniform(0, 2 * np.pi)
-        speed = KNOCK_SPEED * self.magnitudes.get("knock", 0.0)
         return np.array([np.cos(angle) * speed, np.sin(angle) * speed, 0.0])
 
     def knocked_action(self, step: int, action: np.ndarray) -> np.ndarray:
