@@ -84,3 +84,28 @@ def test_only_an_incomplete_first_checkpoint_is_a_failed_start(tmp_path):
     (out / "training_energy.json").write_text("{}")
     _repair_last(out / "train")
     assert _failed_start(out)  # nothing to resume from
+
+
+def test_resuming_a_finished_training_does_nothing_and_measures_nothing(tmp_path):
+    """A rerun of a finished recipe (``make train-baselines`` after its last step) neither
+    starts lerobot-train nor writes an empty energy session; a larger ``--steps`` would."""
+    import subprocess
+    import sys
+
+    from vla_agent.finetune import finished_training
+
+    out = tmp_path / "run"
+    folder = out / "train" / "checkpoints"
+    _checkpoint(folder, 10)
+    (folder / "last").symlink_to("000010")
+    assert finished_training(out, 10) is None  # no policy assembled yet: the resume assembles it
+    (out / "policy").mkdir()
+    (out / "policy" / "config.json").write_text("{}")
+    assert finished_training(out, 10) == 10 and finished_training(out, 8) == 10
+    assert finished_training(out, 20) is None
+    cmd = [sys.executable, "-m", "vla_agent.cli", "finetune", "--dataset", str(tmp_path / "absent"), "--policy",
+           "act", "--mode", "e2e", "--full", "--out", str(out), "--steps", "10", "--resume"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "is trained to step 10 (--steps 10); nothing to resume" in proc.stderr
+    assert not list(out.glob("training_energy*"))

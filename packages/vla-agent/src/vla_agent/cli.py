@@ -222,8 +222,13 @@ def _camera_map(text: str) -> dict[str, str]:
 
 
 def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    from vla_agent.finetune import LORA_POLICIES, FinetuneConfig, energy_wrapped, finetune
+    from vla_agent.finetune import LORA_POLICIES, FinetuneConfig, energy_wrapped, finetune, finished_training
 
+    done = finished_training(args.out, args.steps) if args.resume else None
+    if done is not None:  # before energy-meter: a rerun of a finished recipe measures nothing
+        print(f"vla-agent: {args.out} is trained to step {done:,} (--steps {args.steps:,}); nothing to resume. "
+              f"Its policy: {args.out / 'policy'} (pass a larger --steps to train on)", file=sys.stderr)
+        return 0
     wrapped = energy_wrapped(args.out, args.no_energy, argv)
     if wrapped is not None:
         return wrapped

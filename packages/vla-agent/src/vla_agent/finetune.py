@@ -623,6 +623,14 @@ def checkpoint_steps(out: Path) -> list[int]:
     return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit() and _complete(p))
 
 
+def finished_training(out: Path, steps: int) -> int | None:
+    """The step of ``out``'s last complete checkpoint when it reached ``steps`` and ``OUT/policy``
+    was assembled from a training (a ``--resume`` then has nothing to do); None otherwise."""
+    done = checkpoint_steps(out)
+    policy = Path(out) / "policy" / "config.json"
+    return done[-1] if done and done[-1] >= steps and policy.is_file() else None
+
+
 def export_checkpoint(out: Path, step: int | None, dest: Path) -> Path:
     """``dest``: a policy directory (as ``OUT/policy``) of the checkpoint at ``step`` of the
     fine-tuning in ``out`` (None: the last), e.g. to evaluate a learning curve's points."""
