@@ -79,11 +79,12 @@ def test_ctrl_c_and_sigterm_keep_the_energy_and_leave_nothing_running(tiny_datas
         assert proc.poll() is None and time.monotonic() < deadline
         time.sleep(0.5)
     proc.send_signal(signal.SIGTERM)  # `kill PID` of the command alone (a job scheduler's stop)
-    proc.communicate(timeout=180)
-    assert proc.returncode != 0
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 128 + signal.SIGTERM, err[-3000:]  # stopped, as a shell reports it: not "failed"
+    assert "stopped by SIGTERM" in err and "--resume" in err
     assert not _left_running(out)  # lerobot-train did not outlive the command
     third = json.loads((out / "training_energy.session3.json").read_text())
-    assert third["status"] != "running" and third["result"]["duration_s"] > 0
+    assert third["status"] == "killed by SIGTERM" and third["result"]["duration_s"] > 0
 
 
 def test_a_start_stopped_before_its_first_checkpoint_starts_again_keeping_its_energy(tiny_dataset, tmp_path):

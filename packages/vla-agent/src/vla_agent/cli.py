@@ -222,7 +222,14 @@ def _camera_map(text: str) -> dict[str, str]:
 
 
 def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    from vla_agent.finetune import LORA_POLICIES, FinetuneConfig, energy_wrapped, finetune, finished_training
+    from vla_agent.finetune import (
+        LORA_POLICIES,
+        FinetuneConfig,
+        StoppedBySigterm,
+        energy_wrapped,
+        finetune,
+        finished_training,
+    )
 
     done = finished_training(args.out, args.steps) if args.resume else None
     if done is not None:  # before energy-meter: a rerun of a finished recipe measures nothing
@@ -254,6 +261,16 @@ def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         os.kill(os.getpid(), signal.SIGINT)
         return 130  # not reached where SIGINT ends the process
+    except StoppedBySigterm:
+        print(f"vla-agent: stopped by SIGTERM; {args.out} keeps its checkpoints: continue with --resume",
+              file=sys.stderr)
+        import signal
+
+        # end as a process killed by SIGTERM (energy-meter records "killed by SIGTERM", a
+        # shell shows 143), not as a failed training
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return 143  # not reached where SIGTERM ends the process
     print(f"policy: {policy} (run it: hanoi-bench run --agent vla-{args.mode} --agent-opt policy={policy})")
     return 0
 

@@ -389,15 +389,26 @@ def _lerobot_train_cmd() -> list[str]:
     return [sys.executable, "-m", "vla_agent.lerobot_train"]
 
 
+class StoppedBySigterm(Exception):
+    """The fine-tuning was stopped by a SIGTERM (``kill PID``, a job scheduler's stop), passed on
+    to lerobot-train, which ended; the caller ends as a process killed by SIGTERM does."""
+
+
 @contextlib.contextmanager
-def _forwarding_sigterm(proc: subprocess.Popen) -> Iterator[None]:
+def _forwarding_sigterm(proc: subprocess.Popen, received: list[int] | None = None) -> Iterator[None]:
     """While the block runs, a SIGTERM to this process is passed on to ``proc`` (which then
     stops as it would itself, e.g. lerobot-train after its last checkpoint) instead of ending
-    this process at once and leaving ``proc`` running without it."""
+    this process at once and leaving ``proc`` running without it; ``received`` gets the signal."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, lambda signum, _frame: proc.send_signal(signum))
+
+    def forward(signum: int, _frame: object) -> None:
+        if received is not None:
+            received.append(signum)
+        proc.send_signal(signum)
+
+    previous = signal.signal(signal.SIGTERM, forward)
     try:
         yield
     finally:
@@ -410,11 +421,12 @@ def _run_logged(cmd: Sequence[str], log: Path) -> int:
     A Ctrl-C reaches ``cmd`` too (the terminal signals both); its output is read to the end,
     so what it printed while stopping is in ``log``, and then the KeyboardInterrupt is raised."""
     interrupted = False
+    terminated: list[int] = []
     with open(log, "ab") as fh:
         fh.write(("+ " + " ".join(cmd) + "\n").encode())
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         assert proc.stdout is not None
-        with _forwarding_sigterm(proc):
+        with _forwarding_sigterm(proc, terminated):
             while True:
                 try:
                     chunk = proc.stdout.read1(4096)
@@ -429,6 +441,8 @@ def _run_logged(cmd: Sequence[str], log: Path) -> int:
             rc, late = _wait_through_ctrl_c(proc)
     if interrupted or late:
         raise KeyboardInterrupt
+    if terminated:
+        raise StoppedBySigterm(f"lerobot-train stopped on SIGTERM (exit status {rc})")
     return rc
 
 
