@@ -356,3 +356,25 @@ def test_frames_of_another_size_than_trained_are_named_once(tiny_policy):
         warnings.simplefilter("error", FrameSizeWarning)  # once per agent
         agent.reset(obs(256), {"episode_seed": 3})
         agent.act(obs(256), "Pick the blue block.")
+
+
+def test_agent_names_its_weights_and_configuration_for_results_headers(tiny_policy, tmp_path):
+    """``model_digest`` tells two checkpoints apart; ``agent_config`` holds what the agent runs with."""
+    import shutil
+
+    from vla_agent.agent import VLAPlannerGuided
+    from vla_agent.checkpoint import policy_digest
+
+    agent = VLAPlannerGuided(policy=str(tiny_policy), replan_interval=4, warmup=False)
+    try:
+        assert agent.model_digest == policy_digest(tiny_policy) and agent.model_digest.startswith("sha256:")
+        assert agent.agent_config["replan_interval"] == 4 and agent.agent_config["mode"] == "pg"
+        assert agent.agent_config["threads"] == 1 and agent.agent_config["served"] is False
+        json.dumps(agent.agent_config)  # it goes into a JSON header
+    finally:
+        agent.close()
+    other = tmp_path / "other"
+    shutil.copytree(tiny_policy, other)
+    weights = sorted(other.glob("*.safetensors"))[0]  # the weights, or a LoRA adapter's
+    weights.write_bytes(weights.read_bytes() + b"\0")
+    assert policy_digest(other) != policy_digest(tiny_policy)

@@ -24,6 +24,11 @@ slower on a shared 2-core machine), ``warmup`` (default true: one inference on a
 observation when the agent is built, so the first episode's duration and energy do not
 include the policy's cold start; its seconds are in the first episode's record as
 ``warmup_seconds``). An unknown option is refused with the list of valid ones.
+
+Provenance (what ``hanoi-bench`` writes into results headers): ``model_digest``, the
+:func:`~vla_agent.checkpoint.policy_digest` of an in-process policy directory (None for a
+server, whose weights this process cannot see), and ``agent_config``, the effective
+conventions plus ``device``, ``threads``, ``seed`` and whether a server ran the policy.
 """
 
 from __future__ import annotations
@@ -60,6 +65,7 @@ class VLAAgent:
     planner_guided = False
     mode = "e2e"
     label = "vla-e2e"
+    model_digest: str | None = None  # an in-process policy's directory digest (module docstring)
 
     def __init__(self, policy: str | None = None, server: str | None = None, device: str = "cpu",
                  image: str | None = None, command_style: str | None = None, replan_interval: int | None = None,
@@ -89,6 +95,9 @@ class VLAAgent:
                 torch.set_num_threads(threads)
             self.backend = LeRobotBackend(policy, device=device)
             trained = self.backend.conventions
+            from vla_agent.checkpoint import policy_digest
+
+            self.model_digest = policy_digest(policy)
         else:
             raise ValueError(f"{self.label}: {self.availability()}")
         try:
@@ -104,6 +113,8 @@ class VLAAgent:
             raise
         self.chunker = ActionChunker(self.conventions.replan_interval)
         self.seed = seed
+        self.agent_config = {**self.conventions.to_dict(), "device": device, "threads": threads, "seed": seed,
+                             "served": server is not None}
         self._record: dict[str, Any] = {}
         self._size_warned = False
         self._warmup_seconds = self._warm_up() if warmup else None

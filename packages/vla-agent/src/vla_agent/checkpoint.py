@@ -22,6 +22,7 @@ pre-processor's ``rename_map`` for a fine-tuned pretrained base, :mod:`vla_agent
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +38,7 @@ __all__ = [
     "CheckpointError",
     "CheckpointInfo",
     "inspect_checkpoint",
+    "policy_digest",
 ]
 
 PI0_FAMILY = ("pi0", "pi05", "pi0_fast")
@@ -187,3 +189,16 @@ def inspect_checkpoint(directory: str | Path) -> CheckpointInfo:
             f"policy's {int(chunk)} actions per chunk"
         )
     return CheckpointInfo(root, ptype, config, conventions, peft, base, vlm, weights, camera_map)
+
+
+def policy_digest(directory: str | Path) -> str:
+    """``sha256:<hex>`` over every file of a policy directory (relative paths and contents, in
+    order): what results headers record as ``model_digest``, so runs of two checkpoints of one
+    training are told apart. The scheme of nsm-agent's ``model_digest``, written here because
+    vla-agent depends on neither nsm-agent nor hanoi-env (they compose through file formats)."""
+    root = Path(directory)
+    digest = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return f"sha256:{digest.hexdigest()}"
