@@ -151,8 +151,9 @@ train-baselines: setup
 # frame size they were trained on; two workers (each policy runs on one torch thread).
 BASELINE_EVAL = --setting move,hanoi3,hanoi4 --seed-set test --episodes 30 --camera-size 128 --workers 2 \
 	--resume --out docs/results
+BASELINE_MODES ?= e2e pg  # e.g. `make eval-baselines BASELINE_MODES=pg` to run one baseline
 eval-baselines: setup
-	for mode in e2e pg; do
+	for mode in $(BASELINE_MODES); do
 	  $(BIN)/hanoi-bench run --agent vla-$$mode --agent-opt policy=$(BASELINE_OUT)/act-$$mode/policy \
 	    --label act-$$mode $(BASELINE_EVAL)
 	done
