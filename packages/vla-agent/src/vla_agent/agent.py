@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from vla_agent.adapter import ActionChunker, make_request, to_env_action
+from vla_agent.checkpoint import policy_digest
 from vla_agent.conventions import ConventionError, Conventions
 
 __all__ = ["FrameSizeWarning", "VLAAgent", "VLAEndToEnd", "VLAPlannerGuided"]
@@ -95,8 +96,6 @@ class VLAAgent:
                 torch.set_num_threads(threads)
             self.backend = LeRobotBackend(policy, device=device)
             trained = self.backend.conventions
-            from vla_agent.checkpoint import policy_digest
-
             self.model_digest = policy_digest(policy)
         else:
             raise ValueError(f"{self.label}: {self.availability()}")

@@ -200,5 +200,6 @@ def policy_digest(directory: str | Path) -> str:
     digest = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file()):
         digest.update(path.relative_to(root).as_posix().encode() + b"\0")
-        digest.update(hashlib.sha256(path.read_bytes()).digest())
+        with open(path, "rb") as fh:  # streamed: a pi0 checkpoint's weights are gigabytes
+            digest.update(hashlib.file_digest(fh, "sha256").digest())
     return f"sha256:{digest.hexdigest()}"

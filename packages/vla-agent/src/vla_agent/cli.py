@@ -221,6 +221,19 @@ def _camera_map(text: str) -> dict[str, str]:
     return value
 
 
+def _end_stopped(out: Path, what: str, name: str) -> int:
+    """End a stopped fine-tuning as a process killed by signal ``name`` (the parent sees it:
+    energy-meter records "interrupted" or "killed by SIGTERM", a shell shows 130 or 143), not
+    with the status of a failed training."""
+    import signal
+
+    print(f"vla-agent: {what}; {out} keeps its checkpoints: continue with --resume", file=sys.stderr)
+    signum = signal.Signals[name]
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)
+    return 128 + signum  # not reached where the signal ends the process
+
+
 def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from vla_agent.finetune import (
         LORA_POLICIES,
@@ -253,24 +266,9 @@ def _finetune(args: argparse.Namespace, argv: Sequence[str]) -> int:
     try:
         policy = finetune(cfg, resume=args.resume)
     except KeyboardInterrupt:
-        print(f"vla-agent: interrupted; {args.out} keeps its checkpoints: continue with --resume", file=sys.stderr)
-        import signal
-
-        # end as an interrupted process does (the parent sees SIGINT: energy-meter records
-        # "interrupted", a shell shows 130), not with an ordinary error status
-        signal.signal(signal.SIGINT, signal.SIG_DFL)
-        os.kill(os.getpid(), signal.SIGINT)
-        return 130  # not reached where SIGINT ends the process
+        return _end_stopped(args.out, "interrupted", "SIGINT")
     except StoppedBySigterm:
-        print(f"vla-agent: stopped by SIGTERM; {args.out} keeps its checkpoints: continue with --resume",
-              file=sys.stderr)
-        import signal
-
-        # end as a process killed by SIGTERM (energy-meter records "killed by SIGTERM", a
-        # shell shows 143), not as a failed training
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        os.kill(os.getpid(), signal.SIGTERM)
-        return 143  # not reached where SIGTERM ends the process
+        return _end_stopped(args.out, "stopped by SIGTERM", "SIGTERM")
     print(f"policy: {policy} (run it: hanoi-bench run --agent vla-{args.mode} --agent-opt policy={policy})")
     return 0
 
