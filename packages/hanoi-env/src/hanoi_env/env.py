@@ -31,10 +31,12 @@ demonstration collection (``"rgb+state"``), RL from state and debugging.
 
 ## Rewards
 ``reward_mode="sparse"`` (default, the paper's): +1 for each newly completed sub-task (pick,
-place) of the evaluation detector. ``"dense"``: that plus a staged shaping term in [0, 1]
-towards the move the optimal plan makes next (reach the block, grasp it, lift it clear, carry
-it over its target; 0.25 each); ``"normalized_dense"``: the dense reward / 2, in [0, 1]. Every
-term is in :mod:`hanoi_env.rewards`.
+place) of the evaluation detector. ``"dense"``: that plus potential-based shaping,
+``shaping_gamma * phi(s') - phi(s)``, with ``phi`` the moves made towards the goal plus staged
+progress on the move the optimal plan makes next (reach the block, grasp it, lift it clear,
+carry it over its target; 0.25 each), so only progress pays and hovering near the goal does
+not; ``info["shaping_potential"]`` is ``phi`` after the step. ``"normalized_dense"``: the dense
+reward / 2, clipped to [-1, 1]. Every term is in :mod:`hanoi_env.rewards`.
 
 ## Starting state
 ``init="tower"``: all blocks on the left area; ``init="random"``: a uniformly random valid
@@ -86,7 +88,8 @@ blocks 1..n from five blocks up), ``task``
 renders, default both; ``()`` renders nothing), ``visual_mesh_faces`` (face budget of the
 robot's decimated visual meshes, None for the originals; see :mod:`hanoi_env.meshes`),
 ``goal``, ``initial`` (None, a configuration or a tower name: above), ``goal_in_obs``
-(False), ``reward_mode`` (``"sparse"``, ``"dense"`` or ``"normalized_dense"``: Rewards).
+(False), ``reward_mode`` (``"sparse"``, ``"dense"`` or ``"normalized_dense"``: Rewards),
+``shaping_gamma`` (0.99; the dense modes' discount: set it to the learner's).
 """
 
 from __future__ import annotations
@@ -106,7 +109,7 @@ configure_headless_gl()
 
 from hanoi_env.perturbations import Perturbations, parse_perturbation  # noqa: E402
 from hanoi_env.rendering import CameraRenderer  # noqa: E402
-from hanoi_env.rewards import REWARD_MODES, shaping  # noqa: E402
+from hanoi_env.rewards import REWARD_MODES, potential, shaping  # noqa: E402
 from hanoi_env.rewards import reward as reward_of  # noqa: E402
 from hanoi_env.spec import AGENTVIEW, CAMERAS, CONTROL_FREQ, check_action, check_camera_size  # noqa: E402
 from hanoi_env.task import (  # noqa: E402
@@ -176,6 +179,7 @@ class HanoiRobosuiteEnv(gym.Env):
         initial: Configuration | Mapping[str, Sequence[int]] | str | None = None,
         goal_in_obs: bool = False,
         reward_mode: str = "sparse",
+        shaping_gamma: float = 0.99,
         perturbation: str | Mapping[str, float] | None = None,
     ):
         if not isinstance(n_blocks, int | np.integer) or isinstance(n_blocks, bool) or not 1 <= n_blocks <= MAX_BLOCKS:
@@ -224,6 +228,11 @@ class HanoiRobosuiteEnv(gym.Env):
             raise ValueError(f"goal_in_obs={goal_in_obs!r} must be True or False")
         self.goal_in_obs = goal_in_obs
         self.reward_mode = _choice("reward_mode", reward_mode, REWARD_MODES)
+        if isinstance(shaping_gamma, bool) or not isinstance(shaping_gamma, int | float | np.floating) \
+                or not 0.0 < shaping_gamma <= 1.0:
+            raise ValueError(f"shaping_gamma={shaping_gamma!r} must be a number in (0, 1]: the learner's discount")
+        self.shaping_gamma = float(shaping_gamma)
+        self._phi = 0.0
         self.perturbation = parse_perturbation(perturbation)  # kind -> magnitude (hanoi_env.perturbations)
         self._perturbations = Perturbations(self.perturbation)
         self._steps = 0
@@ -393,6 +402,7 @@ class HanoiRobosuiteEnv(gym.Env):
         self.scene.reset_to(initial, np.random.default_rng(scene_seed), (options or {}).get("init_state"), placements)
         self._steps = 0
         self._tracker = ProgressTracker(initial, goal)
+        self._phi = self._potential(self._world_view()) if self.reward_mode != "sparse" else 0.0
         self._goal_code = goal_code(goal, self.n_model_blocks)
         self._task_spec = {
             "task": self.task,
@@ -462,10 +472,9 @@ class HanoiRobosuiteEnv(gym.Env):
             info["perturbation_event"] = event
         reward = float(gained)
         if self.reward_mode != "sparse":
-            shaped = shaping(self._tracker.next_move(), self._tracker.config,
-                             self.scene.sim.data.site_xpos[self.scene.eef_site_id], view.block_pos, view.grasped,
-                             self._rest_tops)
-            reward = reward_of(self.reward_mode, gained, shaped)
+            phi_before, self._phi = self._phi, self._potential(view)
+            reward = reward_of(self.reward_mode, gained, phi_before, self._phi, self.shaping_gamma)
+            info["shaping_potential"] = self._phi
         violated = info["violation"] is not None and self.illegal_move == "fail"
         terminated = bool(info["success"] or violated)
         truncated = bool(not terminated and self._tracker.steps_since_progress >= self.no_progress_limit)
@@ -474,6 +483,13 @@ class HanoiRobosuiteEnv(gym.Env):
         )
         self._ended = self._ended or terminated or truncated
         return self._observation(), reward, terminated, truncated, info
+
+    def _potential(self, view) -> float:
+        """The dense reward's potential of the current state (:func:`hanoi_env.rewards.potential`)."""
+        t = self._tracker
+        stages = shaping(t.next_move(), t.config, self.scene.sim.data.site_xpos[self.scene.eef_site_id],
+                         view.block_pos, view.grasped, self._rest_tops)
+        return potential(t.d0 - t.distance(t.config), stages)
 
     def _world_view(self):
         from hanoi_env.detector import WorldView

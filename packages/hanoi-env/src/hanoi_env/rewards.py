@@ -1,13 +1,18 @@
-"""The env's reward modes: the detector's sparse sub-task reward, and a staged dense one.
+"""The env's reward modes: the detector's sparse sub-task reward, and a shaped dense one.
 
 ``reward_mode="sparse"`` (the default, the paper's): +1 for each newly completed sub-task
 (pick, place) of the evaluation detector, 0 otherwise.
 
-``reward_mode="dense"``: the sparse reward plus a staged shaping term for the move the
-optimal plan makes next from the tracked state (its block, and the area or block it goes
-onto), in the manner of robosuite's ``reward_shaping`` for Lift and Stack. Four stages, each
-worth at most 0.25, so the shaping is in [0, 1] and a completed sub-task (+1) is always worth
-more than any shaping:
+``reward_mode="dense"``: the sparse reward plus potential-based shaping (Ng, Harada and
+Russell, 1999): ``shaping_gamma * phi(s') - phi(s)`` on every step, with the potential
+
+    phi(s) = moves_done(s) + stages(s)
+
+``moves_done`` the moves the tracked configuration has already made towards the goal
+(the optimal plan length from the start minus the one from here), and ``stages`` a staged
+term in [0, 1] for the move the optimal plan makes next (its block, and the area or block it
+goes onto), in the manner of robosuite's ``reward_shaping`` for Lift and Stack; four stages,
+each worth at most 0.25:
 
 - reach: ``0.25 * (1 - tanh(10 * d))``, ``d`` the distance (m) from the grip site to the
   block's centre; full when the block is held.
@@ -18,9 +23,25 @@ more than any shaping:
 - carry: ``0.25 * lift_fraction * (1 - tanh(10 * d_xy))`` while held, ``d_xy`` the
   horizontal distance from the block to the target's centre; full over the target.
 
-Holding another block than the one to move earns reach only. ``reward_mode="normalized_dense"``
-is the dense reward divided by its largest value in one step (2: full shaping and one
-sub-task) and clipped to [0, 1], for algorithms that want rewards of one scale.
+Within ``ON_XY_MAX`` (0.03 m, the detector's "on" radius) of the target's centre the lift
+stage counts as full whatever the height, tapering to the measured lift at twice that radius,
+so lowering the block onto its target loses nothing; a block let go there keeps the stages
+it had when held (``0.25 * near * (3 + carried)``, ``near`` that taper), so releasing it
+loses nothing while it settles. Holding another block than the one to move earns reach
+only. ``phi`` runs from 0 at the start to the plan's length at the goal, and rises across a
+placement (the placed move's full stages become one more move done, plus the next move's reach).
+
+Why a difference of potentials and not the stages paid on every step: success ends the
+episode, so a reward paid per step for being near the goal makes hovering over the target
+worth more than placing (under a discount of 0.99, about 100 times the one-off place bonus).
+A potential difference pays only for progress: over an episode it sums (discounted) to
+``gamma**T * phi(s_T) - phi(s_0)``, so it cannot be farmed, and it leaves the sparse
+reward's optimal policies optimal. Set ``shaping_gamma`` to the learner's discount (0.99,
+Stable-Baselines3's default, unless told).
+
+``reward_mode="normalized_dense"`` is the dense reward divided by its largest ordinary value
+in one step (2: a full stage jump and one completed sub-task) and clipped to [-1, 1], for
+algorithms that want rewards of one scale.
 """
 
 from __future__ import annotations
@@ -29,14 +50,15 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from hanoi_env.detector import ON_XY_MAX
 from hanoi_env.task import BLOCKS, Configuration, Move
 
-__all__ = ["CLEARANCE", "REWARD_MODES", "STAGE", "reward", "shaping"]
+__all__ = ["CLEARANCE", "REWARD_MODES", "STAGE", "potential", "reward", "shaping"]
 
 REWARD_MODES = ("sparse", "dense", "normalized_dense")
 STAGE = 0.25  # each stage's largest term
 CLEARANCE = 0.03  # m above the source's rest height and the target's top: the lift stage's goal
-DENSE_MAX = 1.0 + 1.0  # full shaping and one completed sub-task in one step
+DENSE_MAX = 1.0 + 1.0  # a full stage jump and one completed sub-task in one step
 
 
 def shaping(move: Move | None, config: Configuration, grip_pos: np.ndarray, block_pos: Mapping[int, np.ndarray],
@@ -47,26 +69,35 @@ def shaping(move: Move | None, config: Configuration, grip_pos: np.ndarray, bloc
         return 0.0
     b = move.block
     pos = np.asarray(block_pos[b], dtype=np.float64)
-    if b not in held:
-        return STAGE * (1.0 - float(np.tanh(10.0 * np.linalg.norm(np.asarray(grip_pos) - pos))))
-    half = BLOCKS[b].half_size
-    below = config.stack(move.source)
-    below = below[: below.index(b)] if b in below else below
-    rest = float(area_top[move.source][2]) + sum(2 * BLOCKS[x].half_size for x in below)
     if move.onto is None:
         target_xy, target_top = np.asarray(area_top[move.target][:2]), float(area_top[move.target][2])
     else:
         onto = np.asarray(block_pos[move.onto], dtype=np.float64)
         target_xy, target_top = onto[:2], float(onto[2]) + BLOCKS[move.onto].half_size
+    d_xy = float(np.linalg.norm(pos[:2] - target_xy))
+    carried = 1.0 - float(np.tanh(10.0 * d_xy))
+    near = float(np.clip((2 * ON_XY_MAX - d_xy) / ON_XY_MAX, 0.0, 1.0))
+    if b not in held:
+        reach = STAGE * (1.0 - float(np.tanh(10.0 * np.linalg.norm(np.asarray(grip_pos) - pos))))
+        return max(reach, STAGE * near * (3.0 + carried))  # let go over the target: as held there
+    half = BLOCKS[b].half_size
+    below = config.stack(move.source)
+    below = below[: below.index(b)] if b in below else below
+    rest = float(area_top[move.source][2]) + sum(2 * BLOCKS[x].half_size for x in below)
     height = max(rest, target_top) + CLEARANCE
-    lifted = float(np.clip((pos[2] - half - rest) / (height - rest), 0.0, 1.0))
-    carried = 1.0 - float(np.tanh(10.0 * np.linalg.norm(pos[:2] - target_xy)))
+    lifted = max(float(np.clip((pos[2] - half - rest) / (height - rest), 0.0, 1.0)), near)
     return STAGE * (1.0 + 1.0 + lifted + lifted * carried)
 
 
-def reward(mode: str, gained: int, shaped: float) -> float:
-    """The step's reward in ``mode`` from the sub-tasks ``gained`` and the :func:`shaping` term."""
+def potential(moves_done: int, stages: float) -> float:
+    """``phi``: the moves made towards the goal plus the next move's :func:`shaping` stages."""
+    return float(moves_done) + float(stages)
+
+
+def reward(mode: str, gained: int, phi_before: float, phi_after: float, gamma: float) -> float:
+    """The step's reward in ``mode`` from the sub-tasks ``gained`` and the :func:`potential`
+    before and after the step (``gamma``: the shaping's discount)."""
     if mode == "sparse":
         return float(gained)
-    dense = float(gained) + shaped
-    return dense if mode == "dense" else float(np.clip(dense / DENSE_MAX, 0.0, 1.0))
+    dense = float(gained) + gamma * phi_after - phi_before
+    return dense if mode == "dense" else float(np.clip(dense / DENSE_MAX, -1.0, 1.0))
