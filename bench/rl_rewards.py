@@ -9,7 +9,10 @@ their success rate (the detector's) and sparse return go to ``OUT/<mode>.jsonl``
 come, with the model checkpoint beside it, so a crashed run keeps every point and
 ``--resume`` continues from the last checkpoint (SAC's replay buffer included). The plot
 shows success rate against environment steps for every mode: the sparse reward, the
-paper's, is the baseline.
+paper's, is the baseline. A mode ending in ``+demos`` (SAC only, e.g. ``dense+demos``) starts
+its replay buffer with ``--demos`` scripted-expert episodes (seeds 20,000 + i), as SACfD and
+RLPD start from demonstrations: labelled as such, since it is no longer RL from scratch. The
+prefill's time is inside the mode's budget; its transitions are not in "environment steps".
 
     python bench/rl_rewards.py --minutes 30 --out outputs/rl-rewards --plot docs/RESULTS_files/rl_rewards.png --write
 """
@@ -27,7 +30,9 @@ import time
 from pathlib import Path
 
 MODES = ("sparse", "dense", "normalized_dense")
+DEMOS_SUFFIX = "+demos"  # e.g. "dense+demos": the replay buffer starts with scripted-expert episodes
 EVAL_SEED = 10_000
+DEMO_SEED = 20_000  # the prefilled expert episodes' seeds: neither trained-on resets nor evaluation's
 EPISODE_STEPS = 400  # a 1-block move takes the scripted expert about 200 steps
 
 
@@ -57,9 +62,37 @@ def evaluate(model, env, episodes: int) -> tuple[float, float, float]:
     return successes / episodes, subtasks / episodes, steps / episodes
 
 
+def prefill_with_expert(model, env, episodes: int) -> int:
+    """Add ``episodes`` scripted-expert episodes (seeds DEMO_SEED + i, the run's reward mode) to
+    SAC's replay buffer before learning, as SACfD / RLPD-style learners start from demonstrations.
+    The demonstrations stay in the buffer (1M transitions, never overwritten in a 30-min run).
+    Returns the transitions added."""
+    import gymnasium as gym
+    import numpy as np
+
+    from hanoi_env.expert import ScriptedExpert
+
+    dict_space = env.env.observation_space  # FlattenObservation's inner (dict) space
+    added = 0
+    for i in range(episodes):
+        obs, info = env.reset(seed=DEMO_SEED + i)
+        expert = ScriptedExpert.from_reset_info(info)
+        done = False
+        while not done:
+            action = np.clip(expert.act(gym.spaces.unflatten(dict_space, obs)), -1.0, 1.0).astype(np.float32)
+            next_obs, reward, terminated, truncated, step_info = env.step(action)
+            done = terminated or truncated
+            step_info = dict(step_info, **{"TimeLimit.truncated": truncated and not terminated})
+            model.replay_buffer.add(obs[None], next_obs[None], action[None], np.array([reward]),
+                                    np.array([terminated]), [step_info])
+            obs, added = next_obs, added + 1
+    return added
+
+
 def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval_episodes: int, out: Path,
-          resume: bool) -> None:
-    """One reward mode's run (a child process: one torch thread)."""
+          resume: bool, demos: int = 0) -> None:
+    """One reward mode's run (a child process: one torch thread); ``mode`` may end in
+    ``+demos`` (SAC only): the replay buffer then starts with ``demos`` expert episodes."""
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
@@ -68,9 +101,10 @@ def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval
     out.mkdir(parents=True, exist_ok=True)
     curve, ckpt = out / f"{mode}.jsonl", out / f"{mode}_model.zip"
     buffer = out / f"{mode}_replay.pkl"
-    env, eval_env = make_env(mode), make_env("sparse")
+    reward_mode = mode.removesuffix(DEMOS_SUFFIX)
+    env, eval_env = make_env(reward_mode), make_env("sparse")
     cls = SAC if algo == "sac" else PPO
-    done_s = 0.0
+    done_s, t0 = 0.0, time.monotonic()
     if resume and ckpt.exists():
         model = cls.load(ckpt, env=env, device="cpu")
         if algo == "sac" and buffer.exists():
@@ -81,12 +115,16 @@ def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval
         curve.unlink(missing_ok=True)
         kwargs = {"learning_starts": 2_000, "batch_size": 256} if algo == "sac" else {"n_steps": 2048}
         model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
+        if mode.endswith(DEMOS_SUFFIX):
+            print(f"{mode}: {prefill_with_expert(model, env, demos)} expert transitions in the replay buffer",
+                  flush=True)
     env.reset(seed=seed)
-    start = time.monotonic() - done_s
+    start = t0 - done_s  # the budget counts from before any prefill
 
     class Checkpoints(BaseCallback):
         def _on_step(self) -> bool:
-            if self.num_timesteps % eval_every == 0:
+            over = time.monotonic() - start >= seconds  # the budget's end: one last evaluation
+            if self.num_timesteps % eval_every == 0 or over:
                 elapsed = time.monotonic() - start
                 rate, subtasks, steps = evaluate(self.model, eval_env, eval_episodes)
                 self.model.save(ckpt)
@@ -98,7 +136,7 @@ def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval
                                         "mean_subtasks": subtasks, "mean_steps": steps}) + "\n")
                 print(f"{mode}: {self.num_timesteps} steps, {elapsed / 60:.1f} min, success {rate:.0%}, "
                       f"sub-tasks {subtasks:.2f}", flush=True)
-            return time.monotonic() - start < seconds
+            return not over
 
     model.learn(total_timesteps=10**9, callback=Checkpoints(), reset_num_timesteps=not resume)
     env.close()
@@ -128,7 +166,10 @@ def plot(out: Path, modes: list[str], path: Path, title: str) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--algo", choices=("sac", "ppo"), default="sac")
-    p.add_argument("--modes", default="sparse,dense", help=f"comma-separated, from {', '.join(MODES)}")
+    p.add_argument("--modes", default="sparse,dense",
+                   help=f"comma-separated, from {', '.join(MODES)}; a mode ending in {DEMOS_SUFFIX} (SAC only) "
+                        "starts its replay buffer with --demos scripted-expert episodes")
+    p.add_argument("--demos", type=int, default=20, help="expert episodes for the +demos modes")
     p.add_argument("--minutes", type=float, default=30.0, help="wall-clock training budget per mode")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
@@ -139,12 +180,16 @@ def main() -> None:
     p.add_argument("--write", action="store_true", help="append the table to docs/BENCHMARKS.md")
     args = p.parse_args()
     modes = [m for m in args.modes.split(",") if m]
-    if bad := [m for m in modes if m not in MODES]:
-        p.error(f"unknown reward mode {bad[0]!r}; choose from {', '.join(MODES)}")
+    if bad := [m for m in modes if m.removesuffix(DEMOS_SUFFIX) not in MODES]:
+        p.error(f"unknown reward mode {bad[0]!r}; choose from {', '.join(MODES)} (each optionally with "
+                f"{DEMOS_SUFFIX})")
+    if args.algo != "sac" and any(m.endswith(DEMOS_SUFFIX) for m in modes):
+        p.error(f"{DEMOS_SUFFIX} prefills a replay buffer: --algo sac only")
     os.environ.setdefault("MUJOCO_GL", "egl")
     ctx = mp.get_context("spawn")
     procs = [ctx.Process(target=train, args=(m, args.algo, 60 * args.minutes, args.seed, args.eval_every,
-                                              args.eval_episodes, args.out, args.resume)) for m in modes]
+                                              args.eval_episodes, args.out, args.resume, args.demos))
+             for m in modes]
     for proc in procs:
         proc.start()
     for proc in procs:
@@ -158,7 +203,8 @@ def main() -> None:
     lines = [f"### RL from state with each reward mode ({dt.date.today().isoformat()})", "",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU; commit {commit}. Command: "
              f"`python bench/rl_rewards.py --algo {args.algo} --modes {args.modes} --minutes {args.minutes:g} "
-             f"--seed {args.seed} --eval-every {args.eval_every} --eval-episodes {args.eval_episodes}`: {title}; "
+             f"--seed {args.seed} --eval-every {args.eval_every} --eval-episodes {args.eval_episodes} "
+             f"--demos {args.demos}`: {title}; "
              f"the modes ran side by side, one core each; evaluation on seeds {EVAL_SEED:,}+i, deterministic "
              f"actions, episodes of at most {EPISODE_STEPS} steps.", "",
              "| reward mode | environment steps | evaluations | best success rate | last success rate "
