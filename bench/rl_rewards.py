@@ -82,7 +82,7 @@ def prefill_with_expert(model, env, episodes: int) -> int:
             action = np.clip(expert.act(gym.spaces.unflatten(dict_space, obs)), -1.0, 1.0).astype(np.float32)
             next_obs, reward, terminated, truncated, step_info = env.step(action)
             done = terminated or truncated
-            step_info = dict(step_info, **{"TimeLimit.truncated": truncated and not terminated})
+            # done=terminated: a truncated demonstration still bootstraps from its last state
             model.replay_buffer.add(obs[None], next_obs[None], action[None], np.array([reward]),
                                     np.array([terminated]), [step_info])
             obs, added = next_obs, added + 1

@@ -109,7 +109,7 @@ configure_headless_gl()
 
 from hanoi_env.perturbations import Perturbations, parse_perturbation  # noqa: E402
 from hanoi_env.rendering import CameraRenderer  # noqa: E402
-from hanoi_env.rewards import REWARD_MODES, potential, shaping  # noqa: E402
+from hanoi_env.rewards import REWARD_MODES, shaping  # noqa: E402
 from hanoi_env.rewards import reward as reward_of  # noqa: E402
 from hanoi_env.spec import AGENTVIEW, CAMERAS, CONTROL_FREQ, check_action, check_camera_size  # noqa: E402
 from hanoi_env.task import (  # noqa: E402
@@ -485,11 +485,12 @@ class HanoiRobosuiteEnv(gym.Env):
         return self._observation(), reward, terminated, truncated, info
 
     def _potential(self, view) -> float:
-        """The dense reward's potential of the current state (:func:`hanoi_env.rewards.potential`)."""
+        """The dense reward's potential ``phi`` of the current state: the moves done towards the
+        goal plus the next move's stages (:mod:`hanoi_env.rewards`)."""
         t = self._tracker
         stages = shaping(t.next_move(), t.config, self.scene.sim.data.site_xpos[self.scene.eef_site_id],
                          view.block_pos, view.grasped, self._rest_tops)
-        return potential(t.d0 - t.distance(t.config), stages)
+        return float(t.d0 - t.distance(t.config)) + stages
 
     def _world_view(self):
         from hanoi_env.detector import WorldView

@@ -53,7 +53,7 @@ import numpy as np
 from hanoi_env.detector import ON_XY_MAX
 from hanoi_env.task import BLOCKS, Configuration, Move
 
-__all__ = ["CLEARANCE", "REWARD_MODES", "STAGE", "potential", "reward", "shaping"]
+__all__ = ["CLEARANCE", "REWARD_MODES", "STAGE", "reward", "shaping"]
 
 REWARD_MODES = ("sparse", "dense", "normalized_dense")
 STAGE = 0.25  # each stage's largest term
@@ -89,14 +89,10 @@ def shaping(move: Move | None, config: Configuration, grip_pos: np.ndarray, bloc
     return STAGE * (1.0 + 1.0 + lifted + lifted * carried)
 
 
-def potential(moves_done: int, stages: float) -> float:
-    """``phi``: the moves made towards the goal plus the next move's :func:`shaping` stages."""
-    return float(moves_done) + float(stages)
-
-
 def reward(mode: str, gained: int, phi_before: float, phi_after: float, gamma: float) -> float:
-    """The step's reward in ``mode`` from the sub-tasks ``gained`` and the :func:`potential`
-    before and after the step (``gamma``: the shaping's discount)."""
+    """The step's reward in ``mode`` from the sub-tasks ``gained`` and the potential ``phi``
+    (moves done plus the next move's :func:`shaping` stages) before and after the step
+    (``gamma``: the shaping's discount)."""
     if mode == "sparse":
         return float(gained)
     dense = float(gained) + gamma * phi_after - phi_before
