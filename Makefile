@@ -61,6 +61,7 @@ NSM50_MODEL := models/nsm-50
 # LeRobot's AV1 (--vcodec libsvtav1), the encoding the baselines were first collected with.
 BASELINE_DATA := data/vla-300-128
 BASELINE_OUT := outputs/baselines
+BASELINE_MODES ?= e2e pg  # e.g. `make train-baselines BASELINE_MODES=pg` for one baseline
 BASELINE_STEPS ?= 20000
 BASELINE_OPTS = --policy act --full --steps $(BASELINE_STEPS) --batch-size 8 --lr 1e-4 --warmup-steps 500 \
 	--save-freq 2500 --log-freq 100 --action-horizon 50 --policy-opt dim_model=256 \
@@ -78,7 +79,7 @@ help:
 	@echo "make bench          the benchmarks under bench/"
 	@echo "make train          collect nsm-100 (resumable) and train the NSM model shipped in nsm-agent"
 	@echo "make train-nsm50    collect nsm-50 (resumable) and train models/nsm-50 (the paper's 50-demo budget)"
-	@echo "make train-baselines  collect vla-300 at 128x128 (resumable) and train the ACT baselines (e2e, pg; resumable)"
+	@echo "make train-baselines  collect vla-300 at 128x128 (resumable) and train the ACT baselines (BASELINE_MODES=e2e pg; resumable)"
 	@echo "make eval-baselines   the trained baselines on move, hanoi3, hanoi4, 30 test-seed episodes each (resumable)"
 	@echo "make reproduce      the full protocol (move to 5 blocks, 50 episodes, all installed agents) -> docs/RESULTS.md"
 
@@ -141,7 +142,7 @@ train-nsm50: setup
 
 train-baselines: setup
 	$(BIN)/hanoi-env collect --preset vla-300 --camera-size 128 --vcodec libsvtav1 --out $(BASELINE_DATA) --resume
-	for mode in e2e pg; do
+	for mode in $(BASELINE_MODES); do
 	  out=$(BASELINE_OUT)/act-$$mode
 	  resume=$$([ -e $$out/train/checkpoints/last ] && echo --resume || true)
 	  OMP_NUM_THREADS=2 $(BIN)/vla-agent finetune --dataset $(BASELINE_DATA) --mode $$mode --out $$out $$resume $(BASELINE_OPTS)
@@ -151,7 +152,6 @@ train-baselines: setup
 # frame size they were trained on; two workers (each policy runs on one torch thread).
 BASELINE_EVAL = --setting move,hanoi3,hanoi4 --seed-set test --episodes 30 --camera-size 128 --workers 2 \
 	--resume --out docs/results
-BASELINE_MODES ?= e2e pg  # e.g. `make eval-baselines BASELINE_MODES=pg` to run one baseline
 eval-baselines: setup
 	for mode in $(BASELINE_MODES); do
 	  $(BIN)/hanoi-bench run --agent vla-$$mode --agent-opt policy=$(BASELINE_OUT)/act-$$mode/policy \

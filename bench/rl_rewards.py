@@ -13,6 +13,12 @@ paper's, is the baseline. A mode ending in ``+demos`` (SAC only, e.g. ``dense+de
 its replay buffer with ``--demos`` scripted-expert episodes (seeds 20,000 + i), as SACfD and
 RLPD start from demonstrations: labelled as such, since it is no longer RL from scratch. The
 prefill's time is inside the mode's budget; its transitions are not in "environment steps".
+With ``--demo-share F`` every SAC batch draws the fraction F of its transitions from the
+demonstrations and the rest from the agent's own (RLPD's symmetric sampling at F = 0.5);
+without it, demonstrations are sampled like any other transition. ``--reward-scale`` multiplies
+the training reward (not the evaluation's, which is the sparse detector count), the scale the
+SAC paper tunes per task. ``--eval-seed`` moves the evaluation seeds: development runs use
+their own (e.g. 30,000), so the reported figures stay on seeds no one tuned on.
 
     python bench/rl_rewards.py --minutes 30 --out outputs/rl-rewards --plot docs/RESULTS_files/rl_rewards.png --write
 """
@@ -29,6 +35,9 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
+from stable_baselines3.common.buffers import ReplayBuffer
+
 MODES = ("sparse", "dense", "normalized_dense")
 DEMOS_SUFFIX = "+demos"  # e.g. "dense+demos": the replay buffer starts with scripted-expert episodes
 EVAL_SEED = 10_000
@@ -36,21 +45,49 @@ DEMO_SEED = 20_000  # the prefilled expert episodes' seeds: neither trained-on r
 EPISODE_STEPS = 400  # a 1-block move takes the scripted expert about 200 steps
 
 
-def make_env(mode: str):
+def make_env(mode: str, reward_scale: float = 1.0):
     import gymnasium as gym
 
     import hanoi_env  # noqa: F401
 
     env = gym.make("HanoiRobosuite-v0", n_blocks=1, task="move", obs_mode="state", reward_mode=mode,
                    max_episode_steps=EPISODE_STEPS)
-    return gym.wrappers.FlattenObservation(env)
+    env = gym.wrappers.FlattenObservation(env)
+    return env if reward_scale == 1.0 else gym.wrappers.TransformReward(env, lambda r: reward_scale * r)
 
 
-def evaluate(model, env, episodes: int) -> tuple[float, float, float]:
+class DemoMixReplayBuffer(ReplayBuffer):
+    """SB3's ``ReplayBuffer`` with the demonstrations kept apart at its start: once
+    ``mark_demonstrations()`` has been called after the prefill, each batch takes
+    ``demo_share`` of its samples from them and the rest from the agent's transitions (RLPD,
+    Ball et al. 2023, samples half and half). Written here because SB3 has no such buffer;
+    the demonstrations are never overwritten in a bench run (1M transitions)."""
+
+    def __init__(self, *args, demo_share: float = 0.5, **kwargs):
+        super().__init__(*args, **kwargs)
+        if not 0.0 <= demo_share <= 1.0:
+            raise ValueError(f"demo_share must be in [0, 1], got {demo_share}")
+        self.demo_share, self.n_demos = demo_share, 0
+
+    def mark_demonstrations(self) -> None:
+        """The transitions added so far are the demonstrations."""
+        self.n_demos = self.pos
+
+    def sample(self, batch_size, env=None):
+        online = self.pos - self.n_demos
+        if self.full or self.n_demos == 0 or online <= 0:
+            return super().sample(batch_size, env=env)
+        k = round(self.demo_share * batch_size)
+        inds = np.concatenate([np.random.randint(0, self.n_demos, size=k),
+                               np.random.randint(self.n_demos, self.pos, size=batch_size - k)])
+        return self._get_samples(inds, env=env)
+
+
+def evaluate(model, env, episodes: int, eval_seed: int = EVAL_SEED) -> tuple[float, float, float]:
     """Success rate, mean sparse return (sub-tasks) and mean steps over seeded episodes."""
     successes, subtasks, steps = 0, 0, 0
     for i in range(episodes):
-        obs, _ = env.reset(seed=EVAL_SEED + i)
+        obs, _ = env.reset(seed=eval_seed + i)
         done, info, n = False, {}, 0
         while not done:
             action, _ = model.predict(obs, deterministic=True)
@@ -68,11 +105,10 @@ def prefill_with_expert(model, env, episodes: int) -> int:
     The demonstrations stay in the buffer (1M transitions, never overwritten in a 30-min run).
     Returns the transitions added."""
     import gymnasium as gym
-    import numpy as np
 
     from hanoi_env.expert import ScriptedExpert
 
-    dict_space = env.env.observation_space  # FlattenObservation's inner (dict) space
+    dict_space = env.unwrapped.observation_space  # the dict space FlattenObservation flattens
     added = 0
     for i in range(episodes):
         obs, info = env.reset(seed=DEMO_SEED + i)
@@ -90,9 +126,11 @@ def prefill_with_expert(model, env, episodes: int) -> int:
 
 
 def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval_episodes: int, out: Path,
-          resume: bool, demos: int = 0) -> None:
+          resume: bool, demos: int = 0, demo_share: float | None = None, reward_scale: float = 1.0,
+          eval_seed: int = EVAL_SEED) -> None:
     """One reward mode's run (a child process: one torch thread); ``mode`` may end in
-    ``+demos`` (SAC only): the replay buffer then starts with ``demos`` expert episodes."""
+    ``+demos`` (SAC only): the replay buffer then starts with ``demos`` expert episodes, drawn
+    at ``demo_share`` of each batch when that is given."""
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
@@ -102,7 +140,7 @@ def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval
     curve, ckpt = out / f"{mode}.jsonl", out / f"{mode}_model.zip"
     buffer = out / f"{mode}_replay.pkl"
     reward_mode = mode.removesuffix(DEMOS_SUFFIX)
-    env, eval_env = make_env(reward_mode), make_env("sparse")
+    env, eval_env = make_env(reward_mode, reward_scale), make_env("sparse")
     cls = SAC if algo == "sac" else PPO
     done_s, t0 = 0.0, time.monotonic()
     if resume and ckpt.exists():
@@ -114,10 +152,16 @@ def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval
     else:
         curve.unlink(missing_ok=True)
         kwargs = {"learning_starts": 2_000, "batch_size": 256} if algo == "sac" else {"n_steps": 2048}
+        mixed = mode.endswith(DEMOS_SUFFIX) and demo_share is not None
+        if mixed:
+            kwargs |= {"replay_buffer_class": DemoMixReplayBuffer,
+                       "replay_buffer_kwargs": {"demo_share": demo_share}}
         model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
         if mode.endswith(DEMOS_SUFFIX):
             print(f"{mode}: {prefill_with_expert(model, env, demos)} expert transitions in the replay buffer",
                   flush=True)
+            if mixed:
+                model.replay_buffer.mark_demonstrations()
     env.reset(seed=seed)
     start = t0 - done_s  # the budget counts from before any prefill
 
@@ -126,7 +170,7 @@ def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval
             over = time.monotonic() - start >= seconds  # the budget's end: one last evaluation
             if self.num_timesteps % eval_every == 0 or over:
                 elapsed = time.monotonic() - start
-                rate, subtasks, steps = evaluate(self.model, eval_env, eval_episodes)
+                rate, subtasks, steps = evaluate(self.model, eval_env, eval_episodes, eval_seed)
                 self.model.save(ckpt)
                 if algo == "sac":
                     self.model.save_replay_buffer(buffer)
@@ -170,6 +214,12 @@ def main() -> None:
                    help=f"comma-separated, from {', '.join(MODES)}; a mode ending in {DEMOS_SUFFIX} (SAC only) "
                         "starts its replay buffer with --demos scripted-expert episodes")
     p.add_argument("--demos", type=int, default=20, help="expert episodes for the +demos modes")
+    p.add_argument("--demo-share", type=float, default=None,
+                   help="fraction of each SAC batch drawn from the demonstrations (RLPD: 0.5); default: "
+                        "sampled like the agent's own transitions")
+    p.add_argument("--reward-scale", type=float, default=1.0, help="multiplies the training reward")
+    p.add_argument("--eval-seed", type=int, default=EVAL_SEED,
+                   help=f"first evaluation seed (reported runs: {EVAL_SEED:,}; development runs: their own)")
     p.add_argument("--minutes", type=float, default=30.0, help="wall-clock training budget per mode")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
@@ -185,10 +235,15 @@ def main() -> None:
                 f"{DEMOS_SUFFIX})")
     if args.algo != "sac" and any(m.endswith(DEMOS_SUFFIX) for m in modes):
         p.error(f"{DEMOS_SUFFIX} prefills a replay buffer: --algo sac only")
+    if args.demo_share is not None and not 0.0 <= args.demo_share <= 1.0:
+        p.error(f"--demo-share must be in [0, 1], got {args.demo_share}")
+    if args.reward_scale <= 0:
+        p.error(f"--reward-scale must be positive, got {args.reward_scale}")
     os.environ.setdefault("MUJOCO_GL", "egl")
     ctx = mp.get_context("spawn")
     procs = [ctx.Process(target=train, args=(m, args.algo, 60 * args.minutes, args.seed, args.eval_every,
-                                              args.eval_episodes, args.out, args.resume, args.demos))
+                                              args.eval_episodes, args.out, args.resume, args.demos,
+                                              args.demo_share, args.reward_scale, args.eval_seed))
              for m in modes]
     for proc in procs:
         proc.start()
@@ -200,12 +255,14 @@ def main() -> None:
     title = f"SB3 {args.algo.upper()}, Individual Move, 1 block, state, seed {args.seed}, {args.minutes:g} min each"
     if args.plot:
         plot(args.out, modes, args.plot, title)
+    share_opt = "" if args.demo_share is None else f" --demo-share {args.demo_share:g}"
     lines = [f"### RL from state with each reward mode ({dt.date.today().isoformat()})", "",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU; commit {commit}. Command: "
              f"`python bench/rl_rewards.py --algo {args.algo} --modes {args.modes} --minutes {args.minutes:g} "
              f"--seed {args.seed} --eval-every {args.eval_every} --eval-episodes {args.eval_episodes} "
-             f"--demos {args.demos}`: {title}; "
-             f"the modes ran side by side, one core each; evaluation on seeds {EVAL_SEED:,}+i, deterministic "
+             f"--demos {args.demos}{share_opt} --reward-scale {args.reward_scale:g} --eval-seed {args.eval_seed}`: "
+             f"{title}; the modes ran side by side, one core each; evaluation on seeds {args.eval_seed:,}+i"
+             f"{'' if args.eval_seed == EVAL_SEED else ' (development seeds)'}, deterministic "
              f"actions, episodes of at most {EPISODE_STEPS} steps.", "",
              "| reward mode | environment steps | evaluations | best success rate | last success rate "
              "| last mean sub-tasks (of 2) |", "|---|---|---|---|---|---|"]

@@ -1,0 +1,66 @@
+"""bench/rl_rewards.py's demonstration-mixing replay buffer: each batch takes its share."""
+
+from __future__ import annotations
+
+import importlib.util
+import pickle
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+pytest.importorskip("stable_baselines3")
+
+BENCH = Path(__file__).resolve().parents[2] / "bench" / "rl_rewards.py"
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("rl_rewards", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["rl_rewards"] = module  # as a spawned run imports it: its buffer must pickle
+    spec.loader.exec_module(module)
+    return module
+
+
+def _buffer(share: float, demos: int, online: int):
+    cls = _bench().DemoMixReplayBuffer
+    buf = cls(1_000, spaces.Box(-1, 1, (1,), np.float32), spaces.Box(-1, 1, (1,), np.float32), device="cpu",
+              demo_share=share)
+    for i in range(demos + online):
+        if i == demos:
+            buf.mark_demonstrations()
+        # the observation tags each transition: 1 for a demonstration, 0 for the agent's own
+        tag = np.array([[1.0 if i < demos else 0.0]], np.float32)
+        buf.add(tag, tag, np.zeros((1, 1), np.float32), np.zeros(1), np.zeros(1), [{}])
+    if online == 0:
+        buf.mark_demonstrations()
+    return buf
+
+
+@pytest.mark.parametrize("share", [0.0, 0.25, 0.5, 1.0])
+def test_each_batch_draws_its_share_from_the_demonstrations(share):
+    np.random.seed(0)
+    # 10 demonstrations against 490 own transitions: uniform sampling would give 2 % of a batch
+    batch = _buffer(share, demos=10, online=490).sample(256)
+    assert batch.observations.sum().item() == round(share * 256)
+
+
+def test_before_any_own_transition_the_batch_is_all_demonstrations():
+    np.random.seed(0)
+    batch = _buffer(0.5, demos=10, online=0).sample(64)
+    assert batch.observations.sum().item() == 64
+
+
+def test_a_share_outside_zero_one_is_refused():
+    with pytest.raises(ValueError, match="demo_share must be in"):
+        _buffer(1.5, demos=0, online=0)
+
+
+def test_the_buffer_survives_a_checkpoint():
+    """SB3 pickles the replay buffer beside each checkpoint (save_replay_buffer)."""
+    np.random.seed(0)
+    buf = pickle.loads(pickle.dumps(_buffer(0.5, demos=10, online=90)))
+    assert (buf.n_demos, buf.demo_share) == (10, 0.5)
+    assert buf.sample(64).observations.sum().item() == 32
