@@ -100,3 +100,25 @@ def test_a_start_stopped_before_its_first_checkpoint_starts_again_keeping_its_en
     assert "stopped before its first checkpoint; starting it again" in proc.stderr
     assert (out / "policy" / "config.json").is_file() and (out / "train.failed.log").is_file()
     assert json.loads((out / "training_energy.json").read_text()) == {"status": "interrupted"}
+
+
+@pytest.mark.parametrize("checkpointed", [False, True])
+def test_the_stop_message_says_what_a_rerun_does(tmp_path, checkpointed):
+    """Stopped before its first checkpoint, there is nothing to continue: the message says the
+    rerun starts again, not "continue with --resume"."""
+    out = tmp_path / "run"
+    if checkpointed:
+        ckpt = out / "train" / "checkpoints" / "000005"  # the files checkpoint_steps counts as complete
+        for name in ("pretrained_model/config.json", "training_state/training_step.json",
+                     "training_state/optimizer_state.safetensors"):
+            (ckpt / name).parent.mkdir(parents=True, exist_ok=True)
+            (ckpt / name).write_text("{}")
+        (ckpt / "pretrained_model" / "train_config.json").write_text('{"scheduler": null}')
+    code = f"from pathlib import Path; from vla_agent.cli import _end_stopped; _end_stopped(Path({str(out)!r}), " \
+           "'stopped by SIGTERM', 'SIGTERM')"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == -signal.SIGTERM, proc.stderr[-2000:]
+    if checkpointed:
+        assert "keeps its checkpoints: continue with --resume" in proc.stderr
+    else:
+        assert "before the first checkpoint" in proc.stderr and "step 0" in proc.stderr

@@ -227,7 +227,14 @@ def _end_stopped(out: Path, what: str, name: str) -> int:
     with the status of a failed training."""
     import signal
 
-    print(f"vla-agent: {what}; {out} keeps its checkpoints: continue with --resume", file=sys.stderr)
+    from vla_agent.finetune import checkpoint_steps
+
+    if checkpoint_steps(out):
+        print(f"vla-agent: {what}; {out} keeps its checkpoints: continue with --resume", file=sys.stderr)
+    else:
+        print(f"vla-agent: {what} before the first checkpoint; rerun the command (with or without --resume) to "
+              f"start again from step 0 ({out}'s log and energy document are kept beside the new ones)",
+              file=sys.stderr)
     signum = signal.Signals[name]
     signal.signal(signum, signal.SIG_DFL)
     os.kill(os.getpid(), signum)
