@@ -17,8 +17,11 @@ With ``--demo-share F`` every SAC batch draws the fraction F of its transitions 
 demonstrations and the rest from the agent's own (RLPD's symmetric sampling at F = 0.5);
 without it, demonstrations are sampled like any other transition. ``--reward-scale`` multiplies
 the training reward (not the evaluation's, which is the sparse detector count), the scale the
-SAC paper tunes per task. ``--eval-seed`` moves the evaluation seeds: development runs use
-their own (e.g. 30,000), so the reported figures stay on seeds no one tuned on.
+SAC paper tunes per task. ``--bc-weight W`` adds, in the ``+demos`` modes, a behaviour-cloning
+step of the actor on the demonstrations after every environment step (Nair et al. 2018's loss
+with its Q-filter): an RL learner helped by imitation, labelled so. ``--eval-seed`` moves the
+evaluation seeds: development runs use their own (e.g. 30,000), so the reported figures stay on
+seeds no one tuned on.
 
     python bench/rl_rewards.py --minutes 30 --out outputs/rl-rewards --plot docs/RESULTS_files/rl_rewards.png --write
 """
@@ -60,13 +63,14 @@ class DemoMixReplayBuffer(ReplayBuffer):
     """SB3's ``ReplayBuffer`` with the demonstrations kept apart at its start: once
     ``mark_demonstrations()`` has been called after the prefill, each batch takes
     ``demo_share`` of its samples from them and the rest from the agent's transitions (RLPD,
-    Ball et al. 2023, samples half and half). Written here because SB3 has no such buffer;
+    Ball et al. 2023, samples half and half; None: uniformly over all, as SB3's buffer does).
+    Written here because SB3 has no such buffer;
     the demonstrations are never overwritten in a bench run (1M transitions)."""
 
-    def __init__(self, *args, demo_share: float = 0.5, **kwargs):
+    def __init__(self, *args, demo_share: float | None = 0.5, **kwargs):
         super().__init__(*args, **kwargs)
-        if not 0.0 <= demo_share <= 1.0:
-            raise ValueError(f"demo_share must be in [0, 1], got {demo_share}")
+        if demo_share is not None and not 0.0 <= demo_share <= 1.0:
+            raise ValueError(f"demo_share must be in [0, 1] (or None: uniform sampling), got {demo_share}")
         self.demo_share, self.n_demos = demo_share, 0
 
     def mark_demonstrations(self) -> None:
@@ -75,7 +79,7 @@ class DemoMixReplayBuffer(ReplayBuffer):
 
     def sample(self, batch_size, env=None):
         online = self.pos - self.n_demos
-        if self.full or self.n_demos == 0 or online <= 0:
+        if self.demo_share is None or self.full or self.n_demos == 0 or online <= 0:
             return super().sample(batch_size, env=env)
         k = round(self.demo_share * batch_size)
         inds = np.concatenate([np.random.randint(0, self.n_demos, size=k),
@@ -125,12 +129,38 @@ def prefill_with_expert(model, env, episodes: int) -> int:
     return added
 
 
+def behaviour_cloning_step(model, weight: float, batch_size: int = 256, q_filter: bool = True) -> None:
+    """One gradient step of the SAC actor towards the demonstrations' actions: ``weight`` x the
+    squared error of its deterministic action on a batch of demonstrated states, counted only
+    where the critic rates the demonstrated action above the actor's own (the Q-filter). This
+    is the behaviour-cloning loss with Q-filter of Nair et al. 2018 ("Overcoming exploration in
+    reinforcement learning with demonstrations", block stacking from sparse rewards), taken
+    here as an extra actor step after each environment step, since SB3's SAC has no such term.
+    ``q_filter=False`` (before the critic has learned anything) imitates every sample."""
+    import torch
+
+    buf = model.replay_buffer
+    data = buf._get_samples(np.random.randint(0, buf.n_demos, size=batch_size))
+    action = model.actor(data.observations, deterministic=True)
+    error = ((action - data.actions) ** 2).sum(dim=1)
+    if q_filter:
+        with torch.no_grad():
+            q_demo = torch.cat(model.critic(data.observations, data.actions), dim=1).min(dim=1).values
+            q_actor = torch.cat(model.critic(data.observations, action.detach()), dim=1).min(dim=1).values
+        error = error * (q_demo > q_actor).float()
+    loss = weight * error.mean()
+    model.actor.optimizer.zero_grad()
+    loss.backward()
+    model.actor.optimizer.step()
+
+
 def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval_episodes: int, out: Path,
           resume: bool, demos: int = 0, demo_share: float | None = None, reward_scale: float = 1.0,
-          eval_seed: int = EVAL_SEED) -> None:
+          eval_seed: int = EVAL_SEED, bc_weight: float = 0.0) -> None:
     """One reward mode's run (a child process: one torch thread); ``mode`` may end in
     ``+demos`` (SAC only): the replay buffer then starts with ``demos`` expert episodes, drawn
-    at ``demo_share`` of each batch when that is given."""
+    at ``demo_share`` of each batch when that is given, and imitated by the actor with
+    ``bc_weight`` > 0 (:func:`behaviour_cloning_step`)."""
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
@@ -152,21 +182,21 @@ def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval
     else:
         curve.unlink(missing_ok=True)
         kwargs = {"learning_starts": 2_000, "batch_size": 256} if algo == "sac" else {"n_steps": 2048}
-        mixed = mode.endswith(DEMOS_SUFFIX) and demo_share is not None
-        if mixed:
+        if mode.endswith(DEMOS_SUFFIX):
             kwargs |= {"replay_buffer_class": DemoMixReplayBuffer,
                        "replay_buffer_kwargs": {"demo_share": demo_share}}
         model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
         if mode.endswith(DEMOS_SUFFIX):
             print(f"{mode}: {prefill_with_expert(model, env, demos)} expert transitions in the replay buffer",
                   flush=True)
-            if mixed:
-                model.replay_buffer.mark_demonstrations()
+            model.replay_buffer.mark_demonstrations()
     env.reset(seed=seed)
     start = t0 - done_s  # the budget counts from before any prefill
 
     class Checkpoints(BaseCallback):
         def _on_step(self) -> bool:
+            if bc_weight and mode.endswith(DEMOS_SUFFIX):
+                behaviour_cloning_step(self.model, bc_weight, q_filter=self.num_timesteps > self.model.learning_starts)
             over = time.monotonic() - start >= seconds  # the budget's end: one last evaluation
             if self.num_timesteps % eval_every == 0 or over:
                 elapsed = time.monotonic() - start
@@ -218,6 +248,9 @@ def main() -> None:
                    help="fraction of each SAC batch drawn from the demonstrations (RLPD: 0.5); default: "
                         "sampled like the agent's own transitions")
     p.add_argument("--reward-scale", type=float, default=1.0, help="multiplies the training reward")
+    p.add_argument("--bc-weight", type=float, default=0.0,
+                   help="+demos modes: weight of a behaviour-cloning actor step on the demonstrations after each "
+                        "environment step (Nair et al. 2018, with the Q-filter); 0: none")
     p.add_argument("--eval-seed", type=int, default=EVAL_SEED,
                    help=f"first evaluation seed (reported runs: {EVAL_SEED:,}; development runs: their own)")
     p.add_argument("--minutes", type=float, default=30.0, help="wall-clock training budget per mode")
@@ -237,13 +270,18 @@ def main() -> None:
         p.error(f"{DEMOS_SUFFIX} prefills a replay buffer: --algo sac only")
     if args.demo_share is not None and not 0.0 <= args.demo_share <= 1.0:
         p.error(f"--demo-share must be in [0, 1], got {args.demo_share}")
+    if args.bc_weight < 0:
+        p.error(f"--bc-weight must be non-negative, got {args.bc_weight}")
+    if args.bc_weight and not any(m.endswith(DEMOS_SUFFIX) for m in modes):
+        p.error(f"--bc-weight imitates the demonstrations: give a mode ending in {DEMOS_SUFFIX}")
     if args.reward_scale <= 0:
         p.error(f"--reward-scale must be positive, got {args.reward_scale}")
     os.environ.setdefault("MUJOCO_GL", "egl")
     ctx = mp.get_context("spawn")
     procs = [ctx.Process(target=train, args=(m, args.algo, 60 * args.minutes, args.seed, args.eval_every,
                                               args.eval_episodes, args.out, args.resume, args.demos,
-                                              args.demo_share, args.reward_scale, args.eval_seed))
+                                              args.demo_share, args.reward_scale, args.eval_seed,
+                                              args.bc_weight))
              for m in modes]
     for proc in procs:
         proc.start()
@@ -256,6 +294,7 @@ def main() -> None:
     if args.plot:
         plot(args.out, modes, args.plot, title)
     share_opt = "" if args.demo_share is None else f" --demo-share {args.demo_share:g}"
+    share_opt += f" --bc-weight {args.bc_weight:g}" if args.bc_weight else ""
     lines = [f"### RL from state with each reward mode ({dt.date.today().isoformat()})", "",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU; commit {commit}. Command: "
              f"`python bench/rl_rewards.py --algo {args.algo} --modes {args.modes} --minutes {args.minutes:g} "

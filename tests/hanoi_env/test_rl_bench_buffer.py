@@ -64,3 +64,35 @@ def test_the_buffer_survives_a_checkpoint():
     buf = pickle.loads(pickle.dumps(_buffer(0.5, demos=10, online=90)))
     assert (buf.n_demos, buf.demo_share) == (10, 0.5)
     assert buf.sample(64).observations.sum().item() == 32
+
+
+def test_no_share_samples_uniformly():
+    np.random.seed(0)
+    batch = _buffer(None, demos=250, online=250).sample(2_000)
+    assert 850 < batch.observations.sum().item() < 1_150  # about half, as SB3 samples
+
+
+def test_behaviour_cloning_moves_the_actor_towards_the_demonstrated_action():
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a tiny MLP: more threads only wait on each other
+    torch.manual_seed(0)
+    np.random.seed(0)
+    bench = _bench()
+    model = SAC("MlpPolicy", gym.make("Pendulum-v1"), seed=0, device="cpu", learning_starts=0,
+                replay_buffer_class=bench.DemoMixReplayBuffer, replay_buffer_kwargs={"demo_share": 0.5})
+    rng = np.random.default_rng(0)
+    for _ in range(300):  # demonstrations that always act 0.25 (the actor's [-1, 1] scale, as stored)
+        obs = rng.uniform(-1, 1, (1, 3)).astype(np.float32)
+        model.replay_buffer.add(obs, obs, np.array([[0.25]], np.float32), np.zeros(1), np.zeros(1), [{}])
+    model.replay_buffer.mark_demonstrations()
+    probe = torch.as_tensor(rng.uniform(-1, 1, (64, 3)).astype(np.float32))
+    before = (model.actor(probe, deterministic=True) - 0.25).abs().mean().item()
+    for _ in range(200):
+        bench.behaviour_cloning_step(model, 1.0, batch_size=64, q_filter=False)
+    after = (model.actor(probe, deterministic=True) - 0.25).abs().mean().item()
+    torch.set_num_threads(threads)
+    assert after < 0.05 < before
