@@ -113,9 +113,9 @@ def test_a_dead_worker_is_a_one_line_error_not_a_hang(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 1
+    assert proc.returncode == 1, err[-4000:]
     last = err.strip().splitlines()[-1]
-    assert last.startswith("hanoi-env: error: worker process ") and "simulated episode 0" in last
+    assert last.startswith("hanoi-env: error: worker process ") and "simulated episode 0" in last, err[-4000:]
 
 
 def test_resume_reuses_only_staged_episodes_of_this_collection(tmp_path):
