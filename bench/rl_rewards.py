@@ -64,8 +64,8 @@ class DemoMixReplayBuffer(ReplayBuffer):
     ``mark_demonstrations()`` has been called after the prefill, each batch takes
     ``demo_share`` of its samples from them and the rest from the agent's transitions (RLPD,
     Ball et al. 2023, samples half and half; None: uniformly over all, as SB3's buffer does).
-    Written here because SB3 has no such buffer;
-    the demonstrations are never overwritten in a bench run (1M transitions)."""
+    Written here because SB3 has no such buffer; the demonstrations are never overwritten in a
+    bench run (1M transitions)."""
 
     def __init__(self, *args, demo_share: float | None = 0.5, **kwargs):
         super().__init__(*args, **kwargs)
@@ -293,13 +293,13 @@ def main() -> None:
     title = f"SB3 {args.algo.upper()}, Individual Move, 1 block, state, seed {args.seed}, {args.minutes:g} min each"
     if args.plot:
         plot(args.out, modes, args.plot, title)
-    share_opt = "" if args.demo_share is None else f" --demo-share {args.demo_share:g}"
-    share_opt += f" --bc-weight {args.bc_weight:g}" if args.bc_weight else ""
+    demo_opts = "" if args.demo_share is None else f" --demo-share {args.demo_share:g}"
+    demo_opts += f" --bc-weight {args.bc_weight:g}" if args.bc_weight else ""
     lines = [f"### RL from state with each reward mode ({dt.date.today().isoformat()})", "",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU; commit {commit}. Command: "
              f"`python bench/rl_rewards.py --algo {args.algo} --modes {args.modes} --minutes {args.minutes:g} "
              f"--seed {args.seed} --eval-every {args.eval_every} --eval-episodes {args.eval_episodes} "
-             f"--demos {args.demos}{share_opt} --reward-scale {args.reward_scale:g} --eval-seed {args.eval_seed}`: "
+             f"--demos {args.demos}{demo_opts} --reward-scale {args.reward_scale:g} --eval-seed {args.eval_seed}`: "
              f"{title}; the modes ran side by side, one core each; evaluation on seeds {args.eval_seed:,}+i"
              f"{'' if args.eval_seed == EVAL_SEED else ' (development seeds)'}, deterministic "
              f"actions, episodes of at most {EPISODE_STEPS} steps.", "",
