@@ -21,7 +21,11 @@ SAC paper tunes per task. ``--bc-weight W`` adds, in the ``+demos`` modes, a beh
 step of the actor on the demonstrations after every environment step (Nair et al. 2018's loss
 with its Q-filter): an RL learner helped by imitation, labelled so. ``--eval-seed`` moves the
 evaluation seeds: development runs use their own (e.g. 30,000), so the reported figures stay on
-seeds no one tuned on.
+seeds no one tuned on. ``--bc-pretrain-steps N`` fits the actor to the demonstrations by
+behaviour cloning before any RL (its policy is evaluated at step 0, a column of its own) and lets
+it act from the first step; ``--bc-scale q`` puts the ``--bc-weight`` term on the scale of SAC's
+actor loss; ``--ent-coef`` sets SAC's entropy coefficient (a cloned policy's spread is small,
+and SAC's automatic coefficient starts at 1).
 
     python bench/rl_rewards.py --minutes 30 --out outputs/rl-rewards --plot docs/RESULTS_files/rl_rewards.png --write
 """
@@ -46,6 +50,8 @@ DEMOS_SUFFIX = "+demos"  # e.g. "dense+demos": the replay buffer starts with scr
 EVAL_SEED = 10_000
 DEMO_SEED = 20_000  # the prefilled expert episodes' seeds: neither trained-on resets nor evaluation's
 EPISODE_STEPS = 400  # a 1-block move takes the scripted expert about 200 steps
+ACTION_CLIP = 0.97  # demonstrated actions' bound for the behaviour-cloning likelihood (atanh(1) is infinite)
+Q_FILTER_AFTER = 2_000  # environment steps before the critic's judgement filters behaviour cloning
 
 
 def make_env(mode: str, reward_scale: float = 1.0):
@@ -129,14 +135,19 @@ def prefill_with_expert(model, env, episodes: int) -> int:
     return added
 
 
-def behaviour_cloning_step(model, weight: float, batch_size: int = 256, q_filter: bool = True) -> None:
+def behaviour_cloning_step(model, weight: float, batch_size: int = 256, q_filter: bool = True,
+                           q_scaled: bool = False) -> None:
     """One gradient step of the SAC actor towards the demonstrations' actions: ``weight`` x the
     squared error of its deterministic action on a batch of demonstrated states, counted only
     where the critic rates the demonstrated action above the actor's own (the Q-filter). This
     is the behaviour-cloning loss with Q-filter of Nair et al. 2018 ("Overcoming exploration in
     reinforcement learning with demonstrations", block stacking from sparse rewards), taken
     here as an extra actor step after each environment step, since SB3's SAC has no such term.
-    ``q_filter=False`` (before the critic has learned anything) imitates every sample."""
+    ``q_filter=False`` (before the critic has learned anything) imitates every sample.
+    ``q_scaled``: the loss is also multiplied by the batch's mean ``|Q|`` of the demonstrated
+    actions (detached), so its gradient is on the scale of SAC's own actor loss (-Q), in the
+    manner of TD3+BC's normalisation (Fujimoto & Gu 2021): the two steps share one Adam
+    optimiser, whose second-moment estimate the larger gradient otherwise dominates."""
     import torch
 
     buf = model.replay_buffer
@@ -149,18 +160,47 @@ def behaviour_cloning_step(model, weight: float, batch_size: int = 256, q_filter
             q_actor = torch.cat(model.critic(data.observations, action.detach()), dim=1).min(dim=1).values
         error = error * (q_demo > q_actor).float()
     loss = weight * error.mean()
+    if q_scaled:
+        with torch.no_grad():
+            q_scale = torch.cat(model.critic(data.observations, data.actions), dim=1).min(dim=1).values.abs().mean()
+        loss = loss * q_scale
     model.actor.optimizer.zero_grad()
     loss.backward()
     model.actor.optimizer.step()
 
 
+def behaviour_cloning_pretrain(model, steps: int, batch_size: int = 256) -> float:
+    """``steps`` gradient steps of the SAC actor alone on the demonstrations before any RL:
+    the negative log-likelihood of the demonstrated actions under its squashed Gaussian, so
+    both its mean and its spread are fitted (a mean-only fit would leave SAC's initial spread,
+    a standard deviation of 1 before the tanh, to explore with). Demonstrated actions are
+    clipped to +-ACTION_CLIP first: the expert's gripper commands are +-1, whose atanh is
+    infinite. Returns the last batch's loss."""
+    import torch
+
+    buf, actor = model.replay_buffer, model.actor
+    loss = torch.zeros(())
+    for _ in range(steps):
+        data = buf._get_samples(np.random.randint(0, buf.n_demos, size=batch_size))
+        mean, log_std, kwargs = actor.get_action_dist_params(data.observations)
+        dist = actor.action_dist.proba_distribution(mean, log_std, **kwargs)
+        loss = -dist.log_prob(data.actions.clamp(-ACTION_CLIP, ACTION_CLIP)).mean()
+        actor.optimizer.zero_grad()
+        loss.backward()
+        actor.optimizer.step()
+    return float(loss.detach())
+
+
 def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval_episodes: int, out: Path,
           resume: bool, demos: int = 0, demo_share: float | None = None, reward_scale: float = 1.0,
-          eval_seed: int = EVAL_SEED, bc_weight: float = 0.0) -> None:
+          eval_seed: int = EVAL_SEED, bc_weight: float = 0.0, bc_pretrain_steps: int = 0,
+          ent_coef: str = "auto", bc_scale: str = "fixed") -> None:
     """One reward mode's run (a child process: one torch thread); ``mode`` may end in
     ``+demos`` (SAC only): the replay buffer then starts with ``demos`` expert episodes, drawn
-    at ``demo_share`` of each batch when that is given, and imitated by the actor with
-    ``bc_weight`` > 0 (:func:`behaviour_cloning_step`)."""
+    at ``demo_share`` of each batch when that is given, imitated by the actor for
+    ``bc_pretrain_steps`` before any RL (:func:`behaviour_cloning_pretrain`; the pretrained
+    policy is evaluated at step 0 and then acts from the first step: no uniform warm-up), and
+    imitated along the way with ``bc_weight`` > 0 (:func:`behaviour_cloning_step`)."""
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
@@ -181,7 +221,9 @@ def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval
         done_s = rows[-1]["train_seconds"] if rows else 0.0
     else:
         curve.unlink(missing_ok=True)
-        kwargs = {"learning_starts": 2_000, "batch_size": 256} if algo == "sac" else {"n_steps": 2048}
+        kwargs = ({"learning_starts": 0 if bc_pretrain_steps else 2_000, "batch_size": 256,
+                   "ent_coef": ent_coef if ent_coef.startswith("auto") else float(ent_coef)}
+                  if algo == "sac" else {"n_steps": 2048})
         if mode.endswith(DEMOS_SUFFIX):
             kwargs |= {"replay_buffer_class": DemoMixReplayBuffer,
                        "replay_buffer_kwargs": {"demo_share": demo_share}}
@@ -190,13 +232,24 @@ def train(mode: str, algo: str, seconds: float, seed: int, eval_every: int, eval
             print(f"{mode}: {prefill_with_expert(model, env, demos)} expert transitions in the replay buffer",
                   flush=True)
             model.replay_buffer.mark_demonstrations()
+            if bc_pretrain_steps:
+                loss = behaviour_cloning_pretrain(model, bc_pretrain_steps)
+                rate, subtasks, steps = evaluate(model, eval_env, eval_episodes, eval_seed)
+                with open(curve, "a") as f:
+                    f.write(json.dumps({"mode": mode, "algo": algo, "seed": seed, "timesteps": 0,
+                                        "train_seconds": round(time.monotonic() - t0, 1), "success_rate": rate,
+                                        "mean_subtasks": subtasks, "mean_steps": steps,
+                                        "bc_pretrain_steps": bc_pretrain_steps, "bc_loss": round(loss, 4)}) + "\n")
+                print(f"{mode}: behaviour cloning, {bc_pretrain_steps} steps (loss {loss:.3f}): success {rate:.0%}, "
+                      f"sub-tasks {subtasks:.2f}", flush=True)
     env.reset(seed=seed)
     start = t0 - done_s  # the budget counts from before any prefill
 
     class Checkpoints(BaseCallback):
         def _on_step(self) -> bool:
             if bc_weight and mode.endswith(DEMOS_SUFFIX):
-                behaviour_cloning_step(self.model, bc_weight, q_filter=self.num_timesteps > self.model.learning_starts)
+                behaviour_cloning_step(self.model, bc_weight, q_filter=self.num_timesteps > Q_FILTER_AFTER,
+                                       q_scaled=bc_scale == "q")
             over = time.monotonic() - start >= seconds  # the budget's end: one last evaluation
             if self.num_timesteps % eval_every == 0 or over:
                 elapsed = time.monotonic() - start
@@ -237,6 +290,29 @@ def plot(out: Path, modes: list[str], path: Path, title: str) -> None:
     fig.savefig(path, dpi=120)
 
 
+def table_row(mode: str, rows: list[dict]) -> str:
+    """One mode's row of the BENCHMARKS table: the behaviour-cloned policy's evaluation (the
+    step-0 row, when there is one) is kept out of the best-after-learning column."""
+    pretrained = [r for r in rows if "bc_pretrain_steps" in r]
+    learned = [r for r in rows if "bc_pretrain_steps" not in r] or rows
+    last = rows[-1]
+    bc = f"{pretrained[0]['success_rate']:.0%} ({pretrained[0]['bc_pretrain_steps']:,} steps)" if pretrained else "-"
+    return (f"| {mode} | {last['timesteps']:,} | {len(learned)} | {bc} "
+            f"| {max(r['success_rate'] for r in learned):.0%} | {last['success_rate']:.0%} "
+            f"| {last['mean_subtasks']:.2f} |")
+
+
+def _valid_ent_coef(value: str) -> bool:
+    """SAC's ``ent_coef`` forms: ``auto``, ``auto_INIT`` or a number, INIT and the number positive."""
+    number = value.removeprefix("auto_") if value.startswith("auto_") else None if value == "auto" else value
+    if number is None:
+        return True
+    try:
+        return float(number) > 0
+    except ValueError:
+        return False
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--algo", choices=("sac", "ppo"), default="sac")
@@ -251,6 +327,13 @@ def main() -> None:
     p.add_argument("--bc-weight", type=float, default=0.0,
                    help="+demos modes: weight of a behaviour-cloning actor step on the demonstrations after each "
                         "environment step (Nair et al. 2018, with the Q-filter); 0: none")
+    p.add_argument("--bc-scale", choices=("fixed", "q"), default="fixed",
+                   help="q: --bc-weight is also multiplied by the batch's mean |Q| (TD3+BC's scaling)")
+    p.add_argument("--bc-pretrain-steps", type=int, default=0,
+                   help="+demos modes: behaviour-cloning steps of the actor on the demonstrations before any RL "
+                        "(evaluated at step 0; the policy then acts from the first step)")
+    p.add_argument("--ent-coef", default="auto",
+                   help="SAC's entropy coefficient: auto, auto_INIT (learned from INIT) or a fixed number")
     p.add_argument("--eval-seed", type=int, default=EVAL_SEED,
                    help=f"first evaluation seed (reported runs: {EVAL_SEED:,}; development runs: their own)")
     p.add_argument("--minutes", type=float, default=30.0, help="wall-clock training budget per mode")
@@ -274,6 +357,12 @@ def main() -> None:
         p.error(f"--bc-weight must be non-negative, got {args.bc_weight}")
     if args.bc_weight and not any(m.endswith(DEMOS_SUFFIX) for m in modes):
         p.error(f"--bc-weight imitates the demonstrations: give a mode ending in {DEMOS_SUFFIX}")
+    if args.bc_pretrain_steps < 0:
+        p.error(f"--bc-pretrain-steps must be non-negative, got {args.bc_pretrain_steps}")
+    if args.bc_pretrain_steps and not any(m.endswith(DEMOS_SUFFIX) for m in modes):
+        p.error(f"--bc-pretrain-steps imitates the demonstrations: give a mode ending in {DEMOS_SUFFIX}")
+    if not _valid_ent_coef(args.ent_coef):
+        p.error(f"--ent-coef must be auto, auto_INIT (INIT > 0) or a positive number, got {args.ent_coef!r}")
     if args.reward_scale <= 0:
         p.error(f"--reward-scale must be positive, got {args.reward_scale}")
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -281,7 +370,8 @@ def main() -> None:
     procs = [ctx.Process(target=train, args=(m, args.algo, 60 * args.minutes, args.seed, args.eval_every,
                                               args.eval_episodes, args.out, args.resume, args.demos,
                                               args.demo_share, args.reward_scale, args.eval_seed,
-                                              args.bc_weight))
+                                              args.bc_weight, args.bc_pretrain_steps, args.ent_coef,
+                                              args.bc_scale))
              for m in modes]
     for proc in procs:
         proc.start()
@@ -294,7 +384,9 @@ def main() -> None:
     if args.plot:
         plot(args.out, modes, args.plot, title)
     demo_opts = "" if args.demo_share is None else f" --demo-share {args.demo_share:g}"
-    demo_opts += f" --bc-weight {args.bc_weight:g}" if args.bc_weight else ""
+    demo_opts += f" --bc-weight {args.bc_weight:g} --bc-scale {args.bc_scale}" if args.bc_weight else ""
+    demo_opts += f" --bc-pretrain-steps {args.bc_pretrain_steps}" if args.bc_pretrain_steps else ""
+    demo_opts += f" --ent-coef {args.ent_coef}" if args.ent_coef != "auto" else ""
     lines = [f"### RL from state with each reward mode ({dt.date.today().isoformat()})", "",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU; commit {commit}. Command: "
              f"`python bench/rl_rewards.py --algo {args.algo} --modes {args.modes} --minutes {args.minutes:g} "
@@ -303,13 +395,12 @@ def main() -> None:
              f"{title}; the modes ran side by side, one core each; evaluation on seeds {args.eval_seed:,}+i"
              f"{'' if args.eval_seed == EVAL_SEED else ' (development seeds)'}, deterministic "
              f"actions, episodes of at most {EPISODE_STEPS} steps.", "",
-             "| reward mode | environment steps | evaluations | best success rate | last success rate "
-             "| last mean sub-tasks (of 2) |", "|---|---|---|---|---|---|"]
+             "| reward mode | environment steps | evaluations | behaviour cloning only (step 0) "
+             "| best success rate after | last success rate | last mean sub-tasks (of 2) |",
+             "|---|---|---|---|---|---|---|"]
     for mode in modes:
         rows = [json.loads(line) for line in (args.out / f"{mode}.jsonl").read_text().splitlines() if line.strip()]
-        last = rows[-1]
-        lines.append(f"| {mode} | {last['timesteps']:,} | {len(rows)} | {max(r['success_rate'] for r in rows):.0%} "
-                     f"| {last['success_rate']:.0%} | {last['mean_subtasks']:.2f} |")
+        lines.append(table_row(mode, rows))
     text = "\n".join(lines) + "\n"
     print(text)
     if args.write:

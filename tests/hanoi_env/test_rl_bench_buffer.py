@@ -96,3 +96,85 @@ def test_behaviour_cloning_moves_the_actor_towards_the_demonstrated_action():
     after = (model.actor(probe, deterministic=True) - 0.25).abs().mean().item()
     torch.set_num_threads(threads)
     assert after < 0.05 < before
+
+
+def _pendulum_sac_with_demos(bench, action: float = 0.25, n: int = 300):
+    """A tiny SAC whose replay buffer starts with ``n`` demonstrations that always act ``action``."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    torch.manual_seed(0)
+    np.random.seed(0)
+    model = SAC("MlpPolicy", gym.make("Pendulum-v1"), seed=0, device="cpu", learning_starts=0,
+                replay_buffer_class=bench.DemoMixReplayBuffer, replay_buffer_kwargs={"demo_share": 0.5})
+    rng = np.random.default_rng(0)
+    for _ in range(n):
+        obs = rng.uniform(-1, 1, (1, 3)).astype(np.float32)
+        model.replay_buffer.add(obs, obs, np.array([[action]], np.float32), np.zeros(1), np.zeros(1), [{}])
+    model.replay_buffer.mark_demonstrations()
+    return model, torch.as_tensor(rng.uniform(-1, 1, (64, 3)).astype(np.float32))
+
+
+def test_pretraining_fits_the_mean_and_narrows_the_spread():
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    bench = _bench()
+    model, probe = _pendulum_sac_with_demos(bench)
+    _, log_std_before, _ = model.actor.get_action_dist_params(probe)
+    first = bench.behaviour_cloning_pretrain(model, 1, batch_size=64)
+    last = bench.behaviour_cloning_pretrain(model, 300, batch_size=64)
+    mean, log_std, _ = model.actor.get_action_dist_params(probe)
+    torch.set_num_threads(threads)
+    assert last < first
+    assert (torch.tanh(mean) - 0.25).abs().mean().item() < 0.05
+    assert log_std.mean().item() < log_std_before.mean().item() - 1.0  # a spread fitted, not SAC's initial one
+
+
+def test_pretraining_takes_a_saturated_demonstrated_action():
+    """The expert's gripper commands are +-1: the likelihood stays finite (the action is clipped)."""
+    import torch
+
+    bench = _bench()
+    model, probe = _pendulum_sac_with_demos(bench, action=1.0)
+    loss = bench.behaviour_cloning_pretrain(model, 50, batch_size=64)
+    assert np.isfinite(loss)
+    assert model.actor(probe, deterministic=True).mean().item() > 0.5
+    assert all(torch.isfinite(p).all() for p in model.actor.parameters())
+
+
+def test_a_q_scaled_cloning_step_is_scaled_by_the_critic():
+    """With ``q_scaled`` the loss is the fixed one times mean |Q|: a critic scaled by 100 moves the
+    actor more than the unscaled step does (one SGD step, the same batch)."""
+    import torch
+
+    bench = _bench()
+    moves = []
+    for q_scaled in (False, True):
+        model, _ = _pendulum_sac_with_demos(bench)
+        for q in model.critic.q_networks:  # a critic whose values are about 100
+            torch.nn.init.constant_(q[-1].bias, 100.0)
+        model.actor.optimizer = torch.optim.SGD(model.actor.parameters(), lr=1e-3)
+        before = [p.detach().clone() for p in model.actor.parameters()]
+        np.random.seed(1)
+        bench.behaviour_cloning_step(model, 1.0, batch_size=64, q_filter=False, q_scaled=q_scaled)
+        after = list(model.actor.parameters())
+        moves.append(sum((a.detach() - b).abs().sum().item() for a, b in zip(after, before, strict=True)))
+    assert moves[1] > 50 * moves[0]
+
+
+def test_the_table_keeps_behaviour_cloning_apart():
+    bench = _bench()
+    rows = [{"timesteps": 0, "success_rate": 0.6, "mean_subtasks": 1.4, "bc_pretrain_steps": 5_000},
+            {"timesteps": 5_000, "success_rate": 0.2, "mean_subtasks": 0.8},
+            {"timesteps": 9_000, "success_rate": 0.4, "mean_subtasks": 1.2}]
+    assert bench.table_row("dense+demos", rows) == "| dense+demos | 9,000 | 2 | 60% (5,000 steps) | 40% | 40% | 1.20 |"
+    assert bench.table_row("sparse", rows[1:]) == "| sparse | 9,000 | 2 | - | 40% | 40% | 1.20 |"
+
+
+@pytest.mark.parametrize(("value", "valid"), [("auto", True), ("auto_0.1", True), ("0.05", True),
+                                              ("auto_0", False), ("-1", False), ("autox", False), ("", False)])
+def test_entropy_coefficients_are_checked(value, valid):
+    assert _bench()._valid_ent_coef(value) is valid
