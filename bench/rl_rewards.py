@@ -154,16 +154,16 @@ def behaviour_cloning_step(model, weight: float, batch_size: int = 256, q_filter
     data = buf._get_samples(np.random.randint(0, buf.n_demos, size=batch_size))
     action = model.actor(data.observations, deterministic=True)
     error = ((action - data.actions) ** 2).sum(dim=1)
-    if q_filter:
+    if q_filter or q_scaled:
         with torch.no_grad():
             q_demo = torch.cat(model.critic(data.observations, data.actions), dim=1).min(dim=1).values
+    if q_filter:
+        with torch.no_grad():
             q_actor = torch.cat(model.critic(data.observations, action.detach()), dim=1).min(dim=1).values
         error = error * (q_demo > q_actor).float()
     loss = weight * error.mean()
     if q_scaled:
-        with torch.no_grad():
-            q_scale = torch.cat(model.critic(data.observations, data.actions), dim=1).min(dim=1).values.abs().mean()
-        loss = loss * q_scale
+        loss = loss * q_demo.abs().mean()
     model.actor.optimizer.zero_grad()
     loss.backward()
     model.actor.optimizer.step()
@@ -304,11 +304,10 @@ def table_row(mode: str, rows: list[dict]) -> str:
 
 def _valid_ent_coef(value: str) -> bool:
     """SAC's ``ent_coef`` forms: ``auto``, ``auto_INIT`` or a number, INIT and the number positive."""
-    number = value.removeprefix("auto_") if value.startswith("auto_") else None if value == "auto" else value
-    if number is None:
+    if value == "auto":
         return True
     try:
-        return float(number) > 0
+        return float(value.removeprefix("auto_")) > 0
     except ValueError:
         return False
 
